@@ -1,0 +1,59 @@
+cmake_minimum_required(VERSION 3.25)
+project(hilumi VERSION 0.1.0 DESCRIPTION "Distributed human-in-the-loop UMI data collection"
+        LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+option(HILUMI_BUILD_TESTS "Build unit, integration and interop tests" ON)
+option(HILUMI_BUILD_BENCHMARKS "Build Google Benchmark programs in tests/bench" ON)
+set(HILUMI_SANITIZE "" CACHE STRING "Sanitizers for project code: '', 'address,undefined' or 'thread'")
+
+# Third-party libraries, all from Debian 12 packages (deploy/setup.sh installs them).
+find_package(fastcdr REQUIRED)
+find_package(fastrtps REQUIRED)
+find_package(CycloneDDS REQUIRED)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(Threads REQUIRED)
+
+if(HILUMI_SANITIZE)
+  add_compile_options(-fsanitize=${HILUMI_SANITIZE} -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=${HILUMI_SANITIZE})
+endif()
+
+# Strict warnings for code we own; generated code and third-party headers are exempt.
+function(hilumi_strict_warnings target)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wshadow -Werror)
+endfunction()
+
+if(HILUMI_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+endif()
+
+# Adds a GoogleTest executable from sources and registers its tests with ctest.
+function(hilumi_add_gtest name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gtest_main)
+  hilumi_strict_warnings(${name})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS unit)
+endfunction()
+
+include(cmake/HilumiIdl.cmake)
+
+add_subdirectory(common/base)
+add_subdirectory(common/math)
+add_subdirectory(common/msg)
+add_subdirectory(common/transport)
+add_subdirectory(cli)
+add_subdirectory(tests)

@@ -1,0 +1,62 @@
+// Chunk distance rho and the empirical Energy Score of HIL-UMI's policy OOD
+// trigger (SPEC.md, "Policy OOD trigger").
+//
+//   rho^2(A,B) = 1/T sum_k [ lp |p_k^A - p_k^B|^2 + lR dR(R_k^A,R_k^B)^2 + lg |g_k^A - g_k^B|^2 ]
+//   ES(H)      = 1/N sum_n rho(A_n, H) - 1/(2N(N-1)) sum_{n != m} rho(A_n, A_m)
+//
+// The first ES term is reported as `fit_term`, the subtracted second term as
+// `spread_term` (>= 0), so energy_score = fit_term - spread_term.
+//
+// Invariants: every function validates its inputs (weights finite and >= 0,
+// not all zero; N >= 2; every chunk has the human chunk's length T >= 1) and
+// returns INVALID_ARGUMENT naming the offending input otherwise. Actions are
+// assumed valid (built by MakeAction()).
+// Threading: pure functions; thread-safe.
+#ifndef HILUMI_MATH_ENERGY_SCORE_H_
+#define HILUMI_MATH_ENERGY_SCORE_H_
+
+#include <vector>
+
+#include "hilumi/base/status.h"
+#include "hilumi/math/action.h"
+
+namespace hilumi::math {
+
+// Weights (lambda_p, lambda_R, lambda_g) of the chunk distance.
+struct ChunkWeights {
+  double position = 0.5;  // lambda_p, per m^2
+  double rotation = 0.25; // lambda_R, per rad^2
+  double gripper = 0.25;  // lambda_g, per gripper-unit^2
+};
+
+// The policy OOD threshold tau_P shared across tasks in the paper.
+inline constexpr double kDefaultTauP = 1.2;
+
+// Checks that weights are finite, non-negative and not all zero.
+Status ValidateWeights(const ChunkWeights& weights);
+
+// rho^2(a, b). Chunks must have equal, non-zero length.
+Result<double> ChunkDistanceSquared(const Chunk& a, const Chunk& b,
+                                    const ChunkWeights& weights = {});
+
+// rho(a, b) = sqrt(rho^2(a, b)).
+Result<double> ChunkDistance(const Chunk& a, const Chunk& b, const ChunkWeights& weights = {});
+
+struct EnergyScoreResult {
+  double energy_score = 0.0;  // fit_term - spread_term
+  double fit_term = 0.0;      // 1/N sum_n rho(A_n, H)
+  double spread_term = 0.0;   // 1/(2N(N-1)) sum_{n != m} rho(A_n, A_m)
+};
+
+// Empirical Energy Score of the human chunk against N >= 2 policy samples.
+Result<EnergyScoreResult> EnergyScore(const std::vector<Chunk>& samples, const Chunk& human,
+                                      const ChunkWeights& weights = {});
+
+// The policy OOD trigger delta^P = 1[ES > tau_P] (strictly greater).
+inline bool PolicyOodTriggered(double energy_score, double tau_p) {
+  return energy_score > tau_p;
+}
+
+}  // namespace hilumi::math
+
+#endif  // HILUMI_MATH_ENERGY_SCORE_H_

@@ -1,0 +1,567 @@
+// Cyclone DDS 0.10 (C API) backend. Samples enter and leave Cyclone as
+// serialised bytes through a minimal sertype/serdata pair ("raw CDR"): the
+// serdata simply owns the bytes, dds_writecdr() sends them and dds_takecdr()
+// hands back what arrived. Cyclone's own (de)serialiser is never used, so
+// the bytes on the wire are exactly fastcdr's, as with the Fast DDS backend.
+#include <dds/dds.h>
+#include <dds/ddsi/ddsi_serdata.h>
+#include <dds/ddsi/ddsi_sertype.h>
+#include <dds/ddsi/q_radmin.h>
+
+#include <atomic>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <map>
+#include <mutex>
+#include <set>
+
+#include "backends.h"
+
+namespace hilumi::transport {
+namespace {
+
+// ---------------------------------------------------------------- serdata --
+
+// The application-side sample of a raw sertype (only used if someone calls
+// dds_write/dds_take on our entities instead of the *cdr variants).
+struct RawBuffer {
+  uint8_t* data;
+  uint32_t size;
+};
+
+struct RawSerdata {
+  ddsi_serdata c;  // must be first: Cyclone sees only this part
+  uint8_t* data;   // `size` bytes, zero-padded up to a multiple of 4
+  uint32_t size;
+};
+
+uint32_t AlignUp4(size_t n) { return static_cast<uint32_t>((n + 3) & ~size_t{3}); }
+
+RawSerdata* NewSerdata(const ddsi_sertype* type, ddsi_serdata_kind kind, size_t size) {
+  auto* d = new RawSerdata();
+  ddsi_serdata_init(&d->c, type, kind);
+  d->size = static_cast<uint32_t>(size);
+  d->data = static_cast<uint8_t*>(std::calloc(AlignUp4(size) + 4, 1));
+  return d;
+}
+
+uint32_t SerdataSize(const ddsi_serdata* d) { return reinterpret_cast<const RawSerdata*>(d)->size; }
+
+void SerdataFree(ddsi_serdata* dcmn) {
+  auto* d = reinterpret_cast<RawSerdata*>(dcmn);
+  std::free(d->data);
+  delete d;
+}
+
+ddsi_serdata* SerdataFromSer(const ddsi_sertype* type, ddsi_serdata_kind kind,
+                             const nn_rdata* fragchain, size_t size) {
+  RawSerdata* d = NewSerdata(type, kind, size);
+  uint32_t off = 0;
+  // Fragments are in order and may overlap; copy only what each one adds.
+  for (const nn_rdata* frag = fragchain; frag != nullptr; frag = frag->nextfrag) {
+    if (frag->maxp1 > off) {
+      const unsigned char* payload = NN_RMSG_PAYLOADOFF(frag->rmsg, NN_RDATA_PAYLOAD_OFF(frag));
+      std::memcpy(d->data + off, payload + (off - frag->min), frag->maxp1 - off);
+      off = frag->maxp1;
+    }
+  }
+  return &d->c;
+}
+
+ddsi_serdata* SerdataFromSerIov(const ddsi_sertype* type, ddsi_serdata_kind kind,
+                                ddsrt_msg_iovlen_t niov, const ddsrt_iovec_t* iov, size_t size) {
+  RawSerdata* d = NewSerdata(type, kind, size);
+  size_t off = 0;
+  for (ddsrt_msg_iovlen_t i = 0; i < niov && off < size; ++i) {
+    const size_t n = std::min(static_cast<size_t>(iov[i].iov_len), size - off);
+    std::memcpy(d->data + off, iov[i].iov_base, n);
+    off += n;
+  }
+  return &d->c;
+}
+
+ddsi_serdata* SerdataFromKeyhash(const ddsi_sertype* type, const ddsi_keyhash*) {
+  return &NewSerdata(type, SDK_KEY, 0)->c;  // keyless: nothing to keep
+}
+
+ddsi_serdata* SerdataFromSample(const ddsi_sertype* type, ddsi_serdata_kind kind,
+                                const void* sample) {
+  if (kind != SDK_DATA) return &NewSerdata(type, kind, 0)->c;
+  const auto* buffer = static_cast<const RawBuffer*>(sample);
+  RawSerdata* d = NewSerdata(type, kind, buffer->size);
+  if (buffer->size > 0) std::memcpy(d->data, buffer->data, buffer->size);
+  return &d->c;
+}
+
+void SerdataToSer(const ddsi_serdata* dcmn, size_t off, size_t sz, void* buf) {
+  std::memcpy(buf, reinterpret_cast<const RawSerdata*>(dcmn)->data + off, sz);
+}
+
+ddsi_serdata* SerdataToSerRef(const ddsi_serdata* dcmn, size_t off, size_t sz,
+                              ddsrt_iovec_t* ref) {
+  const auto* d = reinterpret_cast<const RawSerdata*>(dcmn);
+  ref->iov_base = d->data + off;
+  ref->iov_len = static_cast<ddsrt_iov_len_t>(sz);
+  return ddsi_serdata_ref(dcmn);
+}
+
+void SerdataToSerUnref(ddsi_serdata* dcmn, const ddsrt_iovec_t*) { ddsi_serdata_unref(dcmn); }
+
+bool SerdataToSample(const ddsi_serdata* dcmn, void* sample, void**, void*) {
+  const auto* d = reinterpret_cast<const RawSerdata*>(dcmn);
+  auto* buffer = static_cast<RawBuffer*>(sample);
+  buffer->data = static_cast<uint8_t*>(std::malloc(d->size > 0 ? d->size : 1));
+  if (buffer->data == nullptr) return false;
+  std::memcpy(buffer->data, d->data, d->size);
+  buffer->size = d->size;
+  return true;
+}
+
+ddsi_serdata* SerdataToUntyped(const ddsi_serdata* dcmn) {
+  RawSerdata* d = NewSerdata(dcmn->type, SDK_KEY, 0);
+  d->c.type = nullptr;
+  return &d->c;
+}
+
+bool SerdataUntypedToSample(const ddsi_sertype*, const ddsi_serdata*, void* sample, void**,
+                            void*) {
+  auto* buffer = static_cast<RawBuffer*>(sample);
+  buffer->data = nullptr;
+  buffer->size = 0;
+  return true;
+}
+
+bool SerdataEqKey(const ddsi_serdata*, const ddsi_serdata*) { return true; }  // keyless
+
+size_t SerdataPrint(const ddsi_sertype*, const ddsi_serdata* dcmn, char* buf, size_t size) {
+  const auto* d = reinterpret_cast<const RawSerdata*>(dcmn);
+  return static_cast<size_t>(std::snprintf(buf, size, "cdr(%u bytes)", d->size));
+}
+
+void SerdataGetKeyhash(const ddsi_serdata*, ddsi_keyhash* buf, bool) {
+  std::memset(buf, 0, sizeof(*buf));
+}
+
+const ddsi_serdata_ops kSerdataOps = {
+    .eqkey = SerdataEqKey,
+    .get_size = SerdataSize,
+    .from_ser = SerdataFromSer,
+    .from_ser_iov = SerdataFromSerIov,
+    .from_keyhash = SerdataFromKeyhash,
+    .from_sample = SerdataFromSample,
+    .to_ser = SerdataToSer,
+    .to_ser_ref = SerdataToSerRef,
+    .to_ser_unref = SerdataToSerUnref,
+    .to_sample = SerdataToSample,
+    .to_untyped = SerdataToUntyped,
+    .untyped_to_sample = SerdataUntypedToSample,
+    .free = SerdataFree,
+    .print = SerdataPrint,
+    .get_keyhash = SerdataGetKeyhash,
+#ifdef DDS_HAS_SHM
+    .get_sample_size = nullptr,
+    .from_iox_buffer = nullptr,
+#endif
+};
+
+// ---------------------------------------------------------------- sertype --
+
+struct RawSertype {
+  ddsi_sertype c;  // must be first
+};
+
+void SertypeFree(ddsi_sertype* tp) {
+  ddsi_sertype_fini(tp);
+  delete reinterpret_cast<RawSertype*>(tp);
+}
+
+void SertypeZeroSamples(const ddsi_sertype*, void* samples, size_t count) {
+  std::memset(samples, 0, count * sizeof(RawBuffer));
+}
+
+void SertypeReallocSamples(void** ptrs, const ddsi_sertype*, void* old, size_t oldcount,
+                           size_t count) {
+  auto* grown = static_cast<RawBuffer*>(std::realloc(old, count * sizeof(RawBuffer)));
+  if (grown != nullptr && count > oldcount) {
+    std::memset(grown + oldcount, 0, (count - oldcount) * sizeof(RawBuffer));
+  }
+  for (size_t i = 0; i < count; ++i) ptrs[i] = grown + i;
+}
+
+void SertypeFreeSamples(const ddsi_sertype*, void** ptrs, size_t count, dds_free_op_t op) {
+  if (count == 0) return;
+  auto* first = static_cast<RawBuffer*>(ptrs[0]);
+  if (op & DDS_FREE_CONTENTS_BIT) {
+    for (size_t i = 0; i < count; ++i) {
+      auto* b = static_cast<RawBuffer*>(ptrs[i]);
+      std::free(b->data);
+      b->data = nullptr;
+      b->size = 0;
+    }
+  }
+  if (op & DDS_FREE_ALL_BIT) std::free(first);
+}
+
+bool SertypeEqual(const ddsi_sertype*, const ddsi_sertype*) { return true; }
+uint32_t SertypeHash(const ddsi_sertype*) { return 0x68696c75u; }
+
+size_t SertypeSerializedSize(const ddsi_sertype*, const void* sample) {
+  return static_cast<const RawBuffer*>(sample)->size;
+}
+
+bool SertypeSerializeInto(const ddsi_sertype*, const void* sample, void* dst, size_t dst_size) {
+  const auto* b = static_cast<const RawBuffer*>(sample);
+  if (b->size > dst_size) return false;
+  std::memcpy(dst, b->data, b->size);
+  return true;
+}
+
+const ddsi_sertype_ops kSertypeOps = {
+    .version = ddsi_sertype_v0,
+    .arg = nullptr,
+    .free = SertypeFree,
+    .zero_samples = SertypeZeroSamples,
+    .realloc_samples = SertypeReallocSamples,
+    .free_samples = SertypeFreeSamples,
+    .equal = SertypeEqual,
+    .hash = SertypeHash,
+    .type_id = nullptr,
+    .type_map = nullptr,
+    .type_info = nullptr,
+    .derive_sertype = nullptr,
+    .get_serialized_size = SertypeSerializedSize,
+    .serialize_into = SertypeSerializeInto,
+};
+
+ddsi_sertype* NewSertype(const std::string& type_name) {
+  auto* st = new RawSertype();
+  ddsi_sertype_init(&st->c, type_name.c_str(), &kSertypeOps, &kSerdataOps,
+                    /*topickind_no_key=*/true);
+  st->c.allowed_data_representation = DDS_DATA_REPRESENTATION_FLAG_XCDR1;
+  return &st->c;
+}
+
+// ---------------------------------------------------------------- helpers --
+
+std::string RetcodeText(dds_return_t rc) { return dds_strretcode(rc); }
+
+WriterId ToWriterId(dds_instance_handle_t handle) {
+  WriterId id;
+  std::memcpy(id.bytes.data(), &handle, sizeof(handle));
+  return id;
+}
+
+dds_qos_t* MakeQos(const QosSettings& s, int32_t depth, bool is_reader) {
+  dds_qos_t* qos = dds_create_qos();
+  dds_qset_reliability(qos, s.reliable ? DDS_RELIABILITY_RELIABLE : DDS_RELIABILITY_BEST_EFFORT,
+                       DDS_MSECS(s.max_blocking_ms));
+  dds_qset_durability(qos, s.transient_local ? DDS_DURABILITY_TRANSIENT_LOCAL
+                                             : DDS_DURABILITY_VOLATILE);
+  dds_qset_history(qos, s.keep_all ? DDS_HISTORY_KEEP_ALL : DDS_HISTORY_KEEP_LAST,
+                   s.keep_all ? 1 : depth);
+  if (s.liveliness_lease_ms > 0 && !is_reader) {
+    dds_qset_liveliness(qos, DDS_LIVELINESS_AUTOMATIC, DDS_MSECS(s.liveliness_lease_ms));
+  }
+  const dds_data_representation_id_t xcdr1 = DDS_DATA_REPRESENTATION_XCDR1;
+  dds_qset_data_representation(qos, 1, &xcdr1);
+  return qos;
+}
+
+// Cyclone allows one domain object per id per process; participants share it.
+class DomainRegistry {
+ public:
+  static DomainRegistry& Get() {
+    static DomainRegistry registry;
+    return registry;
+  }
+
+  Status Acquire(uint32_t domain_id, const std::string& config) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto& entry = domains_[domain_id];
+    if (entry.refs == 0) {
+      const dds_entity_t domain = dds_create_domain(domain_id, config.c_str());
+      if (domain < 0) {
+        domains_.erase(domain_id);
+        return UnavailableError("cyclonedds: cannot create domain " + std::to_string(domain_id) +
+                                ": " + RetcodeText(domain) + " (config: " + config + ")");
+      }
+      entry.domain = domain;
+    }
+    ++entry.refs;
+    return Status::Ok();
+  }
+
+  void Release(uint32_t domain_id) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = domains_.find(domain_id);
+    if (it == domains_.end()) return;
+    if (--it->second.refs == 0) {
+      dds_delete(it->second.domain);
+      domains_.erase(it);
+    }
+  }
+
+ private:
+  struct Entry {
+    dds_entity_t domain = 0;
+    int refs = 0;
+  };
+  std::mutex mutex_;
+  std::map<uint32_t, Entry> domains_;
+};
+
+std::string ConfigXml(const ParticipantOptions& o) {
+  std::string xml = "<CycloneDDS><Domain id=\"any\"><General>";
+  if (!o.interfaces.empty()) {
+    xml += "<Interfaces>";
+    for (const std::string& a : o.interfaces) {
+      xml += "<NetworkInterface address=\"" + a + "\"/>";
+    }
+    xml += "</Interfaces>";
+  }
+  xml += std::string("<AllowMulticast>") + (o.multicast ? "true" : "false") + "</AllowMulticast>";
+  // Keep datagrams below the loopback/UDP limit; larger samples fragment.
+  xml += "<MaxMessageSize>65500B</MaxMessageSize>";
+  xml += "</General><Discovery><ParticipantIndex>auto</ParticipantIndex>";
+  xml += "<MaxAutoParticipantIndex>" + std::to_string(o.max_participants_per_host - 1) +
+         "</MaxAutoParticipantIndex>";
+  if (!o.peers.empty()) {
+    xml += "<Peers>";
+    for (const std::string& p : o.peers) xml += "<Peer address=\"" + p + "\"/>";
+    xml += "</Peers>";
+  }
+  xml += "</Discovery>";
+  // Two camera images per request: give the socket room for several.
+  xml += "<Internal><SocketReceiveBufferSize min=\"default\"/></Internal>";
+  xml += "</Domain></CycloneDDS>";
+  return xml;
+}
+
+// ----------------------------------------------------------------- writer --
+
+class CycloneWriter final : public RawWriter {
+ public:
+  CycloneWriter(dds_entity_t writer, const ddsi_sertype* type, std::string topic)
+      : writer_(writer), type_(type), topic_(std::move(topic)) {
+    dds_get_instance_handle(writer_, &handle_);
+  }
+  ~CycloneWriter() override { dds_delete(writer_); }
+
+  Status Write(std::span<const uint8_t> sample) override {
+    ddsrt_iovec_t iov;
+    iov.iov_base = const_cast<uint8_t*>(sample.data());
+    iov.iov_len = static_cast<ddsrt_iov_len_t>(sample.size());
+    ddsi_serdata* d = SerdataFromSerIov(type_, SDK_DATA, 1, &iov, sample.size());
+    const dds_return_t rc = dds_writecdr(writer_, d);  // takes the reference
+    if (rc != DDS_RETCODE_OK) {
+      return UnavailableError("cyclonedds: write on '" + topic_ + "' failed: " +
+                              RetcodeText(rc));
+    }
+    return Status::Ok();
+  }
+
+  Status WaitForAcknowledgments(std::chrono::milliseconds timeout) override {
+    const dds_return_t rc = dds_wait_for_acks(writer_, DDS_MSECS(timeout.count()));
+    if (rc != DDS_RETCODE_OK) {
+      return DeadlineExceededError("cyclonedds: readers of '" + topic_ +
+                                   "' did not acknowledge within " +
+                                   std::to_string(timeout.count()) + " ms: " + RetcodeText(rc));
+    }
+    return Status::Ok();
+  }
+
+  size_t MatchedReaders() const override {
+    const dds_return_t n = dds_get_matched_subscriptions(writer_, nullptr, 0);
+    return n < 0 ? 0 : static_cast<size_t>(n);
+  }
+
+  WriterId id() const override { return ToWriterId(handle_); }
+
+ private:
+  dds_entity_t writer_;
+  const ddsi_sertype* type_;
+  std::string topic_;
+  dds_instance_handle_t handle_ = 0;
+};
+
+// ----------------------------------------------------------------- reader --
+
+class CycloneReader final : public RawReader {
+ public:
+  explicit CycloneReader(RawReaderCallbacks callbacks) : callbacks_(std::move(callbacks)) {}
+  ~CycloneReader() override {
+    if (reader_ > 0) dds_delete(reader_);  // waits for running listener calls
+  }
+
+  Status Start(dds_entity_t participant, dds_entity_t topic, const dds_qos_t* qos) {
+    dds_listener_t* listener = dds_create_listener(this);
+    dds_lset_data_available(listener, &CycloneReader::OnDataAvailable);
+    dds_lset_liveliness_changed(listener, &CycloneReader::OnLivelinessChanged);
+    dds_lset_subscription_matched(listener, &CycloneReader::OnSubscriptionMatched);
+    reader_ = dds_create_reader(participant, topic, qos, listener);
+    dds_delete_listener(listener);
+    if (reader_ < 0) {
+      return InternalError("cyclonedds: cannot create a reader: " + RetcodeText(reader_));
+    }
+    return Status::Ok();
+  }
+
+  size_t MatchedWriters() const override {
+    const dds_return_t n = dds_get_matched_publications(reader_, nullptr, 0);
+    return n < 0 ? 0 : static_cast<size_t>(n);
+  }
+
+ private:
+  static void OnDataAvailable(dds_entity_t reader, void* arg) {
+    auto* self = static_cast<CycloneReader*>(arg);
+    ddsi_serdata* d = nullptr;
+    dds_sample_info_t info;
+    while (dds_takecdr(reader, &d, 1, &info, DDS_ANY_STATE) == 1) {
+      if (info.valid_data && d->ops == &kSerdataOps) {
+        const auto* raw = reinterpret_cast<const RawSerdata*>(d);
+        SampleInfo meta{ToWriterId(info.publication_handle), info.source_timestamp};
+        if (self->callbacks_.on_data) self->callbacks_.on_data({raw->data, raw->size}, meta);
+      }
+      ddsi_serdata_unref(d);
+      d = nullptr;
+    }
+  }
+
+  static void OnLivelinessChanged(dds_entity_t, const dds_liveliness_changed_status_t status,
+                                  void* arg) {
+    auto* self = static_cast<CycloneReader*>(arg);
+    if (status.alive_count_change > 0) self->Alive(status.last_publication_handle);
+    if (status.not_alive_count_change > 0) self->Lost(status.last_publication_handle);
+  }
+
+  static void OnSubscriptionMatched(dds_entity_t, const dds_subscription_matched_status_t status,
+                                    void* arg) {
+    auto* self = static_cast<CycloneReader*>(arg);
+    if (status.current_count_change > 0) self->Alive(status.last_publication_handle);
+    if (status.current_count_change < 0) self->Lost(status.last_publication_handle);
+  }
+
+  void Alive(dds_instance_handle_t handle) {
+    bool inserted;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      inserted = alive_.insert(handle).second;
+    }
+    if (inserted && callbacks_.on_writer_alive) callbacks_.on_writer_alive(ToWriterId(handle));
+  }
+
+  void Lost(dds_instance_handle_t handle) {
+    bool erased;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      erased = alive_.erase(handle) > 0;
+    }
+    if (erased && callbacks_.on_writer_lost) callbacks_.on_writer_lost(ToWriterId(handle));
+  }
+
+  RawReaderCallbacks callbacks_;
+  dds_entity_t reader_ = 0;
+  std::mutex mutex_;
+  std::set<dds_instance_handle_t> alive_;
+};
+
+// ---------------------------------------------------------------- backend --
+
+class CycloneBackend final : public Backend {
+ public:
+  static Result<std::unique_ptr<Backend>> Create(const ParticipantOptions& options) {
+    // A lab's own Cyclone configuration (file path or XML) replaces ours.
+    const std::string config = options.vendor_config.empty()
+                                   ? ConfigXml(options)
+                                   : "file://" + options.vendor_config;
+    HILUMI_RETURN_IF_ERROR(DomainRegistry::Get().Acquire(options.domain_id, config));
+    const dds_entity_t participant = dds_create_participant(options.domain_id, nullptr, nullptr);
+    if (participant < 0) {
+      DomainRegistry::Get().Release(options.domain_id);
+      return UnavailableError("cyclonedds: cannot create a participant on domain " +
+                              std::to_string(options.domain_id) + ": " +
+                              RetcodeText(participant));
+    }
+    return std::unique_ptr<Backend>(new CycloneBackend(options.domain_id, participant));
+  }
+
+  ~CycloneBackend() override {
+    dds_delete(participant_);
+    DomainRegistry::Get().Release(domain_id_);
+  }
+
+  Vendor vendor() const override { return Vendor::kCycloneDds; }
+
+  Result<std::unique_ptr<RawWriter>> CreateWriter(const TopicSpec& spec) override {
+    HILUMI_ASSIGN_OR_RETURN(TopicEntry entry, GetTopic(spec));
+    const QosSettings s = SettingsFor(spec.qos);
+    dds_qos_t* qos = MakeQos(s, s.writer_depth, /*is_reader=*/false);
+    const dds_entity_t writer = dds_create_writer(participant_, entry.topic, qos, nullptr);
+    dds_delete_qos(qos);
+    if (writer < 0) {
+      return InternalError("cyclonedds: cannot create a writer on '" + spec.topic_name +
+                           "': " + RetcodeText(writer));
+    }
+    return std::unique_ptr<RawWriter>(new CycloneWriter(writer, entry.type, spec.topic_name));
+  }
+
+  Result<std::unique_ptr<RawReader>> CreateReader(const TopicSpec& spec,
+                                                 RawReaderCallbacks callbacks) override {
+    HILUMI_ASSIGN_OR_RETURN(TopicEntry entry, GetTopic(spec));
+    const QosSettings s = SettingsFor(spec.qos);
+    dds_qos_t* qos = MakeQos(s, s.reader_depth, /*is_reader=*/true);
+    auto reader = std::make_unique<CycloneReader>(std::move(callbacks));
+    Status status = reader->Start(participant_, entry.topic, qos);
+    dds_delete_qos(qos);
+    HILUMI_RETURN_IF_ERROR(status.WithContext("topic '" + spec.topic_name + "'"));
+    return std::unique_ptr<RawReader>(std::move(reader));
+  }
+
+ private:
+  struct TopicEntry {
+    dds_entity_t topic;
+    const ddsi_sertype* type;
+    std::string type_name;
+  };
+
+  CycloneBackend(uint32_t domain_id, dds_entity_t participant)
+      : domain_id_(domain_id), participant_(participant) {}
+
+  Result<TopicEntry> GetTopic(const TopicSpec& spec) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = topics_.find(spec.topic_name);
+    if (it != topics_.end()) {
+      if (it->second.type_name != spec.type_name) {
+        return InvalidArgumentError("cyclonedds: topic '" + spec.topic_name +
+                                    "' already has type " + it->second.type_name + ", not " +
+                                    spec.type_name);
+      }
+      return it->second;
+    }
+    ddsi_sertype* type = NewSertype(spec.type_name);
+    const dds_entity_t topic = dds_create_topic_sertype(participant_, spec.topic_name.c_str(),
+                                                        &type, nullptr, nullptr, nullptr);
+    if (topic < 0) {
+      SertypeFree(type);
+      return InternalError("cyclonedds: cannot create topic '" + spec.topic_name + "': " +
+                           RetcodeText(topic));
+    }
+    TopicEntry entry{topic, type, spec.type_name};
+    topics_.emplace(spec.topic_name, entry);
+    return entry;
+  }
+
+  uint32_t domain_id_;
+  dds_entity_t participant_;
+  std::mutex mutex_;
+  std::map<std::string, TopicEntry> topics_;
+};
+
+}  // namespace
+
+Result<std::unique_ptr<Backend>> CreateCycloneDdsBackend(const ParticipantOptions& options) {
+  return CycloneBackend::Create(options);
+}
+
+}  // namespace hilumi::transport

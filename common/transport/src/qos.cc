@@ -1,0 +1,53 @@
+#include "hilumi/transport/qos.h"
+
+namespace hilumi::transport {
+
+QosSettings SettingsFor(QosProfile profile) {
+  QosSettings s;
+  switch (profile) {
+    case QosProfile::kSensorStream:
+      s.reliable = false;
+      s.writer_depth = 1;
+      s.reader_depth = 1;
+      break;
+    case QosProfile::kRequestReply:
+      s.writer_depth = 16;
+      s.reader_depth = 16;
+      break;
+    case QosProfile::kPresence:
+      s.transient_local = true;
+      s.writer_depth = 1;
+      // Unkeyed topic: one reader history holds samples of all writers.
+      s.reader_depth = 64;
+      s.liveliness_lease_ms = 1000;
+      break;
+    case QosProfile::kState:
+      s.transient_local = true;
+      s.writer_depth = 8;
+      s.reader_depth = 64;
+      break;
+    case QosProfile::kEvent:
+      s.writer_depth = 64;
+      s.reader_depth = 64;
+      break;
+    case QosProfile::kBulk:
+      s.keep_all = true;
+      s.max_blocking_ms = 5000;
+      break;
+  }
+  return s;
+}
+
+std::string_view QosProfileName(QosProfile profile) {
+  switch (profile) {
+    case QosProfile::kSensorStream: return "sensor_stream";
+    case QosProfile::kRequestReply: return "request_reply";
+    case QosProfile::kPresence: return "presence";
+    case QosProfile::kState: return "state";
+    case QosProfile::kEvent: return "event";
+    case QosProfile::kBulk: return "bulk";
+  }
+  return "unknown";
+}
+
+}  // namespace hilumi::transport

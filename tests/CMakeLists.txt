@@ -1,0 +1,6 @@
+if(HILUMI_BUILD_TESTS)
+  add_subdirectory(interop)
+endif()
+if(HILUMI_BUILD_BENCHMARKS)
+  add_subdirectory(bench)
+endif()
