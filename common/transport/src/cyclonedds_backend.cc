@@ -331,6 +331,10 @@ std::string ConfigXml(const ParticipantOptions& o) {
     for (const std::string& p : o.peers) xml += "<Peer address=\"" + p + "\"/>";
     xml += "</Peers>";
   }
+  // Fast DDS 2.9 readers ignore Cyclone's SEDP/SPDP disposals, so to them a
+  // Cyclone peer disappears only when its participant lease runs out: keep
+  // the lease short (Fast DDS's own is set to the same in fastdds_backend.cc).
+  xml += "<LeaseDuration>3s</LeaseDuration>";
   xml += "</Discovery>";
   // Two camera images per request: give the socket room for several.
   xml += "<Internal><SocketReceiveBufferSize min=\"default\"/></Internal>";

@@ -19,6 +19,8 @@
 #include <fastdds/rtps/transport/shared_mem/SharedMemTransportDescriptor.h>
 #include <fastrtps/utils/IPLocator.h>
 
+#include <algorithm>
+#include <atomic>
 #include <cstring>
 #include <map>
 #include <mutex>
@@ -129,9 +131,11 @@ class FastDdsWriter final : public RawWriter {
   }
 
   size_t MatchedReaders() const override {
-    std::vector<dds::InstanceHandle_t> handles;
-    writer_->get_matched_subscriptions(handles);
-    return handles.size();
+    // get_matched_subscriptions() is unsupported in Fast DDS 2.9; the status
+    // works, and no listener of ours consumes its change counters.
+    dds::PublicationMatchedStatus status;
+    if (writer_->get_publication_matched_status(status) != ReturnCode_t::RETCODE_OK) return 0;
+    return static_cast<size_t>(status.current_count);
   }
 
   WriterId id() const override { return ToWriterId(writer_->get_instance_handle()); }
@@ -156,11 +160,10 @@ class FastDdsReader final : public RawReader, public dds::DataReaderListener {
     reader_ = reader;
   }
 
-  size_t MatchedWriters() const override {
-    std::vector<dds::InstanceHandle_t> handles;
-    reader_->get_matched_publications(handles);
-    return handles.size();
-  }
+  // Tracked from on_subscription_matched (get_matched_publications() is
+  // unsupported in Fast DDS 2.9, and reading the status would reset the
+  // change counters the listener relies on).
+  size_t MatchedWriters() const override { return matched_.load(); }
 
   void on_data_available(dds::DataReader* reader) override {
     RawSample sample;
@@ -178,6 +181,7 @@ class FastDdsReader final : public RawReader, public dds::DataReaderListener {
 
   void on_subscription_matched(dds::DataReader*,
                                const dds::SubscriptionMatchedStatus& status) override {
+    matched_.store(static_cast<size_t>(std::max(0, status.current_count)));
     if (status.current_count_change > 0) {
       Alive(status.last_publication_handle);
     } else if (status.current_count_change < 0) {
@@ -216,6 +220,7 @@ class FastDdsReader final : public RawReader, public dds::DataReaderListener {
   RawReaderCallbacks callbacks_;
   dds::Subscriber* subscriber_ = nullptr;
   dds::DataReader* reader_ = nullptr;
+  std::atomic<size_t> matched_{0};
   std::mutex mutex_;
   std::set<std::array<uint8_t, 16>> alive_;
 };
@@ -332,9 +337,11 @@ class FastDdsBackend final : public Backend {
       any.port = 0;
       builtin.metatrafficUnicastLocatorList.push_back(any);
     }
-    builtin.discovery_config.leaseDuration = eprosima::fastrtps::Duration_t(10, 0);
+    // A peer that vanishes without saying so (kill -9, cable cut) is dropped
+    // after 3 s; announcements every second keep live peers well inside it.
+    builtin.discovery_config.leaseDuration = eprosima::fastrtps::Duration_t(3, 0);
     builtin.discovery_config.leaseDuration_announcementperiod =
-        eprosima::fastrtps::Duration_t(2, 0);
+        eprosima::fastrtps::Duration_t(1, 0);
     return qos;
   }
 

@@ -89,11 +89,11 @@ class RawWriter {
 
 struct RawReaderCallbacks {
   // A sample arrived. `sample` is only valid during the call.
-  std::function<void(std::span<const uint8_t> sample, const SampleInfo& info)> on_data;
+  std::function<void(std::span<const uint8_t> sample, const SampleInfo& info)> on_data = nullptr;
   // A writer matched or regained liveliness.
-  std::function<void(const WriterId& writer)> on_writer_alive;
+  std::function<void(const WriterId& writer)> on_writer_alive = nullptr;
   // A writer lost liveliness or unmatched (process died, network cut, shut down).
-  std::function<void(const WriterId& writer)> on_writer_lost;
+  std::function<void(const WriterId& writer)> on_writer_lost = nullptr;
 };
 
 class RawReader {

@@ -59,11 +59,11 @@ class Publisher {
 
 template <typename T>
 struct SubscriberCallbacks {
-  std::function<void(const T& message, const SampleInfo& info)> on_sample;
+  std::function<void(const T& message, const SampleInfo& info)> on_sample = nullptr;
   // A sample that failed to decode (foreign or buggy writer).
-  std::function<void(const Status& reason, const SampleInfo& info)> on_invalid;
-  std::function<void(const WriterId& writer)> on_writer_alive;
-  std::function<void(const WriterId& writer)> on_writer_lost;
+  std::function<void(const Status& reason, const SampleInfo& info)> on_invalid = nullptr;
+  std::function<void(const WriterId& writer)> on_writer_alive = nullptr;
+  std::function<void(const WriterId& writer)> on_writer_lost = nullptr;
 };
 
 template <typename T>
