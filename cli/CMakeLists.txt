@@ -1,4 +1,23 @@
+add_library(hilumi_cli_lib score_energy.cc)
+target_include_directories(hilumi_cli_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(hilumi_cli_lib PUBLIC hilumi_math nlohmann_json::nlohmann_json)
+hilumi_strict_warnings(hilumi_cli_lib)
+
 add_executable(hilumi main.cc)
-target_link_libraries(hilumi PRIVATE hilumi_math hilumi_transport CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(hilumi PRIVATE hilumi_cli_lib CLI11::CLI11)
 hilumi_strict_warnings(hilumi)
+# build/hilumi, the path the README uses.
 set_target_properties(hilumi PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+
+if(HILUMI_BUILD_TESTS)
+  hilumi_add_gtest(hilumi_cli_test SOURCES test/score_energy_test.cc LIBS hilumi_cli_lib)
+  # The binary against an independent implementation (numpy, rotation matrices).
+  add_test(NAME cli.score_energy_matches_independent_numpy
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/test/check_score_energy.py
+                   $<TARGET_FILE:hilumi>)
+  set_tests_properties(cli.score_energy_matches_independent_numpy PROPERTIES TIMEOUT 120
+                       LABELS integration)
+  add_test(NAME cli.help_lists_every_subcommand
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/test/check_help.sh $<TARGET_FILE:hilumi>)
+  set_tests_properties(cli.help_lists_every_subcommand PROPERTIES TIMEOUT 60 LABELS integration)
+endif()

@@ -1,1 +1,4 @@
-
+find_package(benchmark REQUIRED)
+add_executable(hilumi_math_bench math_bench.cc)
+target_link_libraries(hilumi_math_bench PRIVATE hilumi_math benchmark::benchmark)
+hilumi_strict_warnings(hilumi_math_bench)

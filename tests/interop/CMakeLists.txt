@@ -8,3 +8,13 @@ add_test(NAME interop.fastdds_cyclonedds_every_topic
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_pair.sh $<TARGET_FILE:hilumi_interop_peer> 150
          WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
 set_tests_properties(interop.fastdds_cyclonedds_every_topic PROPERTIES TIMEOUT 120 LABELS interop)
+
+# Third-party C application from idl/ alone (idlc types + Cyclone C API).
+add_executable(third_party_cyclone_reader third_party_cyclone_reader.c)
+target_link_libraries(third_party_cyclone_reader PRIVATE hilumi_msg_cyclone_c)
+add_test(NAME interop.third_party_c_reader_reads_fastdds_publisher
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_third_party.sh
+                 $<TARGET_FILE:hilumi_interop_peer> $<TARGET_FILE:third_party_cyclone_reader> 160
+         WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+set_tests_properties(interop.third_party_c_reader_reads_fastdds_publisher PROPERTIES
+                     TIMEOUT 120 LABELS interop)

@@ -123,6 +123,50 @@ class Peer {
   std::vector<std::unique_ptr<Check>> checks_;
 };
 
+// The documented fixture a third-party reader checks (third_party_cyclone_reader.c).
+msg::PolicyRequest Fixture() {
+  msg::PolicyRequest r;
+  r.header().client_id("fixture");
+  r.num_samples(10);
+  r.chunk_length(20);
+  r.prompt("stack the cube Advantage: positive");
+  r.observation().id().frame(42);
+  r.observation().state().position().x(0.1);
+  r.observation().state().position().y(0.2);
+  r.observation().state().position().z(0.3);
+  r.observation().state().orientation().w(1.0);
+  r.observation().state().gripper(0.04);
+  std::vector<uint8_t> wrist(60000), third(60000);
+  for (unsigned i = 0; i < 60000; ++i) {
+    wrist[i] = static_cast<uint8_t>((i * 7) % 256);
+    third[i] = static_cast<uint8_t>((i * 13) % 256);
+  }
+  r.observation().wrist().data(wrist);
+  r.observation().third().data(third);
+  return r;
+}
+
+// Publishes the fixture until a third party acknowledges it on operator_event.
+int RunFixture(transport::Participant& participant, int timeout_s) {
+  std::atomic<bool> acked{false};
+  auto sub = participant.CreateSubscriber<msg::OperatorEvent>(
+      topics::kOperatorEvent,
+      {.on_sample = [&](const msg::OperatorEvent& e, const transport::SampleInfo&) {
+        if (e.message() == "thirdparty-ack") acked = true;
+      }});
+  auto pub = participant.CreatePublisher<msg::PolicyRequest>(topics::kPolicyRequest);
+  if (!sub.ok() || !pub.ok()) return 2;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(timeout_s);
+  const msg::PolicyRequest fixture = Fixture();
+  while (!acked && std::chrono::steady_clock::now() < deadline) {
+    (void)(*pub)->Publish(fixture);
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  std::printf("hilumi fixture publisher: %s\n",
+              acked ? "third party acknowledged (its OperatorEvent decoded)" : "no ack");
+  return acked ? 0 : 1;
+}
+
 int Run(int argc, char** argv) {
   CLI::App app{"Cross-vendor interop peer: exchanges every hilumi topic type with another peer"};
   std::string vendor_name = "fastdds";
@@ -134,6 +178,9 @@ int Run(int argc, char** argv) {
   app.add_option("--seed", seed, "seed of the samples this peer sends");
   app.add_option("--peer-seed", peer_seed, "seed of the samples the other peer sends");
   app.add_option("--timeout", timeout_s, "give up after this many seconds");
+  bool fixture = false;
+  app.add_flag("--fixture", fixture,
+               "publish the documented PolicyRequest fixture until a third party acks it");
   CLI11_PARSE(app, argc, argv);
 
   auto vendor = transport::ParseVendor(vendor_name);
@@ -150,6 +197,7 @@ int Run(int argc, char** argv) {
     std::fprintf(stderr, "%s\n", participant.status().ToString().c_str());
     return 2;
   }
+  if (fixture) return RunFixture(**participant, timeout_s);
   Peer peer(**participant, seed, peer_seed);
   Status s;
   auto add = [&](Status st) {

@@ -1,0 +1,122 @@
+#include "score_energy.h"
+
+#include <cmath>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+namespace hilumi::cli {
+namespace {
+
+using nlohmann::json;
+
+std::string TypeName(const json& j) { return j.type_name(); }
+
+Result<math::Chunk> ParseChunk(const json& j, const std::string& where) {
+  if (!j.is_array()) {
+    return InvalidArgumentError(where + ": is " + TypeName(j) +
+                                ", expected an array of T actions");
+  }
+  if (j.empty()) return InvalidArgumentError(where + ": is empty, expected T >= 1 actions");
+  math::Chunk chunk;
+  chunk.reserve(j.size());
+  for (size_t k = 0; k < j.size(); ++k) {
+    const std::string at = where + "[" + std::to_string(k) + "]";
+    const json& a = j[k];
+    if (!a.is_array() || a.size() != 8) {
+      return InvalidArgumentError(at + ": expected an array of 8 numbers "
+                                       "[px,py,pz,qw,qx,qy,qz,g], got " +
+                                  (a.is_array() ? std::to_string(a.size()) + " elements"
+                                                : TypeName(a)));
+    }
+    double flat[8];
+    for (size_t i = 0; i < 8; ++i) {
+      if (!a[i].is_number()) {
+        return InvalidArgumentError(at + "[" + std::to_string(i) + "]: is " + TypeName(a[i]) +
+                                    ", expected a number");
+      }
+      flat[i] = a[i].get<double>();
+    }
+    HILUMI_ASSIGN_OR_RETURN(math::Action action, math::MakeAction(flat, at));
+    chunk.push_back(action);
+  }
+  return chunk;
+}
+
+}  // namespace
+
+Result<math::ChunkWeights> ParseWeights(const std::string& text) {
+  std::stringstream in(text);
+  std::string part;
+  double values[3];
+  int n = 0;
+  while (std::getline(in, part, ',')) {
+    if (n == 3) break;
+    try {
+      size_t used = 0;
+      values[n] = std::stod(part, &used);
+      if (used != part.size()) throw std::invalid_argument(part);
+    } catch (const std::exception&) {
+      return InvalidArgumentError("--weights: '" + part + "' is not a number");
+    }
+    ++n;
+  }
+  if (n != 3 || std::getline(in, part, ',')) {
+    return InvalidArgumentError("--weights: '" + text +
+                                "' must be three comma-separated numbers lp,lR,lg");
+  }
+  math::ChunkWeights w{values[0], values[1], values[2]};
+  HILUMI_RETURN_IF_ERROR(math::ValidateWeights(w).WithContext("--weights"));
+  return w;
+}
+
+Result<json> ScoreEnergy(const json& input, double tau_p, const math::ChunkWeights& weights) {
+  if (!std::isfinite(tau_p)) return InvalidArgumentError("--tau-p: expected a finite number");
+  if (!input.is_object()) {
+    return InvalidArgumentError("input: is " + TypeName(input) +
+                                ", expected an object with \"human\" and \"samples\"");
+  }
+  if (!input.contains("human")) return InvalidArgumentError("input: missing field \"human\"");
+  if (!input.contains("samples")) return InvalidArgumentError("input: missing field \"samples\"");
+  HILUMI_ASSIGN_OR_RETURN(math::Chunk human, ParseChunk(input["human"], "human"));
+  const json& s = input["samples"];
+  if (!s.is_array()) {
+    return InvalidArgumentError("samples: is " + TypeName(s) + ", expected an array of N chunks");
+  }
+  std::vector<math::Chunk> samples;
+  for (size_t n = 0; n < s.size(); ++n) {
+    HILUMI_ASSIGN_OR_RETURN(math::Chunk c, ParseChunk(s[n], "samples[" + std::to_string(n) + "]"));
+    samples.push_back(std::move(c));
+  }
+  HILUMI_ASSIGN_OR_RETURN(math::EnergyScoreResult es, math::EnergyScore(samples, human, weights));
+  json out;
+  out["energy_score"] = es.energy_score;
+  out["fit_term"] = es.fit_term;
+  out["spread_term"] = es.spread_term;
+  out["tau_p"] = tau_p;
+  out["triggered"] = math::PolicyOodTriggered(es.energy_score, tau_p);
+  out["n_samples"] = samples.size();
+  out["chunk_length"] = human.size();
+  out["weights"] = {{"lambda_p", weights.position},
+                    {"lambda_R", weights.rotation},
+                    {"lambda_g", weights.gripper}};
+  return out;
+}
+
+Result<json> ReadJsonFile(const std::string& path) {
+  std::stringstream buffer;
+  if (path == "-") {
+    buffer << std::cin.rdbuf();
+  } else {
+    std::ifstream file(path);
+    if (!file) return NotFoundError("--input: cannot open '" + path + "'");
+    buffer << file.rdbuf();
+  }
+  try {
+    return json::parse(buffer.str());
+  } catch (const json::parse_error& e) {
+    return InvalidArgumentError("--input: '" + path + "' is not valid JSON: " + e.what());
+  }
+}
+
+}  // namespace hilumi::cli
