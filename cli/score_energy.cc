@@ -46,24 +46,23 @@ Result<math::Chunk> ParseChunk(const json& j, const std::string& where) {
 }  // namespace
 
 Result<math::ChunkWeights> ParseWeights(const std::string& text) {
+  std::vector<std::string> parts;
   std::stringstream in(text);
   std::string part;
-  double values[3];
-  int n = 0;
-  while (std::getline(in, part, ',')) {
-    if (n == 3) break;
-    try {
-      size_t used = 0;
-      values[n] = std::stod(part, &used);
-      if (used != part.size()) throw std::invalid_argument(part);
-    } catch (const std::exception&) {
-      return InvalidArgumentError("--weights: '" + part + "' is not a number");
-    }
-    ++n;
-  }
-  if (n != 3 || std::getline(in, part, ',')) {
+  while (std::getline(in, part, ',')) parts.push_back(part);
+  if (parts.size() != 3) {
     return InvalidArgumentError("--weights: '" + text +
                                 "' must be three comma-separated numbers lp,lR,lg");
+  }
+  double values[3];
+  for (size_t i = 0; i < 3; ++i) {
+    try {
+      size_t used = 0;
+      values[i] = std::stod(parts[i], &used);
+      if (used != parts[i].size()) throw std::invalid_argument(parts[i]);
+    } catch (const std::exception&) {
+      return InvalidArgumentError("--weights: '" + parts[i] + "' is not a number");
+    }
   }
   math::ChunkWeights w{values[0], values[1], values[2]};
   HILUMI_RETURN_IF_ERROR(math::ValidateWeights(w).WithContext("--weights"));
