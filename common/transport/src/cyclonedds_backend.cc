@@ -336,8 +336,6 @@ std::string ConfigXml(const ParticipantOptions& o) {
   // the lease short (Fast DDS's own is set to the same in fastdds_backend.cc).
   xml += "<LeaseDuration>3s</LeaseDuration>";
   xml += "</Discovery>";
-  // Two camera images per request: give the socket room for several.
-  xml += "<Internal><SocketReceiveBufferSize min=\"default\"/></Internal>";
   xml += "</Domain></CycloneDDS>";
   return xml;
 }
