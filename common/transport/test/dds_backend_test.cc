@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <mutex>
+#include <ostream>
 #include <string>
 
 #include "hilumi/transport/participant.h"
@@ -22,6 +23,12 @@ struct Case {
   Vendor reader_vendor;
   uint32_t domain;
 };
+
+// Readable parameter in ctest names instead of "12-byte object <...>".
+void PrintTo(const Case& c, std::ostream* os) {
+  *os << VendorName(c.writer_vendor) << "->" << VendorName(c.reader_vendor) << " domain "
+      << c.domain;
+}
 
 std::string CaseName(const ::testing::TestParamInfo<Case>& info) {
   return std::string(VendorName(info.param.writer_vendor)) + "_to_" +
