@@ -2,6 +2,7 @@
 
 #include "backends.h"
 #include "hilumi/transport/inproc.h"
+#include "hilumi/transport/request_reply.h"
 
 namespace hilumi::transport {
 
@@ -106,9 +107,7 @@ void InProcessBus::Write(uint64_t writer, std::span<const uint8_t> sample) {
       it->second.history.pop_front();
     }
   }
-  const int64_t now = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                          std::chrono::system_clock::now().time_since_epoch())
-                          .count();
+  const int64_t now = UnixNanos();
   for (auto& [reader_id, reader] : readers_) {
     if (!Matches(reader->topic, it->second.topic)) continue;
     Enqueue([this, rid = reader_id, writer, bytes, now] {
