@@ -1,4 +1,4 @@
-add_library(hilumi_base src/status.cc)
+add_library(hilumi_base src/status.cc src/file_util.cc)
 target_include_directories(hilumi_base PUBLIC include)
 hilumi_strict_warnings(hilumi_base)
 

@@ -1,0 +1,86 @@
+// Thin RAII layer over the HDF5 C API, private to the dataset library.
+// Callers must hold Hdf5Lock() for every call (the Debian build is not thread-safe).
+#ifndef HILUMI_DATASET_SRC_HDF5_UTIL_H_
+#define HILUMI_DATASET_SRC_HDF5_UTIL_H_
+
+#include <hdf5.h>
+
+#include <cstdint>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "hilumi/base/status.h"
+
+namespace hilumi::dataset::h5 {
+
+// The process-wide HDF5 lock; the first call also turns off HDF5's own error printing.
+std::unique_lock<std::mutex> Hdf5Lock();
+
+// Owns one hid_t and closes it with the matching H5*close.
+class Handle {
+ public:
+  using Closer = herr_t (*)(hid_t);
+  Handle() = default;
+  Handle(hid_t id, Closer closer) : id_(id), closer_(closer) {}
+  ~Handle() { Reset(); }
+  Handle(Handle&& o) noexcept : id_(o.id_), closer_(o.closer_) { o.id_ = -1; }
+  Handle& operator=(Handle&& o) noexcept {
+    if (this != &o) {
+      Reset();
+      id_ = o.id_;
+      closer_ = o.closer_;
+      o.id_ = -1;
+    }
+    return *this;
+  }
+  Handle(const Handle&) = delete;
+  Handle& operator=(const Handle&) = delete;
+
+  bool valid() const { return id_ >= 0; }
+  hid_t get() const { return id_; }
+  // Closes now; returns false if HDF5 reported an error (e.g. a failed flush).
+  bool Close();
+
+ private:
+  void Reset();
+  hid_t id_ = -1;
+  Closer closer_ = nullptr;
+};
+
+// True if every component of an absolute path like "/observations/qpos" exists.
+bool PathExists(hid_t file, const std::string& path);
+
+struct DatasetShape {
+  std::vector<hsize_t> dims;
+  H5T_class_t type_class = H5T_NO_CLASS;
+  size_t type_size = 0;
+  bool is_signed = false;
+};
+// Opens a dataset and describes it; error if missing.
+Result<DatasetShape> DescribeDataset(hid_t file, const std::string& path);
+
+// Reads a whole dataset converted to `mem_type` (e.g. H5T_NATIVE_FLOAT).
+Status ReadAll(hid_t file, const std::string& path, hid_t mem_type, void* out);
+// Reads row `row` of a 2-D dataset of `cols` elements of `mem_type`.
+Status ReadRow(hid_t dataset, hsize_t row, hsize_t cols, hid_t mem_type, void* out);
+
+// Creates a group (object times off) or returns an error.
+Result<Handle> CreateGroup(hid_t parent, const std::string& name);
+// Creates and writes a dataset with object time tracking off, optionally chunked+deflated.
+Status WriteDataset(hid_t parent, const std::string& name, hid_t file_type, hid_t mem_type,
+                    const std::vector<hsize_t>& dims, const void* data);
+
+Status WriteStringAttr(hid_t obj, const std::string& name, const std::string& value);
+Status WriteInt64Attr(hid_t obj, const std::string& name, int64_t value);
+Status WriteDoubleAttr(hid_t obj, const std::string& name, double value);
+
+// Attribute readers: nullopt if absent, error if present with the wrong type.
+Result<std::optional<std::string>> ReadStringAttr(hid_t obj, const std::string& name);
+Result<std::optional<int64_t>> ReadInt64Attr(hid_t obj, const std::string& name);
+Result<std::optional<double>> ReadDoubleAttr(hid_t obj, const std::string& name);
+
+}  // namespace hilumi::dataset::h5
+
+#endif  // HILUMI_DATASET_SRC_HDF5_UTIL_H_
