@@ -1,0 +1,79 @@
+#include "hilumi/sim/episodes.h"
+
+#include <gtest/gtest.h>
+
+namespace hilumi::sim {
+namespace {
+
+TEST(Demonstrations, ScriptedOperatorCompletesBaseScenes) {
+  DemoOptions options;
+  for (uint64_t i = 0; i < 10; ++i) {
+    auto e = RecordDemonstration(EpisodeSeed(1, i, SeedSalt::kDemos), options, "d" + std::to_string(i));
+    ASSERT_TRUE(e.ok()) << e.status().ToString();
+    EXPECT_FALSE(e->meta.truncated) << "scene " << i << " took " << e->size() << " frames";
+    EXPECT_GT(e->size(), 60u);  // longer than the advantage horizon K = 50
+    EXPECT_LT(e->size(), 400u);
+  }
+}
+
+TEST(Demonstrations, ActionIsTheNextPose) {
+  auto e = RecordDemonstration(5, {}, "a");
+  ASSERT_TRUE(e.ok());
+  for (size_t t = 0; t + 1 < e->size(); ++t) EXPECT_EQ(e->action[t], e->qpos[t + 1]);
+  EXPECT_EQ(e->action.back(), e->qpos.back());
+}
+
+TEST(Demonstrations, SameSeedSameEpisode) {
+  auto a = RecordDemonstration(9, {}, "x");
+  auto b = RecordDemonstration(9, {}, "x");
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_EQ(a->qpos, b->qpos);
+  EXPECT_EQ(a->third, b->third);
+  auto c = RecordDemonstration(10, {}, "x");
+  EXPECT_NE(a->qpos, c->qpos);
+}
+
+TEST(Demonstrations, OperatorRecoversFromADrop) {
+  DemoOptions options;
+  options.situations.drop = true;
+  int recovered = 0;
+  for (uint64_t i = 0; i < 5; ++i) {
+    auto e = RecordDemonstration(100 + i, options, "drop");
+    ASSERT_TRUE(e.ok());
+    recovered += e->meta.truncated ? 0 : 1;
+  }
+  EXPECT_EQ(recovered, 5);
+}
+
+TEST(Demonstrations, RejectsBadOperatorOptions) {
+  DemoOptions options;
+  options.operator_options.noise = 1.5;
+  EXPECT_FALSE(RecordDemonstration(1, options, "x").ok());
+}
+
+TEST(ClosedLoop, PolicyThatHoldsStillMakesNoProgress) {
+  EvalOptions options;
+  options.episodes = 2;
+  options.execute_steps = 1;
+  ChunkPolicy policy = [](const SimObservation& obs) -> Result<std::vector<dataset::PoseVector>> {
+    return std::vector<dataset::PoseVector>(1, obs.qpos);
+  };
+  options.max_frames = 30;
+  auto report = EvaluatePolicy(policy, options);
+  ASSERT_TRUE(report.ok());
+  EXPECT_EQ(report->episodes.size(), 2u);
+  EXPECT_DOUBLE_EQ(report->success_rate, 0.0);
+  EXPECT_DOUBLE_EQ(report->mean_progress, 0.0);
+}
+
+TEST(ClosedLoop, ShortChunkIsAnError) {
+  EvalOptions options;
+  options.episodes = 1;
+  ChunkPolicy policy = [](const SimObservation& obs) -> Result<std::vector<dataset::PoseVector>> {
+    return std::vector<dataset::PoseVector>(3, obs.qpos);
+  };
+  EXPECT_FALSE(EvaluatePolicy(policy, options).ok());
+}
+
+}  // namespace
+}  // namespace hilumi::sim
