@@ -1,0 +1,100 @@
+// The reference policy pi_theta: a stochastic kernel-weighted nearest-
+// neighbour policy over the training mixture, conditioned on the advantage-
+// tagged prompt c^b (SPEC "Policy update (ACBC)").
+//
+// Training ("indexing"): every sample is (features of o_t, the next T actions
+// relative to the pose at t, the ACBC label b, the instruction). Base samples
+// are labelled with an advantage model: A = f(o_t, o_{t+K}, c), b = 1 iff
+// A >= kappa (the top-eta cutoff of all base scores); frames with t + K >= L
+// inherit the label of frame L - K - 1 (math::UnscoredFrames::kInheritLast:
+// the end of a successful demonstration is as good as what led to it).
+// Policy segments (D^P_r, r >= 1) are always b = 1. With history, the index
+// holds draws from Mix(new, history) so Mix's weights become neighbour
+// frequencies.
+// Sampling: the k nearest samples with the prompt's label and instruction
+// (standardised features, per-block weights) are weighted by a Gaussian
+// kernel whose bandwidth is their median distance; N chunks are drawn from
+// them and re-anchored at the current pose.
+// Threading: Sample() is const and safe from many threads.
+#ifndef HILUMI_MODELS_REFERENCE_POLICY_H_
+#define HILUMI_MODELS_REFERENCE_POLICY_H_
+
+#include <Eigen/Core>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "hilumi/base/status.h"
+#include "hilumi/models/advantage_model.h"
+#include "hilumi/models/model_file.h"
+#include "hilumi/models/training_data.h"
+
+namespace hilumi::models {
+
+using PoseChunk = std::vector<dataset::PoseVector>;
+
+struct PolicyTrainOptions {
+  size_t chunk_length = 20;   // T
+  size_t horizon_k = 50;      // K, frames between o_t and o_{t+K} when scoring base data
+  double eta = 0.3;           // top fraction of base samples labelled positive
+  double alpha = 0.5;         // Mix weight of the new data
+  size_t max_index = 30000;   // samples drawn into the index when there is history
+  size_t neighbours = 16;     // k
+  bool plain_bc = false;      // label everything positive (the SFT baseline; no advantage model)
+  uint64_t seed = 1;
+};
+
+// Label statistics of one training run, also stored in the model header.
+struct LabelStats {
+  double kappa = 0.0;
+  size_t positives = 0, negatives = 0, dropped = 0, segment_samples = 0;
+};
+
+class ReferencePolicy {
+ public:
+  // `labeler` is required unless options.plain_bc. `init` (the previous round's
+  // policy) contributes its feature standardisation, so scales stay comparable.
+  static Result<ReferencePolicy> Train(const std::vector<const EpisodeData*>& fresh,
+                                       const std::vector<const EpisodeData*>& history,
+                                       const AdvantageModel* labeler,
+                                       const PolicyTrainOptions& options,
+                                       const ReferencePolicy* init);
+  static Result<ReferencePolicy> Load(const std::string& path);
+  Status Save(const std::string& path, const nlohmann::json& provenance);
+
+  // N chunks of T absolute poses for observation features `features` at pose `qpos`.
+  // `prompt` is the instruction, optionally with the advantage tag; untagged = positive.
+  Result<std::vector<PoseChunk>> Sample(const Eigen::VectorXd& features,
+                                        const dataset::PoseVector& qpos, const std::string& prompt,
+                                        size_t n, uint64_t seed) const;
+
+  size_t chunk_length() const { return chunk_length_; }
+  size_t index_size() const { return static_cast<size_t>(index_.rows()); }
+  const LabelStats& label_stats() const { return stats_; }
+  const std::string& sha256() const { return sha256_; }
+
+ private:
+  Eigen::VectorXd mean_, scale_, weights_;  // standardisation and per-feature distance weights
+  Matrix index_;                            // M x D standardised, weighted features
+  Matrix chunks_;                           // M x (T * 8): dp(3), q_rel(4), g(1) per step
+  std::vector<uint8_t> labels_;             // M
+  std::vector<uint32_t> task_of_;           // M, index into tasks_
+  std::vector<std::string> tasks_;
+  size_t chunk_length_ = 20;
+  size_t neighbours_ = 16;
+  LabelStats stats_;
+  std::string sha256_;
+};
+
+// Splits math::TagPrompt() output ("<instruction> Advantage: positive") back into its
+// instruction and label; an untagged prompt counts as positive.
+struct TaggedPrompt {
+  std::string instruction;
+  bool positive = true;
+};
+TaggedPrompt SplitPrompt(const std::string& prompt);
+
+}  // namespace hilumi::models
+
+#endif  // HILUMI_MODELS_REFERENCE_POLICY_H_

@@ -1,0 +1,51 @@
+// Episodes loaded for training or scoring: per-frame features and actions.
+//
+// LoadDataset() reads a dataset directory through its manifest, refuses
+// files whose SHA-256 no longer matches (never trains on silently changed
+// data), and computes ObservationFeatures() for every frame.
+// Threading: free functions.
+#ifndef HILUMI_MODELS_TRAINING_DATA_H_
+#define HILUMI_MODELS_TRAINING_DATA_H_
+
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "hilumi/base/status.h"
+#include "hilumi/dataset/episode.h"
+#include "hilumi/dataset/manifest.h"
+#include "hilumi/models/model_file.h"
+
+namespace hilumi::models {
+
+struct EpisodeData {
+  dataset::EpisodeMeta meta;
+  std::string file;                          // path it came from
+  Matrix features;                           // L x kFeatureSize
+  std::vector<dataset::PoseVector> qpos;     // L
+  std::vector<dataset::PoseVector> action;   // L
+  size_t size() const { return qpos.size(); }
+};
+
+// Features of every frame of one episode.
+Result<EpisodeData> ComputeEpisodeData(const dataset::Episode& episode, const std::string& file);
+
+struct DatasetData {
+  std::string dir;
+  dataset::Manifest manifest;
+  std::string manifest_sha256;  // of manifest.json as read
+  std::vector<EpisodeData> episodes;
+  size_t frames() const;
+};
+
+// `progress(done_frames, total_frames)` is called after each episode, if set.
+Result<DatasetData> LoadDataset(const std::string& dir,
+                                const std::function<void(size_t, size_t)>& progress = nullptr);
+
+// {"dir", "name", "manifest_sha256", "episodes", "total_frames"}: what a model records.
+nlohmann::json Provenance(const DatasetData& data);
+
+}  // namespace hilumi::models
+
+#endif  // HILUMI_MODELS_TRAINING_DATA_H_

@@ -1,0 +1,326 @@
+#include "hilumi/models/reference_policy.h"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <map>
+#include <cmath>
+#include <random>
+
+#include "hilumi/math/advantage.h"
+#include "hilumi/math/mix.h"
+#include "hilumi/models/features.h"
+
+namespace hilumi::models {
+namespace {
+
+constexpr int kStep = 8;  // dp(3) + q_rel(4) + g(1)
+
+double BlockWeight(FeatureBlock b) {
+  switch (b) {
+    case FeatureBlock::kColourMoments:
+      return 1.0;
+    case FeatureBlock::kThumbnail:
+      return 0.4;
+    case FeatureBlock::kProprio:
+      return 1.5;
+  }
+  return 1.0;
+}
+
+Eigen::Quaterniond QuatOf(const dataset::PoseVector& p) {
+  return Eigen::Quaterniond(p[3], p[4], p[5], p[6]).normalized();
+}
+
+// The T actions after frame t, relative to the pose at t (the last action repeats past the end).
+Eigen::RowVectorXd RelativeChunk(const EpisodeData& e, size_t t, size_t horizon) {
+  Eigen::RowVectorXd out(static_cast<Eigen::Index>(horizon * kStep));
+  const dataset::PoseVector& base = e.qpos[t];
+  const Eigen::Quaterniond q0 = QuatOf(base);
+  for (size_t k = 0; k < horizon; ++k) {
+    const dataset::PoseVector& a = e.action[std::min(t + k, e.size() - 1)];
+    Eigen::Quaterniond rel = q0.conjugate() * QuatOf(a);
+    if (rel.w() < 0) rel.coeffs() *= -1;
+    const Eigen::Index o = static_cast<Eigen::Index>(k * kStep);
+    out.segment<3>(o) << a[0] - base[0], a[1] - base[1], a[2] - base[2];
+    out.segment<4>(o + 3) << rel.w(), rel.x(), rel.y(), rel.z();
+    out(o + 7) = a[7];
+  }
+  return out;
+}
+
+struct IndexedSample {
+  const EpisodeData* episode;
+  size_t frame;
+  bool positive;
+};
+
+}  // namespace
+
+TaggedPrompt SplitPrompt(const std::string& prompt) {
+  for (bool positive : {true, false}) {
+    const std::string tag = std::string(" ") + (positive ? math::kPositiveTag : math::kNegativeTag);
+    if (prompt.size() >= tag.size() &&
+        prompt.compare(prompt.size() - tag.size(), tag.size(), tag) == 0) {
+      return {prompt.substr(0, prompt.size() - tag.size()), positive};
+    }
+  }
+  return {prompt, true};
+}
+
+Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeData*>& fresh,
+                                               const std::vector<const EpisodeData*>& history,
+                                               const AdvantageModel* labeler,
+                                               const PolicyTrainOptions& options,
+                                               const ReferencePolicy* init) {
+  if (fresh.empty()) return InvalidArgumentError("no training episodes in the new data");
+  if (options.chunk_length == 0) return InvalidArgumentError("chunk length T must be >= 1");
+  if (options.neighbours == 0) return InvalidArgumentError("neighbours must be >= 1");
+  if (!options.plain_bc && labeler == nullptr) {
+    return InvalidArgumentError(
+        "ACBC needs an advantage model to label base samples (or choose plain BC)");
+  }
+  if (init != nullptr && init->chunk_length_ != options.chunk_length) {
+    return InvalidArgumentError("the --init policy has chunk length " +
+                                std::to_string(init->chunk_length_) + ", this run uses " +
+                                std::to_string(options.chunk_length));
+  }
+  ReferencePolicy policy;
+  policy.chunk_length_ = options.chunk_length;
+  policy.neighbours_ = options.neighbours;
+
+  // Labels: base episodes scored by the advantage model, segments positive.
+  std::vector<const EpisodeData*> base;
+  for (const auto* set : {&fresh, &history}) {
+    for (const EpisodeData* e : *set) {
+      if (e->meta.stream == dataset::EpisodeStream::kAdvantage) {
+        return InvalidArgumentError(e->file +
+                                    ": an advantage segment (D^A); policy training takes base "
+                                    "episodes and policy segments only");
+      }
+      if (e->meta.stream == dataset::EpisodeStream::kBase) base.push_back(e);
+    }
+  }
+  std::map<const EpisodeData*, std::vector<math::AcbcLabel>> base_labels;
+  if (!options.plain_bc && !base.empty()) {
+    std::vector<math::BaseEpisodeScores> scores;
+    for (const EpisodeData* e : base) {
+      math::BaseEpisodeScores s;
+      s.length = e->size();
+      for (size_t t = 0; t + options.horizon_k < e->size(); ++t) {
+        s.scores.push_back(labeler->Predict(
+            e->features.row(static_cast<Eigen::Index>(t)).transpose(),
+            e->features.row(static_cast<Eigen::Index>(t + options.horizon_k)).transpose(),
+            e->meta.task));
+      }
+      scores.push_back(std::move(s));
+    }
+    HILUMI_ASSIGN_OR_RETURN(math::BaseLabels labels,
+                            math::LabelBaseEpisodes(scores, options.horizon_k, options.eta,
+                                                    math::UnscoredFrames::kInheritLast));
+    for (size_t i = 0; i < base.size(); ++i) base_labels[base[i]] = labels.labels[i];
+    policy.stats_.kappa = labels.kappa;
+  }
+  auto make_samples = [&](const std::vector<const EpisodeData*>& eps) {
+    std::vector<IndexedSample> out;
+    for (const EpisodeData* e : eps) {
+      for (size_t t = 0; t < e->size(); ++t) {
+        bool positive = true;
+        auto it = base_labels.find(e);
+        if (it != base_labels.end()) positive = it->second[t] == math::AcbcLabel::kPositive;
+        out.push_back({e, t, positive});
+      }
+    }
+    return out;
+  };
+  const std::vector<IndexedSample> fresh_samples = make_samples(fresh);
+  const std::vector<IndexedSample> hist_samples = make_samples(history);
+  std::vector<const IndexedSample*> chosen;
+  if (hist_samples.empty()) {
+    for (const IndexedSample& s : fresh_samples) chosen.push_back(&s);
+  } else {
+    HILUMI_ASSIGN_OR_RETURN(math::MixSampler mix,
+                            math::MixSampler::Create(fresh_samples.size(), hist_samples.size(),
+                                                     options.alpha, options.seed));
+    const size_t m = std::min(options.max_index, fresh_samples.size() + hist_samples.size());
+    for (size_t i = 0; i < m; ++i) {
+      const math::MixDraw d = mix.Draw();
+      chosen.push_back(d.source == math::MixSource::kNew ? &fresh_samples[d.index]
+                                                          : &hist_samples[d.index]);
+    }
+  }
+  for (const IndexedSample* s : chosen) {
+    if (s->episode->meta.stream == dataset::EpisodeStream::kPolicy) {
+      ++policy.stats_.segment_samples;
+    } else if (s->positive) {
+      ++policy.stats_.positives;
+    } else {
+      ++policy.stats_.negatives;
+    }
+  }
+
+  // Standardisation: from the previous round's policy, else from these samples.
+  const Eigen::Index m = static_cast<Eigen::Index>(chosen.size());
+  Matrix raw(m, kFeatureSize);
+  for (Eigen::Index i = 0; i < m; ++i) {
+    raw.row(i) = chosen[i]->episode->features.row(static_cast<Eigen::Index>(chosen[i]->frame));
+  }
+  if (init != nullptr) {
+    policy.mean_ = init->mean_;
+    policy.scale_ = init->scale_;
+  } else {
+    policy.mean_ = raw.colwise().mean().transpose();
+    policy.scale_ = (raw.rowwise() - policy.mean_.transpose())
+                        .array()
+                        .square()
+                        .colwise()
+                        .mean()
+                        .sqrt()
+                        .max(1e-3)
+                        .transpose();
+  }
+  policy.weights_.resize(kFeatureSize);
+  for (int i = 0; i < kFeatureSize; ++i) policy.weights_[i] = BlockWeight(BlockOf(i));
+  policy.index_ = ((raw.rowwise() - policy.mean_.transpose()).array().rowwise() /
+                   policy.scale_.transpose().array())
+                      .rowwise() *
+                  policy.weights_.transpose().array().sqrt();
+  policy.chunks_.resize(m, static_cast<Eigen::Index>(options.chunk_length * kStep));
+  std::map<std::string, uint32_t> task_ids;
+  for (Eigen::Index i = 0; i < m; ++i) {
+    const IndexedSample& s = *chosen[i];
+    policy.chunks_.row(i) = RelativeChunk(*s.episode, s.frame, options.chunk_length);
+    policy.labels_.push_back(s.positive ? 1 : 0);
+    auto [it, added] = task_ids.emplace(s.episode->meta.task, static_cast<uint32_t>(task_ids.size()));
+    if (added) policy.tasks_.push_back(s.episode->meta.task);
+    policy.task_of_.push_back(it->second);
+  }
+  return policy;
+}
+
+Result<std::vector<PoseChunk>> ReferencePolicy::Sample(const Eigen::VectorXd& features,
+                                                       const dataset::PoseVector& qpos,
+                                                       const std::string& prompt, size_t n,
+                                                       uint64_t seed) const {
+  if (features.size() != kFeatureSize) {
+    return InvalidArgumentError("features have " + std::to_string(features.size()) +
+                                " entries, expected " + std::to_string(kFeatureSize));
+  }
+  if (n == 0) return InvalidArgumentError("number of samples N must be >= 1");
+  const TaggedPrompt tagged = SplitPrompt(prompt);
+  const auto task = std::find(tasks_.begin(), tasks_.end(), tagged.instruction);
+  if (task == tasks_.end()) {
+    return InvalidArgumentError("prompt '" + tagged.instruction +
+                                "': this policy was not trained on that instruction");
+  }
+  const uint32_t task_id = static_cast<uint32_t>(task - tasks_.begin());
+  const Eigen::RowVectorXd query =
+      ((features - mean_).cwiseQuotient(scale_).array() * weights_.array().sqrt()).transpose();
+  std::vector<std::pair<double, Eigen::Index>> candidates;
+  for (int pass = 0; pass < 2 && candidates.empty(); ++pass) {
+    // Pass 0 keeps the prompt's label; if the index has none, pass 1 takes any label.
+    for (Eigen::Index i = 0; i < index_.rows(); ++i) {
+      if (task_of_[i] != task_id) continue;
+      if (pass == 0 && (labels_[i] == 1) != tagged.positive) continue;
+      candidates.emplace_back((index_.row(i) - query).squaredNorm(), i);
+    }
+  }
+  const size_t k = std::min(neighbours_, candidates.size());
+  std::partial_sort(candidates.begin(), candidates.begin() + static_cast<long>(k), candidates.end());
+  candidates.resize(k);
+  const double bandwidth = std::max(candidates[k / 2].first, 1e-9);
+  std::vector<double> weights;
+  for (const auto& c : candidates) weights.push_back(std::exp(-(c.first - candidates[0].first) / bandwidth));
+  std::mt19937_64 rng(seed);
+  std::discrete_distribution<size_t> pick(weights.begin(), weights.end());
+  const Eigen::Vector3d p0(qpos[0], qpos[1], qpos[2]);
+  const Eigen::Quaterniond q0 = QuatOf(qpos);
+  std::vector<PoseChunk> out(n);
+  for (size_t s = 0; s < n; ++s) {
+    const Eigen::Index row = candidates[pick(rng)].second;
+    out[s].resize(chunk_length_);
+    for (size_t j = 0; j < chunk_length_; ++j) {
+      const Eigen::Index o = static_cast<Eigen::Index>(j * kStep);
+      const Eigen::Vector3d p = p0 + chunks_.row(row).segment<3>(o).transpose();
+      const Eigen::Quaterniond rel(chunks_(row, o + 3), chunks_(row, o + 4), chunks_(row, o + 5),
+                                   chunks_(row, o + 6));
+      const Eigen::Quaterniond q = (q0 * rel).normalized();
+      out[s][j] = {static_cast<float>(p.x()), static_cast<float>(p.y()),
+                   static_cast<float>(p.z()), static_cast<float>(q.w()),
+                   static_cast<float>(q.x()), static_cast<float>(q.y()),
+                   static_cast<float>(q.z()),
+                   static_cast<float>(std::clamp(chunks_(row, o + 7), 0.0, 1.0))};
+    }
+  }
+  return out;
+}
+
+Status ReferencePolicy::Save(const std::string& path, const nlohmann::json& provenance) {
+  ModelFile file;
+  file.kind = "policy";
+  file.header = provenance;
+  file.header["chunk_length"] = chunk_length_;
+  file.header["neighbours"] = neighbours_;
+  file.header["tasks"] = tasks_;
+  file.header["labels"] = {{"kappa", stats_.kappa},
+                           {"positives", stats_.positives},
+                           {"negatives", stats_.negatives},
+                           {"segment_samples", stats_.segment_samples}};
+  file.tensors["mean"] = mean_.transpose();
+  file.tensors["scale"] = scale_.transpose();
+  file.tensors["weights"] = weights_.transpose();
+  file.tensors["index"] = index_;
+  file.tensors["chunks"] = chunks_;
+  Matrix meta(static_cast<Eigen::Index>(labels_.size()), 2);
+  for (size_t i = 0; i < labels_.size(); ++i) {
+    meta(static_cast<Eigen::Index>(i), 0) = labels_[i];
+    meta(static_cast<Eigen::Index>(i), 1) = task_of_[i];
+  }
+  file.tensors["label_task"] = meta;
+  HILUMI_RETURN_IF_ERROR(WriteModelFile(path, file));
+  sha256_ = file.sha256;
+  return Status::Ok();
+}
+
+Result<ReferencePolicy> ReferencePolicy::Load(const std::string& path) {
+  HILUMI_ASSIGN_OR_RETURN(ModelFile file, ReadModelFile(path, "policy"));
+  ReferencePolicy p;
+  try {
+    p.chunk_length_ = file.header.at("chunk_length").get<size_t>();
+    p.neighbours_ = file.header.at("neighbours").get<size_t>();
+    p.tasks_ = file.header.at("tasks").get<std::vector<std::string>>();
+    const auto& labels = file.header.at("labels");
+    p.stats_.kappa = labels.at("kappa").get<double>();
+    p.stats_.positives = labels.at("positives").get<size_t>();
+    p.stats_.negatives = labels.at("negatives").get<size_t>();
+    p.stats_.segment_samples = labels.at("segment_samples").get<size_t>();
+  } catch (const nlohmann::json::exception& e) {
+    return DataLossError(path + ": policy header: " + e.what());
+  }
+  if (p.chunk_length_ == 0 || p.neighbours_ == 0) return DataLossError(path + ": bad header");
+  auto take = [&](const char* name, Eigen::Index rows, Eigen::Index cols) {
+    auto t = TakeTensor(file, name, rows, cols);
+    return t.ok() ? t : Result<Matrix>(t.status().WithContext(path));
+  };
+  HILUMI_ASSIGN_OR_RETURN(Matrix mean, take("mean", 1, kFeatureSize));
+  HILUMI_ASSIGN_OR_RETURN(Matrix scale, take("scale", 1, kFeatureSize));
+  HILUMI_ASSIGN_OR_RETURN(Matrix weights, take("weights", 1, kFeatureSize));
+  HILUMI_ASSIGN_OR_RETURN(p.index_, take("index", -1, kFeatureSize));
+  const Eigen::Index m = p.index_.rows();
+  if (m == 0) return DataLossError(path + ": empty policy index");
+  HILUMI_ASSIGN_OR_RETURN(p.chunks_,
+                          take("chunks", m, static_cast<Eigen::Index>(p.chunk_length_ * kStep)));
+  HILUMI_ASSIGN_OR_RETURN(Matrix meta, take("label_task", m, 2));
+  p.mean_ = mean.row(0).transpose();
+  p.scale_ = scale.row(0).transpose();
+  p.weights_ = weights.row(0).transpose();
+  for (Eigen::Index i = 0; i < m; ++i) {
+    p.labels_.push_back(meta(i, 0) > 0.5 ? 1 : 0);
+    const auto task = static_cast<uint32_t>(meta(i, 1));
+    if (task >= p.tasks_.size()) return DataLossError(path + ": sample task id out of range");
+    p.task_of_.push_back(task);
+  }
+  p.sha256_ = file.sha256;
+  return p;
+}
+
+}  // namespace hilumi::models

@@ -1,0 +1,65 @@
+#include "hilumi/models/training_data.h"
+
+#include <filesystem>
+
+#include "hilumi/dataset/hdf5_episode.h"
+#include "hilumi/models/features.h"
+
+namespace hilumi::models {
+
+size_t DatasetData::frames() const {
+  size_t n = 0;
+  for (const auto& e : episodes) n += e.size();
+  return n;
+}
+
+Result<EpisodeData> ComputeEpisodeData(const dataset::Episode& episode, const std::string& file) {
+  EpisodeData out;
+  out.meta = episode.meta;
+  out.file = file;
+  out.qpos = episode.qpos;
+  out.action = episode.action;
+  out.features.resize(static_cast<Eigen::Index>(episode.size()), kFeatureSize);
+  for (size_t t = 0; t < episode.size(); ++t) {
+    auto f = ObservationFeatures(episode.wrist[t], episode.third[t], episode.qpos[t]);
+    if (!f.ok()) return f.status().WithContext(file + " frame " + std::to_string(t));
+    out.features.row(static_cast<Eigen::Index>(t)) = f->transpose();
+  }
+  return out;
+}
+
+Result<DatasetData> LoadDataset(const std::string& dir,
+                                const std::function<void(size_t, size_t)>& progress) {
+  DatasetData data;
+  data.dir = dir;
+  HILUMI_ASSIGN_OR_RETURN(data.manifest, dataset::ReadManifest(dir));
+  HILUMI_ASSIGN_OR_RETURN(data.manifest_sha256,
+                          dataset::Sha256File((std::filesystem::path(dir) /
+                                               dataset::kManifestFileName).string()));
+  size_t done = 0;
+  for (const auto& entry : data.manifest.episodes) {
+    const std::string path = (std::filesystem::path(dir) / entry.file).string();
+    HILUMI_ASSIGN_OR_RETURN(std::string sha, dataset::Sha256File(path));
+    if (sha != entry.sha256) {
+      return DataLossError(path + ": SHA-256 does not match " + dir +
+                           "/manifest.json (changed after indexing?); run `hilumi dataset "
+                           "check " + dir + "`");
+    }
+    HILUMI_ASSIGN_OR_RETURN(dataset::Episode episode, dataset::ReadEpisodeFile(path));
+    HILUMI_ASSIGN_OR_RETURN(EpisodeData e, ComputeEpisodeData(episode, path));
+    done += e.size();
+    data.episodes.push_back(std::move(e));
+    if (progress) progress(done, data.manifest.total_frames);
+  }
+  return data;
+}
+
+nlohmann::json Provenance(const DatasetData& data) {
+  return {{"dir", data.dir},
+          {"name", data.manifest.name},
+          {"manifest_sha256", data.manifest_sha256},
+          {"episodes", data.manifest.episodes.size()},
+          {"total_frames", data.manifest.total_frames}};
+}
+
+}  // namespace hilumi::models

@@ -1,0 +1,89 @@
+#include "hilumi/models/model_file.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "hilumi/base/file_util.h"
+
+namespace hilumi::models {
+namespace {
+
+std::string TempPath(const std::string& name) {
+  return (std::filesystem::temp_directory_path() / ("hilumi_model_test_" + name)).string();
+}
+
+ModelFile Sample() {
+  ModelFile f;
+  f.kind = "advantage";
+  f.header["note"] = "test";
+  Matrix m(2, 3);
+  m << 1, 2, 3, 4, 5, 6;
+  f.tensors["w"] = m;
+  return f;
+}
+
+TEST(ModelFile, RoundTripsTensorsAndHeader) {
+  ModelFile f = Sample();
+  const std::string path = TempPath("roundtrip");
+  ASSERT_TRUE(WriteModelFile(path, f).ok());
+  auto back = ReadModelFile(path, "advantage");
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  EXPECT_EQ(back->header["note"], "test");
+  EXPECT_EQ(back->tensors.at("w"), f.tensors.at("w"));
+  EXPECT_EQ(back->sha256, f.sha256);
+  EXPECT_EQ(back->sha256.size(), 64u);
+}
+
+TEST(ModelFile, FlippedByteIsAChecksumError) {
+  ModelFile f = Sample();
+  const std::string path = TempPath("flipped");
+  ASSERT_TRUE(WriteModelFile(path, f).ok());
+  std::string bytes = *ReadFileBytes(path);
+  bytes[bytes.size() - 80] ^= 0x01;  // inside the payload
+  ASSERT_TRUE(WriteFileAtomically(path, bytes).ok());
+  auto back = ReadModelFile(path, "");
+  ASSERT_FALSE(back.ok());
+  EXPECT_EQ(back.status().code(), StatusCode::kDataLoss);
+  EXPECT_NE(back.status().message().find("SHA-256 mismatch"), std::string::npos);
+}
+
+TEST(ModelFile, TruncatedFileIsReported) {
+  ModelFile f = Sample();
+  const std::string path = TempPath("truncated");
+  ASSERT_TRUE(WriteModelFile(path, f).ok());
+  std::filesystem::resize_file(path, std::filesystem::file_size(path) - 10);
+  auto back = ReadModelFile(path, "");
+  ASSERT_FALSE(back.ok());
+  EXPECT_NE(back.status().message().find("corrupt or truncated"), std::string::npos);
+}
+
+TEST(ModelFile, WrongKindSaysWhichKindItIs) {
+  ModelFile f = Sample();
+  const std::string path = TempPath("kind");
+  ASSERT_TRUE(WriteModelFile(path, f).ok());
+  auto back = ReadModelFile(path, "policy");
+  ASSERT_FALSE(back.ok());
+  EXPECT_NE(back.status().message().find("is an advantage model, expected a policy model"),
+            std::string::npos)
+      << back.status().message();
+}
+
+TEST(ModelFile, NotAModelFile) {
+  const std::string path = TempPath("notmodel");
+  ASSERT_TRUE(WriteFileAtomically(path, std::string(200, 'x')).ok());
+  auto back = ReadModelFile(path, "");
+  ASSERT_FALSE(back.ok());
+  EXPECT_NE(back.status().message().find("not a hilumi model"), std::string::npos);
+}
+
+TEST(ModelFile, MissingTensorIsNamed) {
+  ModelFile f = Sample();
+  auto t = TakeTensor(f, "w9", 1, 1);
+  ASSERT_FALSE(t.ok());
+  EXPECT_NE(t.status().message().find("'w9'"), std::string::npos);
+  EXPECT_FALSE(TakeTensor(f, "w", 3, 2).ok());
+}
+
+}  // namespace
+}  // namespace hilumi::models

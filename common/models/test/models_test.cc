@@ -1,0 +1,173 @@
+// The reference models learn from simulator data and survive a save/load.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <numeric>
+
+#include "hilumi/models/advantage_model.h"
+#include "hilumi/models/reference_policy.h"
+#include "hilumi/sim/episodes.h"
+
+namespace hilumi::models {
+namespace {
+
+std::vector<EpisodeData> Demos(uint64_t seed, size_t count, sim::Situations situations = {}) {
+  std::vector<EpisodeData> out;
+  sim::DemoOptions options;
+  options.situations = situations;
+  for (size_t i = 0; i < count; ++i) {
+    auto e = sim::RecordDemonstration(sim::EpisodeSeed(seed, i, sim::SeedSalt::kDemos), options,
+                                      "e" + std::to_string(i));
+    EXPECT_TRUE(e.ok());
+    out.push_back(*ComputeEpisodeData(*e, "mem"));
+  }
+  return out;
+}
+
+std::vector<const EpisodeData*> Ptrs(const std::vector<EpisodeData>& v) {
+  std::vector<const EpisodeData*> out;
+  for (const auto& e : v) out.push_back(&e);
+  return out;
+}
+
+std::string TempPath(const std::string& name) {
+  return (std::filesystem::temp_directory_path() / ("hilumi_models_test_" + name)).string();
+}
+
+// Shared, trained once: 8 demos, a short advantage run.
+struct Trained {
+  std::vector<EpisodeData> train = Demos(1, 8);
+  std::vector<EpisodeData> held_out = Demos(2, 3);
+  AdvantageModel advantage = [&] {
+    AdvantageTrainOptions o;
+    o.steps = 800;
+    return *AdvantageModel::Train(Ptrs(train), {}, o, nullptr, nullptr);
+  }();
+};
+const Trained& Shared() {
+  static const Trained* t = new Trained();
+  return *t;
+}
+
+TEST(AdvantageModel, PredictsProgressOnHeldOutEpisodes) {
+  const Trained& t = Shared();
+  // f(o_0, o_t) should rise with t / (L - 1): check the sign agreement of pair differences.
+  size_t agree = 0, total = 0;
+  for (const EpisodeData& e : t.held_out) {
+    const Eigen::VectorXd f0 = e.features.row(0).transpose();
+    std::vector<double> pred;
+    for (size_t i = 0; i < e.size(); i += 5) {
+      pred.push_back(t.advantage.Predict(f0, e.features.row(Eigen::Index(i)).transpose(),
+                                         e.meta.task));
+    }
+    for (size_t a = 0; a < pred.size(); ++a) {
+      for (size_t b = a + 3; b < pred.size(); ++b, ++total) agree += pred[b] > pred[a];
+    }
+  }
+  EXPECT_GT(static_cast<double>(agree) / total, 0.8);
+}
+
+TEST(AdvantageModel, SaveLoadGivesIdenticalPredictions) {
+  AdvantageModel m = Shared().advantage;
+  const std::string path = TempPath("adv.hlm");
+  ASSERT_TRUE(m.Save(path, {{"note", "test"}}).ok());
+  auto back = AdvantageModel::Load(path);
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  const EpisodeData& e = Shared().held_out[0];
+  const Eigen::VectorXd u = e.features.row(3).transpose(), v = e.features.row(60).transpose();
+  EXPECT_EQ(back->Predict(u, v, e.meta.task), m.Predict(u, v, e.meta.task));
+  EXPECT_EQ(back->mean_base_length(), m.mean_base_length());
+}
+
+TEST(AdvantageModel, ContinuingTrainingStartsFromThePreviousWeights) {
+  const Trained& t = Shared();
+  AdvantageTrainOptions o;
+  o.steps = 1;
+  o.learning_rate = 1e-9;
+  auto next = AdvantageModel::Train(Ptrs(t.train), {}, o, &t.advantage, nullptr);
+  ASSERT_TRUE(next.ok());
+  const EpisodeData& e = t.held_out[1];
+  const Eigen::VectorXd u = e.features.row(0).transpose(), v = e.features.row(40).transpose();
+  EXPECT_NEAR(next->Predict(u, v, e.meta.task), t.advantage.Predict(u, v, e.meta.task), 1e-6);
+}
+
+TEST(AdvantageModel, PolicySegmentsAreRefused) {
+  std::vector<EpisodeData> eps = {Shared().train[0]};
+  eps[0].meta.stream = dataset::EpisodeStream::kPolicy;
+  auto m = AdvantageModel::Train(Ptrs(eps), {}, {}, nullptr, nullptr);
+  ASSERT_FALSE(m.ok());
+  EXPECT_NE(m.status().message().find("policy segment"), std::string::npos);
+}
+
+TEST(AdvantageModel, SegmentsWithoutBaseOrInitNeedLbar) {
+  std::vector<EpisodeData> eps = {Shared().train[0]};
+  eps[0].meta.stream = dataset::EpisodeStream::kAdvantage;
+  auto m = AdvantageModel::Train(Ptrs(eps), {}, {}, nullptr, nullptr);
+  ASSERT_FALSE(m.ok());
+  EXPECT_NE(m.status().message().find("Lbar_0"), std::string::npos);
+}
+
+TEST(ReferencePolicy, DrawsNChunksOfTNearTheCurrentPose) {
+  const Trained& t = Shared();
+  PolicyTrainOptions o;
+  auto policy = ReferencePolicy::Train(Ptrs(t.train), {}, &t.advantage, o, nullptr);
+  ASSERT_TRUE(policy.ok()) << policy.status().ToString();
+  const EpisodeData& e = t.held_out[0];
+  auto chunks = policy->Sample(e.features.row(10).transpose(), e.qpos[10],
+                               e.meta.task + " Advantage: positive", 10, 7);
+  ASSERT_TRUE(chunks.ok()) << chunks.status().ToString();
+  ASSERT_EQ(chunks->size(), 10u);
+  for (const auto& c : *chunks) {
+    ASSERT_EQ(c.size(), 20u);
+    const double dx = c[0][0] - e.qpos[10][0], dy = c[0][1] - e.qpos[10][1];
+    EXPECT_LT(std::hypot(dx, dy), 0.03);  // first action is one step away
+  }
+  // Same seed, same draw; labels split roughly by eta.
+  EXPECT_EQ(chunks->front(), policy->Sample(e.features.row(10).transpose(), e.qpos[10],
+                                            e.meta.task, 10, 7)->front());
+  const LabelStats& s = policy->label_stats();
+  EXPECT_NEAR(static_cast<double>(s.positives) / (s.positives + s.negatives), 0.3, 0.1);
+}
+
+TEST(ReferencePolicy, SaveLoadSamplesTheSame) {
+  const Trained& t = Shared();
+  PolicyTrainOptions o;
+  o.plain_bc = true;
+  auto policy = ReferencePolicy::Train(Ptrs(t.train), {}, nullptr, o, nullptr);
+  ASSERT_TRUE(policy.ok());
+  const std::string path = TempPath("pol.hlm");
+  ASSERT_TRUE(policy->Save(path, {}).ok());
+  auto back = ReferencePolicy::Load(path);
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  const EpisodeData& e = t.held_out[2];
+  EXPECT_EQ(*back->Sample(e.features.row(5).transpose(), e.qpos[5], e.meta.task, 4, 3),
+            *policy->Sample(e.features.row(5).transpose(), e.qpos[5], e.meta.task, 4, 3));
+  // An advantage loader refuses a policy file.
+  auto wrong = AdvantageModel::Load(path);
+  ASSERT_FALSE(wrong.ok());
+  EXPECT_NE(wrong.status().message().find("expected an advantage model"), std::string::npos);
+}
+
+TEST(ReferencePolicy, AcbcWithoutLabelerIsRefused) {
+  EXPECT_FALSE(ReferencePolicy::Train(Ptrs(Shared().train), {}, nullptr, {}, nullptr).ok());
+}
+
+TEST(ReferencePolicy, UnknownInstructionIsAnError) {
+  PolicyTrainOptions o;
+  o.plain_bc = true;
+  auto policy = ReferencePolicy::Train(Ptrs(Shared().train), {}, nullptr, o, nullptr);
+  const EpisodeData& e = Shared().held_out[0];
+  auto c = policy->Sample(e.features.row(0).transpose(), e.qpos[0], "fold the towel", 2, 1);
+  ASSERT_FALSE(c.ok());
+  EXPECT_NE(c.status().message().find("fold the towel"), std::string::npos);
+}
+
+TEST(SplitPrompt, UndoesTagPrompt) {
+  EXPECT_EQ(SplitPrompt("stack it Advantage: negative").instruction, "stack it");
+  EXPECT_FALSE(SplitPrompt("stack it Advantage: negative").positive);
+  EXPECT_TRUE(SplitPrompt("stack it").positive);
+}
+
+}  // namespace
+}  // namespace hilumi::models
