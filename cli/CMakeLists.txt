@@ -1,6 +1,11 @@
-add_library(hilumi_cli_lib score_energy.cc)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+add_library(hilumi_cli_lib score_energy.cc progress.cc plot.cc dataset_commands.cc sim_commands.cc
+                           train_commands.cc score_episode.cc)
 target_include_directories(hilumi_cli_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(hilumi_cli_lib PUBLIC hilumi_math nlohmann_json::nlohmann_json)
+target_link_libraries(hilumi_cli_lib
+  PUBLIC hilumi_math hilumi_dataset hilumi_sim hilumi_models nlohmann_json::nlohmann_json
+         CLI11::CLI11
+  PRIVATE opencv_core opencv_imgproc opencv_imgcodecs)
 hilumi_strict_warnings(hilumi_cli_lib)
 
 add_executable(hilumi main.cc)

@@ -7,12 +7,13 @@
 #include <string>
 #include <vector>
 
+#include "command.h"
 #include "hilumi/math/energy_score.h"
 #include "score_energy.h"
 
 namespace {
 
-constexpr int kExitUsage = 2;  // bad input, or a subcommand that is not built yet
+using hilumi::cli::kExitUsage;  // bad input, or a subcommand that is not built yet
 
 struct Planned {
   const char* name;
@@ -38,8 +39,6 @@ const std::vector<Planned> kPlanned = {
      "the trainer bridge issue"},
     {"loadtest", "many simulated stations against the server pool, with a results table",
      "the load-test issue"},
-    {"sim", "simulator: base demonstrations (sim demos) and closed-loop evaluation (sim eval)",
-     "the simulator issue"},
 };
 
 int NotBuilt(const Planned& p) {
@@ -102,9 +101,11 @@ int main(int argc, char** argv) {
   energy->add_option("--weights", weights, "chunk distance weights lp,lR,lg")
       ->capture_default_str();
   energy->add_flag("--pretty", pretty, "indent the JSON output");
-  auto* episode = score->add_subcommand(
-      "episode", "replay a recorded episode through both detectors (not built yet)");
-  episode->allow_extras();
+  hilumi::cli::Commands commands;
+  hilumi::cli::AddScoreEpisodeCommand(*score, commands);
+  hilumi::cli::AddSimCommands(app, commands);
+  hilumi::cli::AddDatasetCommands(app, commands);
+  hilumi::cli::AddTrainCommands(app, commands);
 
   std::vector<CLI::App*> planned;
   for (const Planned& p : kPlanned) {
@@ -121,9 +122,8 @@ int main(int argc, char** argv) {
   }
 
   if (energy->parsed()) return RunScoreEnergy(input, tau_p, weights, pretty);
-  if (episode->parsed()) {
-    return NotBuilt({"score episode", "offline replay of a recorded episode",
-                     "the reference models issue"});
+  for (const auto& command : commands) {
+    if (command.app->parsed()) return command.run();
   }
   for (size_t i = 0; i < planned.size(); ++i) {
     if (planned[i]->parsed()) return NotBuilt(kPlanned[i]);

@@ -7,7 +7,7 @@ help=$("$bin" --help) || { echo "--help failed"; exit 1; }
 for sub in demo station serve coordinator admin trainer-bridge loadtest score sim; do
   grep -q "^  $sub" <<<"$help" || { echo "--help does not list '$sub'"; exit 1; }
 done
-for sub in demo station serve coordinator admin trainer-bridge loadtest sim; do
+for sub in demo station serve coordinator admin trainer-bridge loadtest; do
   out=$("$bin" "$sub" 2>/dev/null); rc=$?
   [ $rc -eq 2 ] || { echo "'hilumi $sub' exited $rc, expected 2"; exit 1; }
   [ -z "$out" ] || { echo "'hilumi $sub' printed on stdout: $out"; exit 1; }

@@ -15,14 +15,14 @@ namespace {
 
 constexpr int kStep = 8;  // dp(3) + q_rel(4) + g(1)
 
-double BlockWeight(FeatureBlock b) {
+double BlockWeight(const PolicyTrainOptions& o, FeatureBlock b) {
   switch (b) {
     case FeatureBlock::kColourMoments:
-      return 1.0;
+      return o.colour_weight;
     case FeatureBlock::kThumbnail:
-      return 0.4;
+      return o.thumbnail_weight;
     case FeatureBlock::kProprio:
-      return 1.5;
+      return o.proprio_weight;
   }
   return 1.0;
 }
@@ -56,6 +56,10 @@ struct IndexedSample {
 
 }  // namespace
 
+std::string TaggedPromptText(const std::string& instruction, bool positive) {
+  return math::TagPrompt(instruction, positive);
+}
+
 TaggedPrompt SplitPrompt(const std::string& prompt) {
   for (bool positive : {true, false}) {
     const std::string tag = std::string(" ") + (positive ? math::kPositiveTag : math::kNegativeTag);
@@ -75,6 +79,11 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   if (fresh.empty()) return InvalidArgumentError("no training episodes in the new data");
   if (options.chunk_length == 0) return InvalidArgumentError("chunk length T must be >= 1");
   if (options.neighbours == 0) return InvalidArgumentError("neighbours must be >= 1");
+  for (double w : {options.colour_weight, options.thumbnail_weight, options.proprio_weight}) {
+    if (!(w >= 0) || !std::isfinite(w)) {
+      return InvalidArgumentError("feature block weights must be finite and >= 0");
+    }
+  }
   if (!options.plain_bc && labeler == nullptr) {
     return InvalidArgumentError(
         "ACBC needs an advantage model to label base samples (or choose plain BC)");
@@ -179,7 +188,7 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
                         .transpose();
   }
   policy.weights_.resize(kFeatureSize);
-  for (int i = 0; i < kFeatureSize; ++i) policy.weights_[i] = BlockWeight(BlockOf(i));
+  for (int i = 0; i < kFeatureSize; ++i) policy.weights_[i] = BlockWeight(options, BlockOf(i));
   policy.index_ = ((raw.rowwise() - policy.mean_.transpose()).array().rowwise() /
                    policy.scale_.transpose().array())
                       .rowwise() *

@@ -40,7 +40,11 @@ struct PolicyTrainOptions {
   double eta = 0.3;           // top fraction of base samples labelled positive
   double alpha = 0.5;         // Mix weight of the new data
   size_t max_index = 30000;   // samples drawn into the index when there is history
-  size_t neighbours = 16;     // k
+  size_t neighbours = 4;      // k
+  // Distance weight of each feature block (after standardisation), see features.h.
+  double colour_weight = 1.0;
+  double thumbnail_weight = 1.0;
+  double proprio_weight = 1.0;
   bool plain_bc = false;      // label everything positive (the SFT baseline; no advantage model)
   uint64_t seed = 1;
 };
@@ -82,7 +86,7 @@ class ReferencePolicy {
   std::vector<uint32_t> task_of_;           // M, index into tasks_
   std::vector<std::string> tasks_;
   size_t chunk_length_ = 20;
-  size_t neighbours_ = 16;
+  size_t neighbours_ = 4;
   LabelStats stats_;
   std::string sha256_;
 };
@@ -94,6 +98,8 @@ struct TaggedPrompt {
   bool positive = true;
 };
 TaggedPrompt SplitPrompt(const std::string& prompt);
+// The prompt c^b the policy is queried and trained with (math::TagPrompt).
+std::string TaggedPromptText(const std::string& instruction, bool positive);
 
 }  // namespace hilumi::models
 

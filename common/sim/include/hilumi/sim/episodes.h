@@ -60,7 +60,7 @@ struct EvalOptions {
   uint64_t seed = 1;
   Situations situations;
   size_t max_frames = 600;   // 20 s per attempt
-  size_t execute_steps = 10; // actions executed from each chunk before re-planning
+  size_t execute_steps = 4;  // actions executed from each chunk before re-planning
   int jpeg_quality = 90;
 };
 

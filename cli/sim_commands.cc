@@ -1,0 +1,239 @@
+// `hilumi sim demos` (base demonstrations D_0) and `hilumi sim eval` (closed loop).
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <nlohmann/json.hpp>
+
+#include "command.h"
+#include "hilumi/dataset/hdf5_episode.h"
+#include "hilumi/dataset/manifest.h"
+#include "hilumi/models/features.h"
+#include "hilumi/models/reference_policy.h"
+#include "hilumi/sim/episodes.h"
+#include "progress.h"
+
+namespace hilumi::cli {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct DemosArgs {
+  size_t count = 0;
+  std::string out;
+  uint64_t seed = 1;
+  std::string situations = "base";
+  double noise = 0.3;
+  double skill = 0.8;
+  int jpeg_quality = 90;
+  size_t max_frames = 900;
+  std::string site = "sim";
+  std::string station = "sim-station-0";
+  std::string name;
+  bool json = false;
+};
+
+// An output directory must be new or hold no dataset, so nothing recorded is overwritten.
+Status PrepareOutputDir(const std::string& dir) {
+  std::error_code ec;
+  if (fs::exists(dir, ec)) {
+    if (!fs::is_directory(dir, ec)) return InvalidArgumentError("--out " + dir + ": not a directory");
+    for (const auto& entry : fs::directory_iterator(dir, ec)) {
+      const std::string name = entry.path().filename().string();
+      if (name == dataset::kManifestFileName || name.rfind("episode_", 0) == 0) {
+        return AlreadyExistsError("--out " + dir + " already holds a dataset (" + name +
+                                  "); refusing to overwrite recorded data, choose a new "
+                                  "directory");
+      }
+    }
+    return Status::Ok();
+  }
+  fs::create_directories(dir, ec);
+  if (ec) return UnavailableError("--out " + dir + ": cannot create: " + ec.message());
+  return Status::Ok();
+}
+
+int RunDemos(const DemosArgs& a) {
+  if (a.count == 0) return Fail("sim demos", InvalidArgumentError("--count must be at least 1"));
+  if (a.jpeg_quality < 1 || a.jpeg_quality > 100) {
+    return Fail("sim demos", InvalidArgumentError("--jpeg-quality must be in 1..100"));
+  }
+  auto situations = sim::ParseSituations(a.situations);
+  if (!situations.ok()) return Fail("sim demos", situations.status().WithContext("--situations"));
+  sim::DemoOptions options;
+  options.situations = *situations;
+  options.operator_options = {a.noise, a.skill, 0};
+  if (auto st = sim::ValidateOperatorOptions(options.operator_options); !st.ok()) {
+    return Fail("sim demos", st);
+  }
+  options.max_frames = a.max_frames;
+  options.jpeg_quality = a.jpeg_quality;
+  options.site = a.site;
+  options.station = a.station;
+  if (auto st = PrepareOutputDir(a.out); !st.ok()) return Fail("sim demos", st);
+  Progress progress("sim demos", a.count, "episodes");
+  size_t frames = 0, truncated = 0;
+  for (size_t i = 0; i < a.count; ++i) {
+    const uint64_t scene = sim::EpisodeSeed(a.seed, i, sim::SeedSalt::kDemos);
+    options.operator_options.seed = scene;
+    // Each episode starts a minute after the previous one, on a fixed clock.
+    options.start_time = 1.8e9 + 60.0 * static_cast<double>(i);
+    char id[32];
+    std::snprintf(id, sizeof id, "%06zu", i);
+    auto episode = sim::RecordDemonstration(scene, options, id);
+    if (!episode.ok()) return Fail("sim demos", episode.status());
+    const std::string path = (fs::path(a.out) / dataset::EpisodeFileName(id)).string();
+    if (auto st = dataset::WriteEpisodeFile(path, *episode); !st.ok()) return Fail("sim demos", st);
+    frames += episode->size();
+    truncated += episode->meta.truncated ? 1 : 0;
+    progress.Update(i + 1, std::to_string(frames) + " frames");
+  }
+  const std::string name = a.name.empty() ? fs::path(a.out).filename().string() : a.name;
+  auto manifest = dataset::IndexDataset(a.out, name);
+  if (!manifest.ok()) return Fail("sim demos", manifest.status());
+  progress.Finish();
+  const double mean = static_cast<double>(frames) / static_cast<double>(a.count);
+  if (a.json) {
+    std::cout << nlohmann::json({{"dir", a.out},
+                                 {"episodes", a.count},
+                                 {"frames", frames},
+                                 {"mean_length", mean},
+                                 {"truncated", truncated},
+                                 {"situations", sim::SituationsName(*situations)},
+                                 {"seed", a.seed}})
+                     .dump(2)
+              << "\n";
+  } else {
+    std::printf("wrote %zu episodes, %zu frames (mean length %.1f, %zu truncated) to %s\n",
+                a.count, frames, mean, truncated, a.out.c_str());
+  }
+  return kExitOk;
+}
+
+struct EvalArgs {
+  std::string policy;
+  size_t episodes = 20;
+  uint64_t seed = 1;
+  std::string situations = "base";
+  size_t max_frames = 600;
+  size_t execute_steps = 4;
+  bool json = false;
+};
+
+int RunEval(const EvalArgs& a) {
+  auto situations = sim::ParseSituations(a.situations);
+  if (!situations.ok()) return Fail("sim eval", situations.status().WithContext("--situations"));
+  auto policy = models::ReferencePolicy::Load(a.policy);
+  if (!policy.ok()) return Fail("sim eval", policy.status().WithContext("--policy"));
+  if (a.execute_steps > policy->chunk_length()) {
+    return Fail("sim eval", InvalidArgumentError("--execute-steps " +
+                                                 std::to_string(a.execute_steps) +
+                                                 " exceeds the policy's chunk length " +
+                                                 std::to_string(policy->chunk_length())));
+  }
+  sim::EvalOptions options;
+  options.episodes = a.episodes;
+  options.seed = a.seed;
+  options.situations = *situations;
+  options.max_frames = a.max_frames;
+  options.execute_steps = a.execute_steps;
+  // Inference always uses the positive advantage tag (SPEC, ACBC).
+  sim::ChunkPolicy run = [&](const sim::SimObservation& obs)
+      -> Result<std::vector<dataset::PoseVector>> {
+    HILUMI_ASSIGN_OR_RETURN(Eigen::VectorXd f,
+                            models::ObservationFeatures(obs.wrist_jpeg, obs.third_jpeg, obs.qpos));
+    HILUMI_ASSIGN_OR_RETURN(
+        auto chunks, policy->Sample(f, obs.qpos, models::TaggedPromptText(obs.prompt, true), 1,
+                                    a.seed * 1000003u + static_cast<uint64_t>(obs.frame)));
+    return chunks.front();
+  };
+  Progress progress("sim eval", a.episodes, "episodes");
+  size_t successes = 0;
+  auto report = sim::EvaluatePolicy(run, options, [&](size_t i, const sim::EpisodeOutcome& o) {
+    successes += o.success ? 1 : 0;
+    progress.Update(i + 1, std::to_string(successes) + " successes");
+  });
+  if (!report.ok()) return Fail("sim eval", report.status());
+  progress.Finish();
+  if (a.json) {
+    nlohmann::json eps = nlohmann::json::array();
+    for (const auto& o : report->episodes) {
+      eps.push_back({{"scene_seed", o.scene_seed}, {"success", o.success},
+                     {"progress", o.progress}, {"frames", o.frames}});
+    }
+    std::cout << nlohmann::json({{"policy", a.policy},
+                                 {"policy_sha256", policy->sha256()},
+                                 {"situations", sim::SituationsName(*situations)},
+                                 {"seed", a.seed},
+                                 {"episodes", eps},
+                                 {"success_rate", report->success_rate},
+                                 {"task_progress", report->mean_progress}})
+                     .dump(2)
+              << "\n";
+    return kExitOk;
+  }
+  std::printf("%-8s %-20s %-8s %-9s %s\n", "episode", "scene_seed", "success", "progress",
+              "frames");
+  for (size_t i = 0; i < report->episodes.size(); ++i) {
+    const auto& o = report->episodes[i];
+    std::printf("%-8zu %-20llu %-8s %-9.2f %zu\n", i, static_cast<unsigned long long>(o.scene_seed),
+                o.success ? "yes" : "no", o.progress, o.frames);
+  }
+  std::printf("success rate %.2f (%zu/%zu), task progress %.2f  [situations: %s]\n",
+              report->success_rate, successes, report->episodes.size(), report->mean_progress,
+              sim::SituationsName(*situations).c_str());
+  return kExitOk;
+}
+
+}  // namespace
+
+void AddSimCommands(CLI::App& root, Commands& out) {
+  auto* simc = root.add_subcommand(
+      "sim", "simulator: base demonstrations (sim demos) and closed-loop evaluation (sim eval)");
+  simc->require_subcommand(1);
+
+  auto d = std::make_shared<DemosArgs>();
+  auto* demos = simc->add_subcommand(
+      "demos",
+      "record base demonstrations D_0 with the scripted operator: one episode_<id>.hdf5 per\n"
+      "demonstration (ALOHA layout, docs/dataset-format.md) plus manifest.json. Same --seed,\n"
+      "same files, byte for byte. Refuses a directory that already holds a dataset.");
+  demos->add_option("--count,-n", d->count, "number of demonstrations")->required();
+  demos->add_option("--out,-o", d->out, "output dataset directory (new or empty)")->required();
+  demos->add_option("--seed", d->seed, "scene and operator seed")->capture_default_str();
+  demos->add_option("--situations", d->situations,
+                    "base, or a comma list of perturbed,distractor,drop (ood = all three)")
+      ->capture_default_str();
+  demos->add_option("--noise", d->noise, "operator hand noise in [0, 1]")->capture_default_str();
+  demos->add_option("--skill", d->skill, "operator speed in [0, 1]")->capture_default_str();
+  demos->add_option("--jpeg-quality", d->jpeg_quality, "camera JPEG quality 1..100")
+      ->capture_default_str();
+  demos->add_option("--max-frames", d->max_frames, "cut (and mark truncated) after this many")
+      ->capture_default_str();
+  demos->add_option("--site", d->site, "site attribute")->capture_default_str();
+  demos->add_option("--station", d->station, "station attribute")->capture_default_str();
+  demos->add_option("--name", d->name, "dataset name in the manifest (default: directory name)");
+  demos->add_flag("--json", d->json, "print the summary as JSON");
+  out.push_back({demos, [d] { return RunDemos(*d); }});
+
+  auto e = std::make_shared<EvalArgs>();
+  auto* eval = simc->add_subcommand(
+      "eval",
+      "run a reference policy in closed loop on fresh scenes (never the demo scenes of the same\n"
+      "seed) and print success rate and task progress score (fraction of subtasks done).\n"
+      "The policy re-plans every --execute-steps frames, with the positive advantage tag.");
+  eval->add_option("--policy", e->policy, "reference policy model file")->required();
+  eval->add_option("--episodes", e->episodes, "number of scenes")->capture_default_str();
+  eval->add_option("--seed", e->seed, "scene seed")->capture_default_str();
+  eval->add_option("--situations", e->situations,
+                   "base, or a comma list of perturbed,distractor,drop (ood = all three)")
+      ->capture_default_str();
+  eval->add_option("--max-frames", e->max_frames, "frames per attempt (30 Hz)")
+      ->capture_default_str();
+  eval->add_option("--execute-steps", e->execute_steps, "actions executed per chunk")
+      ->capture_default_str();
+  eval->add_flag("--json", e->json, "print JSON instead of the table");
+  out.push_back({eval, [e] { return RunEval(*e); }});
+}
+
+}  // namespace hilumi::cli

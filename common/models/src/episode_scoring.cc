@@ -1,0 +1,69 @@
+#include "hilumi/models/episode_scoring.h"
+
+#include <array>
+
+#include "hilumi/math/advantage.h"
+
+namespace hilumi::models {
+
+Result<math::Action> ToAction(const dataset::PoseVector& pose, const std::string& where) {
+  std::array<double, dataset::kPoseSize> flat;
+  for (int i = 0; i < dataset::kPoseSize; ++i) flat[i] = pose[i];
+  return math::MakeAction(flat, where);
+}
+
+Result<EpisodeScores> ScoreEpisode(const EpisodeData& e, const ReferencePolicy& policy,
+                                   const AdvantageModel& advantage, const ScoreOptions& o) {
+  if (o.samples < 2) return InvalidArgumentError("--samples must be >= 2 for the Energy Score");
+  HILUMI_RETURN_IF_ERROR(math::ValidateWeights(o.weights));
+  EpisodeScores out;
+  out.chunk_length = policy.chunk_length();
+  const size_t t_len = policy.chunk_length();
+  const std::string prompt = TaggedPromptText(e.meta.task, true);
+  const Eigen::VectorXd f0 = e.features.row(0).transpose();
+  bool policy_was = false, advantage_was = false;
+  for (size_t t = 0; t < e.size(); ++t) {
+    FrameScore s;
+    s.frame = t;
+    const Eigen::VectorXd ft = e.features.row(static_cast<Eigen::Index>(t)).transpose();
+    s.progress_from_start = advantage.Predict(f0, ft, e.meta.task);
+    if (t + t_len <= e.size()) {
+      math::Chunk human;
+      for (size_t k = 0; k < t_len; ++k) {
+        HILUMI_ASSIGN_OR_RETURN(math::Action a,
+                                ToAction(e.action[t + k], "action[" + std::to_string(t + k) + "]"));
+        human.push_back(a);
+      }
+      HILUMI_ASSIGN_OR_RETURN(auto drawn,
+                              policy.Sample(ft, e.qpos[t], prompt, o.samples,
+                                            o.seed * 0x9E3779B97F4A7C15ull + t));
+      std::vector<math::Chunk> samples;
+      for (const auto& chunk : drawn) {
+        math::Chunk c;
+        for (const auto& pose : chunk) {
+          HILUMI_ASSIGN_OR_RETURN(math::Action a, ToAction(pose, "policy sample"));
+          c.push_back(a);
+        }
+        samples.push_back(std::move(c));
+      }
+      HILUMI_ASSIGN_OR_RETURN(math::EnergyScoreResult es,
+                              math::EnergyScore(samples, human, o.weights));
+      s.energy = es;
+      s.policy_triggered = math::PolicyOodTriggered(es.energy_score, o.tau_p);
+    }
+    if (t >= o.horizon_k) {
+      const Eigen::VectorXd fk =
+          e.features.row(static_cast<Eigen::Index>(t - o.horizon_k)).transpose();
+      s.advantage = advantage.Predict(fk, ft, e.meta.task);
+      s.advantage_triggered = math::AdvantageTriggered(*s.advantage, o.tau_a);
+    }
+    if (s.policy_triggered && !policy_was) out.policy_onsets.push_back(t);
+    if (s.advantage_triggered && !advantage_was) out.advantage_onsets.push_back(t);
+    policy_was = s.policy_triggered;
+    advantage_was = s.advantage_triggered;
+    out.frames.push_back(s);
+  }
+  return out;
+}
+
+}  // namespace hilumi::models
