@@ -1,4 +1,5 @@
 // `hilumi sim demos` (base demonstrations D_0) and `hilumi sim eval` (closed loop).
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -110,6 +111,73 @@ int RunDemos(const DemosArgs& a) {
   return kExitOk;
 }
 
+struct SegmentsArgs {
+  DemosArgs demos;
+  std::string stream;
+  int64_t round = 1;
+  int64_t earliest = 0;
+  int64_t latest = 80;
+};
+
+// Corrective segments with manual triggers at seeded frames (stations trigger from detectors).
+int RunSegments(SegmentsArgs& s) {
+  const DemosArgs& a = s.demos;
+  const std::string what = "sim segments";
+  auto stream = dataset::ParseEpisodeStream(s.stream);
+  if (!stream.ok()) return Fail(what, stream.status().WithContext("--stream"));
+  if (*stream == dataset::EpisodeStream::kBase) {
+    return Fail(what, InvalidArgumentError("--stream: segments are advantage or policy data; "
+                                           "use `hilumi sim demos` for base data"));
+  }
+  if (s.round < 1) return Fail(what, InvalidArgumentError("--round must be >= 1"));
+  if (s.earliest < 0 || s.latest < s.earliest) {
+    return Fail(what, InvalidArgumentError("--trigger-frames: need 0 <= earliest <= latest"));
+  }
+  if (a.count == 0) return Fail(what, InvalidArgumentError("--count must be at least 1"));
+  auto situations = sim::ParseSituations(a.situations);
+  if (!situations.ok()) return Fail(what, situations.status().WithContext("--situations"));
+  sim::DemoOptions options;
+  options.situations = *situations;
+  options.operator_options = {a.noise, a.skill, 0};
+  if (auto st = sim::ValidateOperatorOptions(options.operator_options); !st.ok()) {
+    return Fail(what, st);
+  }
+  options.max_frames = a.max_frames;
+  options.jpeg_quality = a.jpeg_quality;
+  options.site = a.site;
+  options.station = a.station;
+  if (auto st = PrepareOutputDir(a.out); !st.ok()) return Fail(what, st);
+  Progress progress(what, a.count, "segments");
+  size_t frames = 0;
+  for (size_t i = 0; i < a.count; ++i) {
+    const uint64_t scene = sim::EpisodeSeed(a.seed, i, sim::SeedSalt::kDemos);
+    options.operator_options.seed = scene;
+    options.start_time = 1.8e9 + 60.0 * static_cast<double>(i);
+    sim::SegmentSpec spec;
+    spec.stream = *stream;
+    spec.round = s.round;
+    spec.start_frame =
+        s.earliest + static_cast<int64_t>(scene % static_cast<uint64_t>(s.latest - s.earliest + 1));
+    spec.trigger = {"manual", NAN, NAN, spec.start_frame};
+    char id[48];
+    std::snprintf(id, sizeof id, "r%lld-%s-%06zu", static_cast<long long>(s.round),
+                  s.stream.c_str(), i);
+    auto segment = sim::RecordSegment(scene, options, spec, id);
+    if (!segment.ok()) return Fail(what, segment.status());
+    const std::string path = (fs::path(a.out) / dataset::EpisodeFileName(id)).string();
+    if (auto st = dataset::WriteEpisodeFile(path, *segment); !st.ok()) return Fail(what, st);
+    frames += segment->size();
+    progress.Update(i + 1, std::to_string(frames) + " frames");
+  }
+  const std::string name = a.name.empty() ? fs::path(a.out).filename().string() : a.name;
+  auto manifest = dataset::IndexDataset(a.out, name);
+  if (!manifest.ok()) return Fail(what, manifest.status());
+  progress.Finish();
+  std::printf("wrote %zu %s segments of round %lld, %zu frames, to %s\n", a.count,
+              s.stream.c_str(), static_cast<long long>(s.round), frames, a.out.c_str());
+  return kExitOk;
+}
+
 struct EvalArgs {
   std::string policy;
   size_t episodes = 20;
@@ -215,6 +283,33 @@ void AddSimCommands(CLI::App& root, Commands& out) {
   demos->add_option("--name", d->name, "dataset name in the manifest (default: directory name)");
   demos->add_flag("--json", d->json, "print the summary as JSON");
   out.push_back({demos, [d] { return RunDemos(*d); }});
+
+  auto g = std::make_shared<SegmentsArgs>();
+  g->demos.situations = "ood";
+  auto* segments = simc->add_subcommand(
+      "segments",
+      "record corrective segments (D^A_r or D^P_r) the way an operator does after a trigger:\n"
+      "the scripted operator performs a scene, recording starts at a seeded trigger frame and\n"
+      "ends when the subtask in progress is complete. Triggers are marked 'manual' (no\n"
+      "detector ran); stations record detector-triggered segments themselves.");
+  segments->add_option("--count,-n", g->demos.count, "number of segments")->required();
+  segments->add_option("--out,-o", g->demos.out, "output dataset directory")->required();
+  segments->add_option("--stream", g->stream, "advantage or policy")->required();
+  segments->add_option("--round", g->round, "collection round r >= 1")->capture_default_str();
+  segments->add_option("--seed", g->demos.seed, "scene and operator seed")->capture_default_str();
+  segments->add_option("--situations", g->demos.situations,
+                       "base, or a comma list of perturbed,distractor,drop (ood = all three)")
+      ->capture_default_str();
+  segments->add_option("--earliest-trigger", g->earliest, "first possible trigger frame")
+      ->capture_default_str();
+  segments->add_option("--latest-trigger", g->latest, "last possible trigger frame")
+      ->capture_default_str();
+  segments->add_option("--max-frames", g->demos.max_frames, "cut (truncated) after this many")
+      ->capture_default_str();
+  segments->add_option("--site", g->demos.site, "site attribute")->capture_default_str();
+  segments->add_option("--station", g->demos.station, "station attribute")->capture_default_str();
+  segments->add_option("--name", g->demos.name, "dataset name (default: directory name)");
+  out.push_back({segments, [g] { return RunSegments(*g); }});
 
   auto e = std::make_shared<EvalArgs>();
   auto* eval = simc->add_subcommand(

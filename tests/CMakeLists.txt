@@ -1,5 +1,6 @@
 if(HILUMI_BUILD_TESTS)
   add_subdirectory(interop)
+  add_subdirectory(integration)
 endif()
 if(HILUMI_BUILD_BENCHMARKS)
   add_subdirectory(bench)

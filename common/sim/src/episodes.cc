@@ -1,5 +1,7 @@
 #include "hilumi/sim/episodes.h"
 
+#include <functional>
+
 #include "hilumi/sim/renderer.h"
 
 namespace hilumi::sim {
@@ -25,15 +27,25 @@ void AddFrame(const World& world, const Renderer& renderer, int quality, double 
   e.third.push_back(EncodeJpeg(renderer.RenderThird(s), quality));
 }
 
-}  // namespace
 
-Result<dataset::Episode> RecordDemonstration(uint64_t seed, const DemoOptions& options,
-                                             const std::string& episode_id) {
+// Runs the operator on scene `seed`; records frames from `first_frame` until `done` holds.
+Result<dataset::Episode> Record(uint64_t seed, const DemoOptions& options, int64_t first_frame,
+                                const std::function<bool(const World&)>& done,
+                                const std::string& episode_id) {
   HILUMI_RETURN_IF_ERROR(ValidateOperatorOptions(options.operator_options));
   if (options.max_frames < 2) return InvalidArgumentError("max_frames must be at least 2");
   World world;
   world.Reset(seed, options.situations);
   ScriptedOperator human(options.operator_options);
+  // Unrecorded lead-in (segments): the operator keeps demonstrating up to the trigger.
+  while (world.state().frame < first_frame) {
+    if (done(world) || world.Success()) {
+      return FailedPreconditionError("scene " + std::to_string(seed) +
+                                     ": the task is already complete before frame " +
+                                     std::to_string(first_frame));
+    }
+    HILUMI_RETURN_IF_ERROR(world.Step(human.NextAction(world.state())));
+  }
   Renderer renderer;
   dataset::Episode e;
   e.meta.episode_id = episode_id;
@@ -41,7 +53,6 @@ Result<dataset::Episode> RecordDemonstration(uint64_t seed, const DemoOptions& o
   e.meta.site = options.site;
   e.meta.station = options.station;
   e.meta.operator_id = options.operator_id;
-  e.meta.stream = dataset::EpisodeStream::kBase;
   e.meta.simulated = true;
   e.meta.fps = kFps;
   bool finished = false;
@@ -49,8 +60,7 @@ Result<dataset::Episode> RecordDemonstration(uint64_t seed, const DemoOptions& o
     AddFrame(world, renderer, options.jpeg_quality, options.start_time, e);
     HILUMI_RETURN_IF_ERROR(world.Step(human.NextAction(world.state())));
     e.action.push_back(world.Pose());  // what the hand did: the next pose
-    const WorldState& s = world.state();
-    if (s.stacked && s.gripper_position.z() > 0.14 && s.gripper_opening > 0.95) {
+    if (done(world)) {
       finished = true;
       break;
     }
@@ -58,6 +68,45 @@ Result<dataset::Episode> RecordDemonstration(uint64_t seed, const DemoOptions& o
   AddFrame(world, renderer, options.jpeg_quality, options.start_time, e);
   e.action.push_back(e.qpos.back());
   e.meta.truncated = !finished;
+  return e;
+}
+
+}  // namespace
+
+Result<dataset::Episode> RecordDemonstration(uint64_t seed, const DemoOptions& options,
+                                             const std::string& episode_id) {
+  auto done = [](const World& w) {
+    const WorldState& s = w.state();
+    return s.stacked && s.gripper_position.z() > 0.14 && s.gripper_opening > 0.95;
+  };
+  HILUMI_ASSIGN_OR_RETURN(dataset::Episode e, Record(seed, options, 0, done, episode_id));
+  e.meta.stream = dataset::EpisodeStream::kBase;
+  HILUMI_RETURN_IF_ERROR(dataset::ValidateEpisode(e));
+  return e;
+}
+
+Result<dataset::Episode> RecordSegment(uint64_t seed, const DemoOptions& options,
+                                       const SegmentSpec& spec, const std::string& episode_id) {
+  if (spec.start_frame < 0) return InvalidArgumentError("segment start frame must be >= 0");
+  if (spec.stream == dataset::EpisodeStream::kBase) {
+    return InvalidArgumentError("a corrective segment belongs to the advantage or policy stream");
+  }
+  // The subtask in progress at the trigger decides where the segment ends.
+  World probe;
+  probe.Reset(seed, options.situations);
+  ScriptedOperator probe_human(options.operator_options);
+  while (probe.state().frame < spec.start_frame && !probe.Success()) {
+    HILUMI_RETURN_IF_ERROR(probe.Step(probe_human.NextAction(probe.state())));
+  }
+  const Subtask active = probe.CurrentSubtask();
+  auto done = [active](const World& w) {
+    return static_cast<int>(w.CurrentSubtask()) > static_cast<int>(active);
+  };
+  HILUMI_ASSIGN_OR_RETURN(dataset::Episode e,
+                          Record(seed, options, spec.start_frame, done, episode_id));
+  e.meta.stream = spec.stream;
+  e.meta.round = spec.round;
+  e.meta.trigger = spec.trigger;
   HILUMI_RETURN_IF_ERROR(dataset::ValidateEpisode(e));
   return e;
 }

@@ -77,3 +77,39 @@ TEST(ClosedLoop, ShortChunkIsAnError) {
 
 }  // namespace
 }  // namespace hilumi::sim
+
+namespace hilumi::sim {
+namespace {
+
+TEST(Segments, RecordFromTheTriggerUntilTheSubtaskIsDone) {
+  SegmentSpec spec;
+  spec.start_frame = 10;  // during the pick subtask
+  spec.stream = dataset::EpisodeStream::kAdvantage;
+  spec.round = 2;
+  spec.trigger = {"advantage", 0.05, 0.2, 10};
+  auto seg = RecordSegment(3, {}, spec, "seg");
+  ASSERT_TRUE(seg.ok()) << seg.status().ToString();
+  EXPECT_EQ(seg->frame_id.front(), 10);
+  EXPECT_FALSE(seg->meta.truncated);
+  EXPECT_EQ(seg->meta.stream, dataset::EpisodeStream::kAdvantage);
+  EXPECT_EQ(seg->meta.round, 2);
+  EXPECT_EQ(seg->meta.trigger.kind, "advantage");
+  // Shorter than the whole demonstration: it stops when the cube is lifted.
+  auto full = RecordDemonstration(3, {}, "full");
+  EXPECT_LT(seg->size() + 10, full->size());
+}
+
+TEST(Segments, BaseStreamIsRefused) {
+  SegmentSpec spec;
+  spec.stream = dataset::EpisodeStream::kBase;
+  EXPECT_FALSE(RecordSegment(3, {}, spec, "x").ok());
+}
+
+TEST(Segments, TriggerAfterTheTaskEndedIsAnError) {
+  SegmentSpec spec;
+  spec.start_frame = 5000;
+  EXPECT_EQ(RecordSegment(3, {}, spec, "x").status().code(), StatusCode::kFailedPrecondition);
+}
+
+}  // namespace
+}  // namespace hilumi::sim

@@ -44,6 +44,20 @@ struct DemoOptions {
 Result<dataset::Episode> RecordDemonstration(uint64_t seed, const DemoOptions& options,
                                              const std::string& episode_id);
 
+// A corrective segment as HIL-UMI records it: the operator performs scene
+// `seed` from its start; recording begins at frame `start_frame` (where a
+// trigger fired) and runs until the subtask active at that frame is complete
+// (or options.max_frames recorded frames, then truncated). frame_id holds the
+// scene's frame numbers, so a segment can be placed in its stream.
+struct SegmentSpec {
+  int64_t start_frame = 0;
+  dataset::EpisodeStream stream = dataset::EpisodeStream::kPolicy;
+  int64_t round = 1;
+  dataset::TriggerRecord trigger;  // what fired at start_frame
+};
+Result<dataset::Episode> RecordSegment(uint64_t seed, const DemoOptions& options,
+                                       const SegmentSpec& spec, const std::string& episode_id);
+
 // What a policy sees at one frame.
 struct SimObservation {
   std::vector<uint8_t> wrist_jpeg;

@@ -1,0 +1,67 @@
+#!/usr/bin/python3
+"""Acceptance figures of the reference models, from `hilumi score episode` JSON.
+
+Spearman's rho is computed here from scratch (average ranks for ties, then
+Pearson on the ranks), independent of the C++ code.
+usage: reference_figures.py WORK_DIR
+"""
+import glob
+import json
+import os
+import sys
+
+import numpy as np
+
+
+def ranks(x):
+    x = np.asarray(x, dtype=float)
+    order = np.argsort(x, kind="mergesort")
+    r = np.empty(len(x))
+    i = 0
+    while i < len(x):
+        j = i
+        while j + 1 < len(x) and x[order[j + 1]] == x[order[i]]:
+            j += 1
+        r[order[i:j + 1]] = (i + j) / 2.0
+        i = j + 1
+    return r
+
+
+def spearman(a, b):
+    ra, rb = ranks(a), ranks(b)
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def load(work, prefix):
+    docs = [json.load(open(p)) for p in sorted(glob.glob(os.path.join(work, prefix + "*.json")))]
+    if not docs:
+        sys.exit(f"no score files {prefix}*")
+    return docs
+
+
+work = sys.argv[1]
+base = load(work, "scores_heldout_base_")
+ood = load(work, "scores_heldout_ood_")
+pred, true = [], []
+for d in base:
+    n = d["frames"]
+    for f in d["per_frame"]:
+        pred.append(f["progress_from_start"])
+        true.append(f["frame"] / (n - 1))
+rho = spearman(pred, true)
+es_in = [f["energy_score"] for d in base for f in d["per_frame"] if f["energy_score"] is not None]
+es_ood = [f["energy_score"] for d in ood for f in d["per_frame"] if f["energy_score"] is not None]
+med_in, med_ood = float(np.median(es_in)), float(np.median(es_ood))
+ratio = med_in / med_ood
+adv_in = [f["advantage"] for d in base for f in d["per_frame"] if f["advantage"] is not None]
+adv_ood = [f["advantage"] for d in ood for f in d["per_frame"] if f["advantage"] is not None]
+print(f"advantage: Spearman(f(o_0,o_t), t/(L-1)) = {rho:.4f} over {len(pred)} frames of "
+      f"{len(base)} held-out base episodes (goal >= 0.8)")
+print(f"policy ES: median {med_in:.4f} in-distribution ({len(es_in)} frames) vs {med_ood:.4f} "
+      f"OOD ({len(es_ood)} frames): ratio {ratio:.3f} (goal <= 0.5)")
+print(f"advantage A_t: median {np.median(adv_in):.4f} in-distribution vs "
+      f"{np.median(adv_ood):.4f} OOD")
+ok = rho >= 0.8 and ratio <= 0.5
+json.dump({"spearman": rho, "es_median_in": med_in, "es_median_ood": med_ood,
+           "es_ratio": ratio}, open(os.path.join(work, "figures.json"), "w"), indent=1)
+sys.exit(0 if ok else 1)
