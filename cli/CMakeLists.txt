@@ -15,7 +15,8 @@ hilumi_strict_warnings(hilumi)
 set_target_properties(hilumi PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
 if(HILUMI_BUILD_TESTS)
-  hilumi_add_gtest(hilumi_cli_test SOURCES test/score_energy_test.cc LIBS hilumi_cli_lib)
+  hilumi_add_gtest(hilumi_cli_test SOURCES test/score_energy_test.cc test/plot_test.cc
+                   LIBS hilumi_cli_lib opencv_imgcodecs)
   # The binary against an independent implementation (numpy, rotation matrices).
   add_test(NAME cli.score_energy_matches_independent_numpy
            COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/test/check_score_energy.py
@@ -25,4 +26,9 @@ if(HILUMI_BUILD_TESTS)
   add_test(NAME cli.help_lists_every_subcommand
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/test/check_help.sh $<TARGET_FILE:hilumi>)
   set_tests_properties(cli.help_lists_every_subcommand PROPERTIES TIMEOUT 60 LABELS integration)
+  add_test(NAME cli.data_commands_refuse_bad_input
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/test/check_data_refusals.sh $<TARGET_FILE:hilumi>
+                   ${CMAKE_CURRENT_BINARY_DIR}/data_refusals)
+  set_tests_properties(cli.data_commands_refuse_bad_input PROPERTIES TIMEOUT 120
+                       LABELS integration)
 endif()

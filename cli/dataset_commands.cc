@@ -1,5 +1,6 @@
 // `hilumi dataset check DIR` and `hilumi dataset index DIR`.
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -34,6 +35,10 @@ void AddDatasetCommands(CLI::App& root, Commands& out) {
   check->add_option("dir", check_args->dir, "dataset directory")->required();
   check->add_flag("--json", check_args->json, "print {\"dir\", \"defects\": [...], \"ok\"}");
   out.push_back({check, [check_args]() {
+                   if (!std::filesystem::is_directory(check_args->dir)) {
+                     return Fail("dataset check",
+                                 NotFoundError(check_args->dir + ": not a directory"));
+                   }
                    const auto defects = dataset::CheckDataset(check_args->dir);
                    if (check_args->json) {
                      nlohmann::json doc = {{"dir", check_args->dir},

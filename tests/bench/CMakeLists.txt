@@ -2,3 +2,7 @@ find_package(benchmark REQUIRED)
 add_executable(hilumi_math_bench math_bench.cc)
 target_link_libraries(hilumi_math_bench PRIVATE hilumi_math benchmark::benchmark)
 hilumi_strict_warnings(hilumi_math_bench)
+
+add_executable(hilumi_sim_bench sim_bench.cc)
+target_link_libraries(hilumi_sim_bench PRIVATE hilumi_sim hilumi_models benchmark::benchmark)
+hilumi_strict_warnings(hilumi_sim_bench)
