@@ -193,6 +193,7 @@ int RunPolicy(PolicyArgs& a) {
                        {"alpha", a.options.alpha},
                        {"plain_bc", a.options.plain_bc},
                        {"neighbours", a.options.neighbours},
+                       {"other_label_weight", a.options.other_label_weight},
                        {"block_weights", {a.options.colour_weight, a.options.thumbnail_weight,
                                           a.options.proprio_weight}},
                        {"seed", a.options.seed}};
@@ -254,6 +255,9 @@ void AddTrainCommands(CLI::App& root, Commands& out) {
   p->add_option("--horizon-k", pol->options.horizon_k, "K")->capture_default_str();
   p->add_option("--eta", pol->options.eta, "top fraction labelled positive")->capture_default_str();
   p->add_option("--neighbours", pol->options.neighbours, "k nearest samples")->capture_default_str();
+  p->add_option("--other-label-weight", pol->options.other_label_weight,
+                "kernel weight of neighbours with the other ACBC label (0 = hard conditioning)")
+      ->capture_default_str();
   p->add_option("--colour-weight", pol->options.colour_weight,
                 "distance weight of the colour-moment features")->capture_default_str();
   p->add_option("--thumbnail-weight", pol->options.thumbnail_weight,

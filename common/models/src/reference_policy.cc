@@ -79,6 +79,9 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   if (fresh.empty()) return InvalidArgumentError("no training episodes in the new data");
   if (options.chunk_length == 0) return InvalidArgumentError("chunk length T must be >= 1");
   if (options.neighbours == 0) return InvalidArgumentError("neighbours must be >= 1");
+  if (!(options.other_label_weight >= 0 && options.other_label_weight <= 1)) {
+    return InvalidArgumentError("other-label weight must be in [0, 1]");
+  }
   for (double w : {options.colour_weight, options.thumbnail_weight, options.proprio_weight}) {
     if (!(w >= 0) || !std::isfinite(w)) {
       return InvalidArgumentError("feature block weights must be finite and >= 0");
@@ -96,6 +99,7 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   ReferencePolicy policy;
   policy.chunk_length_ = options.chunk_length;
   policy.neighbours_ = options.neighbours;
+  policy.other_label_weight_ = options.other_label_weight;
 
   // Labels: base episodes scored by the advantage model, segments positive.
   std::vector<const EpisodeData*> base;
@@ -224,12 +228,14 @@ Result<std::vector<PoseChunk>> ReferencePolicy::Sample(const Eigen::VectorXd& fe
   const uint32_t task_id = static_cast<uint32_t>(task - tasks_.begin());
   const Eigen::RowVectorXd query =
       ((features - mean_).cwiseQuotient(scale_).array() * weights_.array().sqrt()).transpose();
+  // Hard conditioning (other_label_weight_ == 0) keeps only samples with the prompt's label
+  // (any label if the index has none); soft conditioning keeps all and down-weights the rest.
+  const bool hard = other_label_weight_ <= 0.0;
   std::vector<std::pair<double, Eigen::Index>> candidates;
   for (int pass = 0; pass < 2 && candidates.empty(); ++pass) {
-    // Pass 0 keeps the prompt's label; if the index has none, pass 1 takes any label.
     for (Eigen::Index i = 0; i < index_.rows(); ++i) {
       if (task_of_[i] != task_id) continue;
-      if (pass == 0 && (labels_[i] == 1) != tagged.positive) continue;
+      if (hard && pass == 0 && (labels_[i] == 1) != tagged.positive) continue;
       candidates.emplace_back((index_.row(i) - query).squaredNorm(), i);
     }
   }
@@ -238,7 +244,11 @@ Result<std::vector<PoseChunk>> ReferencePolicy::Sample(const Eigen::VectorXd& fe
   candidates.resize(k);
   const double bandwidth = std::max(candidates[k / 2].first, 1e-9);
   std::vector<double> weights;
-  for (const auto& c : candidates) weights.push_back(std::exp(-(c.first - candidates[0].first) / bandwidth));
+  for (const auto& c : candidates) {
+    const bool match = (labels_[c.second] == 1) == tagged.positive;
+    weights.push_back(std::exp(-(c.first - candidates[0].first) / bandwidth) *
+                      (match || hard ? 1.0 : other_label_weight_));
+  }
   std::mt19937_64 rng(seed);
   std::discrete_distribution<size_t> pick(weights.begin(), weights.end());
   const Eigen::Vector3d p0(qpos[0], qpos[1], qpos[2]);
@@ -269,6 +279,7 @@ Status ReferencePolicy::Save(const std::string& path, const nlohmann::json& prov
   file.header = provenance;
   file.header["chunk_length"] = chunk_length_;
   file.header["neighbours"] = neighbours_;
+  file.header["other_label_weight"] = other_label_weight_;
   file.header["tasks"] = tasks_;
   file.header["labels"] = {{"kappa", stats_.kappa},
                            {"positives", stats_.positives},
@@ -296,6 +307,7 @@ Result<ReferencePolicy> ReferencePolicy::Load(const std::string& path) {
   try {
     p.chunk_length_ = file.header.at("chunk_length").get<size_t>();
     p.neighbours_ = file.header.at("neighbours").get<size_t>();
+    p.other_label_weight_ = file.header.at("other_label_weight").get<double>();
     p.tasks_ = file.header.at("tasks").get<std::vector<std::string>>();
     const auto& labels = file.header.at("labels");
     p.stats_.kappa = labels.at("kappa").get<double>();

@@ -171,3 +171,28 @@ TEST(SplitPrompt, UndoesTagPrompt) {
 
 }  // namespace
 }  // namespace hilumi::models
+
+namespace hilumi::models {
+namespace {
+
+TEST(ReferencePolicy, OtherLabelWeightOutsideUnitIntervalIsRefused) {
+  PolicyTrainOptions o;
+  o.plain_bc = true;
+  o.other_label_weight = 2.0;
+  auto p = ReferencePolicy::Train(Ptrs(Shared().train), {}, nullptr, o, nullptr);
+  ASSERT_FALSE(p.ok());
+  EXPECT_NE(p.status().message().find("other-label weight"), std::string::npos);
+}
+
+TEST(ReferencePolicy, AdvantageSegmentsAreRefused) {
+  std::vector<EpisodeData> eps = {Shared().train[0]};
+  eps[0].meta.stream = dataset::EpisodeStream::kAdvantage;
+  PolicyTrainOptions o;
+  o.plain_bc = true;
+  auto p = ReferencePolicy::Train(Ptrs(eps), {}, nullptr, o, nullptr);
+  ASSERT_FALSE(p.ok());
+  EXPECT_NE(p.status().message().find("advantage segment"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace hilumi::models

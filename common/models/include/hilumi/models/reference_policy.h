@@ -41,6 +41,9 @@ struct PolicyTrainOptions {
   double alpha = 0.5;         // Mix weight of the new data
   size_t max_index = 30000;   // samples drawn into the index when there is history
   size_t neighbours = 4;      // k
+  // Kernel weight of a neighbour whose ACBC label differs from the prompt's: 0 = only
+  // same-label samples (hard conditioning), 1 = labels ignored.
+  double other_label_weight = 0.1;
   // Distance weight of each feature block (after standardisation), see features.h.
   double colour_weight = 1.0;
   double thumbnail_weight = 1.0;
@@ -87,6 +90,7 @@ class ReferencePolicy {
   std::vector<std::string> tasks_;
   size_t chunk_length_ = 20;
   size_t neighbours_ = 4;
+  double other_label_weight_ = 0.0;
   LabelStats stats_;
   std::string sha256_;
 };
