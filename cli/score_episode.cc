@@ -45,6 +45,11 @@ nlohmann::json OrNull(const std::optional<double>& v) {
 
 int Run(const EpisodeArgs& a) {
   const std::string what = "score episode";
+  for (const auto& [flag, value] : {std::pair{"--tau-p", a.tau_p}, std::pair{"--tau-a", a.tau_a}}) {
+    if (value && !std::isfinite(*value)) {
+      return Fail(what, InvalidArgumentError(std::string(flag) + " must be a finite number"));
+    }
+  }
   auto weights = ParseWeights(a.weights);
   if (!weights.ok()) return Fail(what, weights.status());
   auto policy = models::ReferencePolicy::Load(a.policy);

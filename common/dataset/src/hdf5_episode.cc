@@ -1,7 +1,5 @@
 #include "hilumi/dataset/hdf5_episode.h"
 
-#include <fcntl.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>

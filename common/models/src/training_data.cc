@@ -55,11 +55,17 @@ Result<DatasetData> LoadDataset(const std::string& dir,
 }
 
 nlohmann::json Provenance(const DatasetData& data) {
+  nlohmann::json files = nlohmann::json::array();
+  for (const auto& e : data.manifest.episodes) {
+    files.push_back({{"file", e.file}, {"frames", e.frames}, {"sha256", e.sha256},
+                     {"stream", std::string(dataset::EpisodeStreamName(e.stream))}});
+  }
   return {{"dir", data.dir},
           {"name", data.manifest.name},
           {"manifest_sha256", data.manifest_sha256},
           {"episodes", data.manifest.episodes.size()},
-          {"total_frames", data.manifest.total_frames}};
+          {"total_frames", data.manifest.total_frames},
+          {"files", files}};
 }
 
 }  // namespace hilumi::models

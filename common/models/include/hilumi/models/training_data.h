@@ -43,7 +43,8 @@ struct DatasetData {
 Result<DatasetData> LoadDataset(const std::string& dir,
                                 const std::function<void(size_t, size_t)>& progress = nullptr);
 
-// {"dir", "name", "manifest_sha256", "episodes", "total_frames"}: what a model records.
+// What a model records of its training data: {"dir", "name", "manifest_sha256",
+// "episodes", "total_frames", "files": [{"file", "frames", "sha256", "stream"}]}.
 nlohmann::json Provenance(const DatasetData& data);
 
 }  // namespace hilumi::models
