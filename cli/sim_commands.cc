@@ -54,6 +54,22 @@ Status PrepareOutputDir(const std::string& dir) {
   return Status::Ok();
 }
 
+// A run that fails part-way still indexes the episodes it finished, so they are usable and
+// `dataset check` sees a consistent directory.
+int FailAfterPartialWrite(const std::string& what, const std::string& dir, const std::string& name,
+                          size_t written, const Status& status) {
+  if (written > 0) {
+    auto manifest = dataset::IndexDataset(dir, name);
+    std::fprintf(stderr, "hilumi %s: %zu episodes written before the error %s\n", what.c_str(),
+                 written, manifest.ok() ? "are indexed in manifest.json" : "(indexing failed too)");
+  }
+  return Fail(what, status);
+}
+
+std::string DatasetName(const DemosArgs& a) {
+  return a.name.empty() ? fs::path(a.out).filename().string() : a.name;
+}
+
 int RunDemos(const DemosArgs& a) {
   if (a.count == 0) return Fail("sim demos", InvalidArgumentError("--count must be at least 1"));
   if (a.jpeg_quality < 1 || a.jpeg_quality > 100) {
@@ -82,15 +98,18 @@ int RunDemos(const DemosArgs& a) {
     char id[32];
     std::snprintf(id, sizeof id, "%06zu", i);
     auto episode = sim::RecordDemonstration(scene, options, id);
-    if (!episode.ok()) return Fail("sim demos", episode.status());
+    if (!episode.ok()) {
+      return FailAfterPartialWrite("sim demos", a.out, DatasetName(a), i, episode.status());
+    }
     const std::string path = (fs::path(a.out) / dataset::EpisodeFileName(id)).string();
-    if (auto st = dataset::WriteEpisodeFile(path, *episode); !st.ok()) return Fail("sim demos", st);
+    if (auto st = dataset::WriteEpisodeFile(path, *episode); !st.ok()) {
+      return FailAfterPartialWrite("sim demos", a.out, DatasetName(a), i, st);
+    }
     frames += episode->size();
     truncated += episode->meta.truncated ? 1 : 0;
     progress.Update(i + 1, std::to_string(frames) + " frames");
   }
-  const std::string name = a.name.empty() ? fs::path(a.out).filename().string() : a.name;
-  auto manifest = dataset::IndexDataset(a.out, name);
+  auto manifest = dataset::IndexDataset(a.out, DatasetName(a));
   if (!manifest.ok()) return Fail("sim demos", manifest.status());
   progress.Finish();
   const double mean = static_cast<double>(frames) / static_cast<double>(a.count);
@@ -156,21 +175,35 @@ int RunSegments(SegmentsArgs& s) {
     sim::SegmentSpec spec;
     spec.stream = *stream;
     spec.round = s.round;
+    // The trigger must fall while the operator is still working on the task.
+    auto complete = sim::TaskCompletionFrame(scene, options);
+    if (!complete.ok()) {
+      return FailAfterPartialWrite(what, a.out, DatasetName(a), i, complete.status());
+    }
+    const int64_t latest = std::min<int64_t>(s.latest, *complete - 1);
+    if (latest < s.earliest) {
+      return FailAfterPartialWrite(
+          what, a.out, DatasetName(a), i,
+          InvalidArgumentError("scene " + std::to_string(i) + " is complete at frame " +
+                               std::to_string(*complete) + ", before --earliest-trigger " +
+                               std::to_string(s.earliest)));
+    }
     spec.start_frame =
-        s.earliest + static_cast<int64_t>(scene % static_cast<uint64_t>(s.latest - s.earliest + 1));
+        s.earliest + static_cast<int64_t>(scene % static_cast<uint64_t>(latest - s.earliest + 1));
     spec.trigger = {"manual", NAN, NAN, spec.start_frame};
     char id[48];
     std::snprintf(id, sizeof id, "r%lld-%s-%06zu", static_cast<long long>(s.round),
                   s.stream.c_str(), i);
     auto segment = sim::RecordSegment(scene, options, spec, id);
-    if (!segment.ok()) return Fail(what, segment.status());
+    if (!segment.ok()) return FailAfterPartialWrite(what, a.out, DatasetName(a), i, segment.status());
     const std::string path = (fs::path(a.out) / dataset::EpisodeFileName(id)).string();
-    if (auto st = dataset::WriteEpisodeFile(path, *segment); !st.ok()) return Fail(what, st);
+    if (auto st = dataset::WriteEpisodeFile(path, *segment); !st.ok()) {
+      return FailAfterPartialWrite(what, a.out, DatasetName(a), i, st);
+    }
     frames += segment->size();
     progress.Update(i + 1, std::to_string(frames) + " frames");
   }
-  const std::string name = a.name.empty() ? fs::path(a.out).filename().string() : a.name;
-  auto manifest = dataset::IndexDataset(a.out, name);
+  auto manifest = dataset::IndexDataset(a.out, DatasetName(a));
   if (!manifest.ok()) return Fail(what, manifest.status());
   progress.Finish();
   std::printf("wrote %zu %s segments of round %lld, %zu frames, to %s\n", a.count,

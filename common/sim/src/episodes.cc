@@ -73,12 +73,25 @@ Result<dataset::Episode> Record(uint64_t seed, const DemoOptions& options, int64
 
 }  // namespace
 
+bool DemonstrationDone(const World& w) {
+  const WorldState& s = w.state();
+  return s.stacked && s.gripper_position.z() > 0.14 && s.gripper_opening > 0.95;
+}
+
+Result<int64_t> TaskCompletionFrame(uint64_t seed, const DemoOptions& options) {
+  HILUMI_RETURN_IF_ERROR(ValidateOperatorOptions(options.operator_options));
+  World world;
+  world.Reset(seed, options.situations);
+  ScriptedOperator human(options.operator_options);
+  while (static_cast<size_t>(world.state().frame) < options.max_frames && !world.Success()) {
+    HILUMI_RETURN_IF_ERROR(world.Step(human.NextAction(world.state())));
+  }
+  return world.state().frame;
+}
+
 Result<dataset::Episode> RecordDemonstration(uint64_t seed, const DemoOptions& options,
                                              const std::string& episode_id) {
-  auto done = [](const World& w) {
-    const WorldState& s = w.state();
-    return s.stacked && s.gripper_position.z() > 0.14 && s.gripper_opening > 0.95;
-  };
+  auto done = [](const World& w) { return DemonstrationDone(w); };
   HILUMI_ASSIGN_OR_RETURN(dataset::Episode e, Record(seed, options, 0, done, episode_id));
   e.meta.stream = dataset::EpisodeStream::kBase;
   HILUMI_RETURN_IF_ERROR(dataset::ValidateEpisode(e));
@@ -99,6 +112,11 @@ Result<dataset::Episode> RecordSegment(uint64_t seed, const DemoOptions& options
     HILUMI_RETURN_IF_ERROR(probe.Step(probe_human.NextAction(probe.state())));
   }
   const Subtask active = probe.CurrentSubtask();
+  if (active == Subtask::kDone) {
+    return FailedPreconditionError("scene " + std::to_string(seed) +
+                                   ": the task is already complete at frame " +
+                                   std::to_string(spec.start_frame));
+  }
   auto done = [active](const World& w) {
     return static_cast<int>(w.CurrentSubtask()) > static_cast<int>(active);
   };

@@ -113,3 +113,21 @@ TEST(Segments, TriggerAfterTheTaskEndedIsAnError) {
 
 }  // namespace
 }  // namespace hilumi::sim
+
+namespace hilumi::sim {
+namespace {
+
+TEST(Segments, TriggerJustBeforeTaskCompletionStillRecords) {
+  auto done_at = TaskCompletionFrame(8, {});
+  ASSERT_TRUE(done_at.ok());
+  SegmentSpec spec;
+  spec.start_frame = *done_at - 1;
+  auto seg = RecordSegment(8, {}, spec, "late");
+  ASSERT_TRUE(seg.ok()) << seg.status().ToString();
+  EXPECT_EQ(seg->frame_id.front(), *done_at - 1);
+  spec.start_frame = *done_at;
+  EXPECT_FALSE(RecordSegment(8, {}, spec, "too-late").ok());
+}
+
+}  // namespace
+}  // namespace hilumi::sim

@@ -58,6 +58,11 @@ struct SegmentSpec {
 Result<dataset::Episode> RecordSegment(uint64_t seed, const DemoOptions& options,
                                        const SegmentSpec& spec, const std::string& episode_id);
 
+// The frame at which the scripted operator completes the task (the red cube is stacked) in
+// scene `seed`, capped at options.max_frames; computed without rendering. A segment's
+// trigger must come before it.
+Result<int64_t> TaskCompletionFrame(uint64_t seed, const DemoOptions& options);
+
 // What a policy sees at one frame.
 struct SimObservation {
   std::vector<uint8_t> wrist_jpeg;
