@@ -30,6 +30,7 @@ struct EpisodeArgs {
   uint64_t seed = 1;
   std::string weights = "0.5,0.25,0.25";
   bool json = false;
+  bool with_samples = false;
 };
 
 std::string Num(double v) {
@@ -62,6 +63,7 @@ int Run(const EpisodeArgs& a) {
   options.horizon_k = a.horizon_k;
   options.seed = a.seed;
   options.weights = *weights;
+  options.keep_samples = a.with_samples;
   std::string tau_a_source = "--tau-a";
   if (a.tau_a) {
     options.tau_a = *a.tau_a;
@@ -103,6 +105,7 @@ int Run(const EpisodeArgs& a) {
                       {"progress_from_start", f.progress_from_start},
                       {"policy_triggered", f.policy_triggered},
                       {"advantage_triggered", f.advantage_triggered}});
+    if (a.with_samples && f.energy) frames.back()["samples"] = f.samples;
   }
   auto median = [](std::vector<double> v) {
     std::erase_if(v, [](double x) { return !std::isfinite(x); });
@@ -186,6 +189,8 @@ void AddScoreEpisodeCommand(CLI::App& score, Commands& out) {
   episode->add_option("--weights", a->weights, "chunk distance weights lp,lR,lg")
       ->capture_default_str();
   episode->add_flag("--json", a->json, "print the summary as JSON");
+  episode->add_flag("--with-samples", a->with_samples,
+                    "also store each frame's N policy chunks in PREFIX.json (to re-check ES)");
   out.push_back({episode, [a] { return Run(*a); }});
 }
 

@@ -25,6 +25,15 @@ for set in heldout_base heldout_ood; do
 done
 /usr/bin/python3 "$here/reference_figures.py" "$work"
 
+# The ES values themselves, recomputed in numpy from the episode file and the drawn samples,
+# at the simulator-scale threshold so that triggers actually fire in the OOD episode.
+for f in heldout_base/episode_000000.hdf5 heldout_ood/episode_000000.hdf5; do
+  out="audit_$(dirname "$f")"
+  "$bin" score episode "$f" --policy pol.hlm --advantage adv.hlm --tau-p 0.1 --with-samples \
+    --out "$out" --json > /dev/null
+  /usr/bin/python3 "$here/check_episode_scores.py" "$f" "$out.json"
+done
+
 # Determinism: the same seeds again give the same bytes.
 "$bin" sim demos --count 40 --seed 11 --out train_again 2>/dev/null
 /usr/bin/python3 - <<'PY'

@@ -49,6 +49,7 @@ Result<EpisodeScores> ScoreEpisode(const EpisodeData& e, const ReferencePolicy& 
       HILUMI_ASSIGN_OR_RETURN(math::EnergyScoreResult es,
                               math::EnergyScore(samples, human, o.weights));
       s.energy = es;
+      if (o.keep_samples) s.samples = std::move(drawn);
       s.policy_triggered = math::PolicyOodTriggered(es.energy_score, o.tau_p);
     }
     if (t >= o.horizon_k) {

@@ -29,6 +29,7 @@ struct ScoreOptions {
   size_t horizon_k = 50;  // K
   uint64_t seed = 1;
   math::ChunkWeights weights;
+  bool keep_samples = false;  // keep the N drawn chunks per frame (for audits and re-checks)
 };
 
 struct FrameScore {
@@ -38,6 +39,7 @@ struct FrameScore {
   double progress_from_start = 0.0;
   bool policy_triggered = false;
   bool advantage_triggered = false;
+  std::vector<PoseChunk> samples;  // the N policy chunks ES was computed on, if kept
 };
 
 struct EpisodeScores {
