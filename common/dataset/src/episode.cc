@@ -45,24 +45,27 @@ std::string EpisodeFileName(std::string_view episode_id) {
   return "episode_" + std::string(episode_id) + ".hdf5";
 }
 
-namespace {
-
-Status CheckPose(const PoseVector& pose, const char* array, size_t frame) {
-  const std::string where = std::string(array) + "[" + std::to_string(frame) + "]";
+std::string PoseDefect(const PoseVector& pose) {
   for (float v : pose) {
-    if (!std::isfinite(v)) return InvalidArgumentError(where + ": not finite");
+    if (!std::isfinite(v)) return "not finite";
   }
   const double norm = std::sqrt(double(pose[3]) * pose[3] + double(pose[4]) * pose[4] +
                                 double(pose[5]) * pose[5] + double(pose[6]) * pose[6]);
   if (std::abs(norm - 1.0) > 1e-3) {
-    return InvalidArgumentError(where + ": quaternion norm " + std::to_string(norm) +
-                                " is off unit norm by more than 1e-3");
+    return "quaternion norm " + std::to_string(norm) + " is off unit norm by more than 1e-3";
   }
   if (pose[7] < 0.0f || pose[7] > 1.0f) {
-    return InvalidArgumentError(where + ": gripper opening " + std::to_string(pose[7]) +
-                                " is outside [0, 1]");
+    return "gripper opening " + std::to_string(pose[7]) + " is outside [0, 1]";
   }
-  return Status::Ok();
+  return "";
+}
+
+namespace {
+
+Status CheckPose(const PoseVector& pose, const char* array, size_t frame) {
+  const std::string why = PoseDefect(pose);
+  if (why.empty()) return Status::Ok();
+  return InvalidArgumentError(std::string(array) + "[" + std::to_string(frame) + "]: " + why);
 }
 
 }  // namespace

@@ -92,18 +92,9 @@ void AddDefect(std::vector<std::string>& defects, std::string text) {
 
 void LoadMeta(hid_t root, Loaded& out) {
   EpisodeMeta& m = out.episode.meta;
-  auto str = [&](const char* name, std::string& field, bool required) {
-    auto r = h5::ReadStringAttr(root, name);
-    if (!r.ok()) {
-      AddDefect(out.defects, "@" + std::string(name) + ": " + r.status().message());
-    } else if (!r->has_value()) {
-      if (required) AddDefect(out.defects, "@" + std::string(name) + ": missing attribute");
-    } else {
-      field = **r;
-    }
-  };
-  auto i64 = [&](const char* name, int64_t& field) {
-    auto r = h5::ReadInt64Attr(root, name);
+  // Reads one required attribute into `field` with `read` (h5::Read*Attr), or records why not.
+  auto take = [&](const char* name, auto& field, auto read) {
+    auto r = read(root, name);
     if (!r.ok()) {
       AddDefect(out.defects, "@" + std::string(name) + ": " + r.status().message());
     } else if (!r->has_value()) {
@@ -112,16 +103,9 @@ void LoadMeta(hid_t root, Loaded& out) {
       field = **r;
     }
   };
-  auto f64 = [&](const char* name, double& field) {
-    auto r = h5::ReadDoubleAttr(root, name);
-    if (!r.ok()) {
-      AddDefect(out.defects, "@" + std::string(name) + ": " + r.status().message());
-    } else if (!r->has_value()) {
-      AddDefect(out.defects, "@" + std::string(name) + ": missing attribute");
-    } else {
-      field = **r;
-    }
-  };
+  auto str = [&](const char* name, std::string& field) { take(name, field, h5::ReadStringAttr); };
+  auto i64 = [&](const char* name, int64_t& field) { take(name, field, h5::ReadInt64Attr); };
+  auto f64 = [&](const char* name, double& field) { take(name, field, h5::ReadDoubleAttr); };
   int64_t schema = kSchemaVersion;
   i64("schema_version", schema);
   if (schema > kSchemaVersion) {
@@ -131,21 +115,21 @@ void LoadMeta(hid_t root, Loaded& out) {
   } else if (schema < 1) {
     AddDefect(out.defects, "@schema_version: " + std::to_string(schema) + " is not valid");
   }
-  str("episode_id", m.episode_id, true);
-  str("task", m.task, true);
-  str("site", m.site, true);
-  str("station", m.station, true);
-  str("operator", m.operator_id, true);
+  str("episode_id", m.episode_id);
+  str("task", m.task);
+  str("site", m.site);
+  str("station", m.station);
+  str("operator", m.operator_id);
   i64("round", m.round);
   std::string stream = "base";
-  str("stream", stream, true);
+  str("stream", stream);
   auto parsed = ParseEpisodeStream(stream);
   if (!parsed.ok()) {
     AddDefect(out.defects, "@stream: " + parsed.status().message());
   } else {
     m.stream = *parsed;
   }
-  str("trigger_kind", m.trigger.kind, true);
+  str("trigger_kind", m.trigger.kind);
   f64("trigger_score", m.trigger.score);
   f64("trigger_threshold", m.trigger.threshold);
   i64("trigger_frame", m.trigger.frame);
@@ -156,7 +140,7 @@ void LoadMeta(hid_t root, Loaded& out) {
   m.simulated = sim != 0;
   f64("fps", m.fps);
   std::string layout = kPoseLayout;
-  str("qpos_layout", layout, true);
+  str("qpos_layout", layout);
   if (layout != kPoseLayout) {
     AddDefect(out.defects, "@qpos_layout: '" + layout + "', expected '" + kPoseLayout + "'");
   }
@@ -329,19 +313,7 @@ void CheckValues(Loaded& in) {
   auto poses = [&](const std::vector<PoseVector>& v, const char* name) {
     size_t bad = 0;
     for (size_t t = 0; t < v.size(); ++t) {
-      const auto& p = v[t];
-      std::string why;
-      if (!std::all_of(p.begin(), p.end(), [](float x) { return std::isfinite(x); })) {
-        why = "not finite";
-      } else {
-        const double norm = std::sqrt(double(p[3]) * p[3] + double(p[4]) * p[4] +
-                                      double(p[5]) * p[5] + double(p[6]) * p[6]);
-        if (std::abs(norm - 1.0) > 1e-3) {
-          why = "quaternion norm " + std::to_string(norm) + " is not 1 (tolerance 1e-3)";
-        } else if (p[7] < 0.0f || p[7] > 1.0f) {
-          why = "gripper " + std::to_string(p[7]) + " outside [0, 1]";
-        }
-      }
+      const std::string why = PoseDefect(v[t]);
       if (!why.empty() && bad++ < kMaxDefectsPerArray) {
         AddDefect(in.defects, std::string(name) + "[" + std::to_string(t) + "]: " + why);
       }
