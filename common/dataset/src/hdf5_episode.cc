@@ -83,7 +83,7 @@ Status WriteBody(hid_t file, const Episode& e) {
 struct Loaded {
   Episode episode;
   std::vector<std::string> defects;
-  bool arrays_ok = false;  // all arrays present, shaped right and read
+  bool header_ok = false;  // attributes and frame count readable (what ReadEpisodeHeader needs)
 };
 
 void AddDefect(std::vector<std::string>& defects, std::string text) {
@@ -270,7 +270,6 @@ Loaded Load(const std::string& path, bool with_images) {
   }
   Handle root(H5Gopen2(file.get(), "/", H5P_DEFAULT), H5Gclose);
   LoadMeta(root.get(), out);
-  const size_t before = out.defects.size();
   auto frames = ExpectMatrix(file.get(), "/observations/qpos", H5T_FLOAT, kPoseSize, out);
   auto actions = ExpectMatrix(file.get(), "/action", H5T_FLOAT, kPoseSize, out);
   auto stamps = ExpectMatrix(file.get(), "/timestamp", H5T_FLOAT, std::nullopt, out);
@@ -288,6 +287,11 @@ Loaded Load(const std::string& path, bool with_images) {
   same(stamps, "/timestamp");
   same(ids, "/frame_id");
   Episode& e = out.episode;
+  out.header_ok = out.defects.empty();
+  for (const char* cam : kCameras) {
+    out.header_ok = out.header_ok &&
+                    h5::PathExists(file.get(), std::string("/observations/images/") + cam);
+  }
   if (with_images) {
     LoadPoses(file.get(), "/observations/qpos", e.qpos, n, out);
     if (actions && *actions == n) LoadPoses(file.get(), "/action", e.action, n, out);
@@ -303,7 +307,6 @@ Loaded Load(const std::string& path, bool with_images) {
       if (!h5::PathExists(file.get(), p)) AddDefect(out.defects, p + ": missing");
     }
   }
-  out.arrays_ok = out.defects.size() == before;
   return out;
 }
 
@@ -390,10 +393,17 @@ Result<EpisodeHeader> ReadEpisodeHeader(const std::string& path) {
   return EpisodeHeader{loaded.episode.meta, loaded.episode.qpos.size()};
 }
 
-std::vector<std::string> FindEpisodeDefects(const std::string& path) {
+EpisodeInspection InspectEpisodeFile(const std::string& path) {
   Loaded loaded = Load(path, /*with_images=*/true);
+  EpisodeInspection out;
+  if (loaded.header_ok) out.header = EpisodeHeader{loaded.episode.meta, loaded.episode.qpos.size()};
   CheckValues(loaded);
-  return loaded.defects;
+  out.defects = std::move(loaded.defects);
+  return out;
+}
+
+std::vector<std::string> FindEpisodeDefects(const std::string& path) {
+  return InspectEpisodeFile(path).defects;
 }
 
 }  // namespace hilumi::dataset

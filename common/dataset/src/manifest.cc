@@ -223,14 +223,15 @@ std::vector<std::string> CheckDataset(const std::string& dir) {
         defects.push_back(e.file + ": SHA-256 " + *sha + " does not match the manifest's " +
                           e.sha256);
       }
-      for (const std::string& d : FindEpisodeDefects(path)) defects.push_back(e.file + ": " + d);
+      const EpisodeInspection inspection = InspectEpisodeFile(path);
+      for (const std::string& d : inspection.defects) defects.push_back(e.file + ": " + d);
       checked.insert(e.file);
-      auto header = ReadEpisodeHeader(path);
-      if (header.ok() && header->frames != e.frames) {
+      const auto& header = inspection.header;
+      if (header && header->frames != e.frames) {
         defects.push_back(e.file + ": " + std::to_string(header->frames) +
                           " frames, the manifest says " + std::to_string(e.frames));
       }
-      if (header.ok() && header->meta.episode_id != e.episode_id) {
+      if (header && header->meta.episode_id != e.episode_id) {
         defects.push_back(e.file + ": episode_id '" + header->meta.episode_id +
                           "', the manifest says '" + e.episode_id + "'");
       }

@@ -25,7 +25,9 @@
 #ifndef HILUMI_DATASET_HDF5_EPISODE_H_
 #define HILUMI_DATASET_HDF5_EPISODE_H_
 
+#include <optional>
 #include <string>
+#include <vector>
 
 #include "hilumi/base/status.h"
 #include "hilumi/dataset/episode.h"
@@ -52,6 +54,15 @@ Result<EpisodeHeader> ReadEpisodeHeader(const std::string& path);
 // "/timestamp: not strictly increasing at frame 17 (1.2 after 1.3)". Empty if
 // the file is sound. Decodes every image.
 std::vector<std::string> FindEpisodeDefects(const std::string& path);
+
+// FindEpisodeDefects() and the header in one read of the file: `header` is set
+// when the file's attributes and arrays are structurally sound (what
+// ReadEpisodeHeader() would return), even if values are defective.
+struct EpisodeInspection {
+  std::optional<EpisodeHeader> header;
+  std::vector<std::string> defects;
+};
+EpisodeInspection InspectEpisodeFile(const std::string& path);
 
 }  // namespace hilumi::dataset
 
