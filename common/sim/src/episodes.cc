@@ -28,10 +28,18 @@ void AddFrame(const World& world, const Renderer& renderer, int quality, double 
 }
 
 
-// Runs the operator on scene `seed`; records frames from `first_frame` until `done` holds.
+bool DemonstrationDone(const World& w) {
+  const WorldState& s = w.state();
+  return s.stacked && s.gripper_position.z() > 0.14 && s.gripper_opening > 0.95;
+}
+
+// Where a recording ends: a whole demonstration ends once the cube is stacked and the hand
+// has retreated; a segment once the subtask in progress at its first frame is complete.
+enum class StopRule { kDemonstrationDone, kSubtaskDone };
+
+// Runs the operator on scene `seed`; records frames from `first_frame` until `rule` holds.
 Result<dataset::Episode> Record(uint64_t seed, const DemoOptions& options, int64_t first_frame,
-                                const std::function<bool(const World&)>& done,
-                                const std::string& episode_id) {
+                                StopRule rule, const std::string& episode_id) {
   HILUMI_RETURN_IF_ERROR(ValidateOperatorOptions(options.operator_options));
   if (options.max_frames < 2) return InvalidArgumentError("max_frames must be at least 2");
   World world;
@@ -39,12 +47,24 @@ Result<dataset::Episode> Record(uint64_t seed, const DemoOptions& options, int64
   ScriptedOperator human(options.operator_options);
   // Unrecorded lead-in (segments): the operator keeps demonstrating up to the trigger.
   while (world.state().frame < first_frame) {
-    if (done(world) || world.Success()) {
+    if (world.Success()) {
       return FailedPreconditionError("scene " + std::to_string(seed) +
                                      ": the task is already complete before frame " +
                                      std::to_string(first_frame));
     }
     HILUMI_RETURN_IF_ERROR(world.Step(human.NextAction(world.state())));
+  }
+  std::function<bool(const World&)> done = DemonstrationDone;
+  if (rule == StopRule::kSubtaskDone) {
+    const Subtask active = world.CurrentSubtask();
+    if (active == Subtask::kDone) {
+      return FailedPreconditionError("scene " + std::to_string(seed) +
+                                     ": the task is already complete at frame " +
+                                     std::to_string(first_frame));
+    }
+    done = [active](const World& w) {
+      return static_cast<int>(w.CurrentSubtask()) > static_cast<int>(active);
+    };
   }
   Renderer renderer;
   dataset::Episode e;
@@ -73,11 +93,6 @@ Result<dataset::Episode> Record(uint64_t seed, const DemoOptions& options, int64
 
 }  // namespace
 
-bool DemonstrationDone(const World& w) {
-  const WorldState& s = w.state();
-  return s.stacked && s.gripper_position.z() > 0.14 && s.gripper_opening > 0.95;
-}
-
 Result<int64_t> TaskCompletionFrame(uint64_t seed, const DemoOptions& options) {
   HILUMI_RETURN_IF_ERROR(ValidateOperatorOptions(options.operator_options));
   World world;
@@ -91,8 +106,8 @@ Result<int64_t> TaskCompletionFrame(uint64_t seed, const DemoOptions& options) {
 
 Result<dataset::Episode> RecordDemonstration(uint64_t seed, const DemoOptions& options,
                                              const std::string& episode_id) {
-  auto done = [](const World& w) { return DemonstrationDone(w); };
-  HILUMI_ASSIGN_OR_RETURN(dataset::Episode e, Record(seed, options, 0, done, episode_id));
+  HILUMI_ASSIGN_OR_RETURN(dataset::Episode e,
+                          Record(seed, options, 0, StopRule::kDemonstrationDone, episode_id));
   e.meta.stream = dataset::EpisodeStream::kBase;
   HILUMI_RETURN_IF_ERROR(dataset::ValidateEpisode(e));
   return e;
@@ -104,24 +119,9 @@ Result<dataset::Episode> RecordSegment(uint64_t seed, const DemoOptions& options
   if (spec.stream == dataset::EpisodeStream::kBase) {
     return InvalidArgumentError("a corrective segment belongs to the advantage or policy stream");
   }
-  // The subtask in progress at the trigger decides where the segment ends.
-  World probe;
-  probe.Reset(seed, options.situations);
-  ScriptedOperator probe_human(options.operator_options);
-  while (probe.state().frame < spec.start_frame && !probe.Success()) {
-    HILUMI_RETURN_IF_ERROR(probe.Step(probe_human.NextAction(probe.state())));
-  }
-  const Subtask active = probe.CurrentSubtask();
-  if (active == Subtask::kDone) {
-    return FailedPreconditionError("scene " + std::to_string(seed) +
-                                   ": the task is already complete at frame " +
-                                   std::to_string(spec.start_frame));
-  }
-  auto done = [active](const World& w) {
-    return static_cast<int>(w.CurrentSubtask()) > static_cast<int>(active);
-  };
-  HILUMI_ASSIGN_OR_RETURN(dataset::Episode e,
-                          Record(seed, options, spec.start_frame, done, episode_id));
+  HILUMI_ASSIGN_OR_RETURN(
+      dataset::Episode e,
+      Record(seed, options, spec.start_frame, StopRule::kSubtaskDone, episode_id));
   e.meta.stream = spec.stream;
   e.meta.round = spec.round;
   e.meta.trigger = spec.trigger;
