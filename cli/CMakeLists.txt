@@ -1,5 +1,5 @@
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
-add_library(hilumi_cli_lib score_energy.cc progress.cc plot.cc dataset_commands.cc sim_commands.cc
+add_library(hilumi_cli_lib command.cc score_energy.cc progress.cc plot.cc dataset_commands.cc sim_commands.cc
                            train_commands.cc score_episode.cc)
 target_include_directories(hilumi_cli_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(hilumi_cli_lib

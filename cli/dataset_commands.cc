@@ -10,11 +10,6 @@
 
 namespace hilumi::cli {
 
-int Fail(const std::string& what, const Status& status) {
-  std::fprintf(stderr, "hilumi %s: %s\n", what.c_str(), status.message().c_str());
-  return kExitUsage;
-}
-
 void AddDatasetCommands(CLI::App& root, Commands& out) {
   auto* dataset = root.add_subcommand(
       "dataset", "inspect and index dataset directories (episode_*.hdf5 + manifest.json)");

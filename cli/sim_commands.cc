@@ -70,23 +70,48 @@ std::string DatasetName(const DemosArgs& a) {
   return a.name.empty() ? fs::path(a.out).filename().string() : a.name;
 }
 
-int RunDemos(const DemosArgs& a) {
-  if (a.count == 0) return Fail("sim demos", InvalidArgumentError("--count must be at least 1"));
+// The recording options shared by `sim demos` and `sim segments`, validated.
+Result<sim::DemoOptions> RecordingOptions(const DemosArgs& a) {
+  if (a.count == 0) return InvalidArgumentError("--count must be at least 1");
   if (a.jpeg_quality < 1 || a.jpeg_quality > 100) {
-    return Fail("sim demos", InvalidArgumentError("--jpeg-quality must be in 1..100"));
+    return InvalidArgumentError("--jpeg-quality must be in 1..100");
   }
   auto situations = sim::ParseSituations(a.situations);
-  if (!situations.ok()) return Fail("sim demos", situations.status().WithContext("--situations"));
+  if (!situations.ok()) return situations.status().WithContext("--situations");
   sim::DemoOptions options;
   options.situations = *situations;
   options.operator_options = {a.noise, a.skill, 0};
-  if (auto st = sim::ValidateOperatorOptions(options.operator_options); !st.ok()) {
-    return Fail("sim demos", st);
-  }
+  HILUMI_RETURN_IF_ERROR(sim::ValidateOperatorOptions(options.operator_options));
   options.max_frames = a.max_frames;
   options.jpeg_quality = a.jpeg_quality;
   options.site = a.site;
   options.station = a.station;
+  return options;
+}
+
+// Registers the flags `sim demos` and `sim segments` share; `what` names one recording.
+void AddRecordingFlags(CLI::App* app, DemosArgs& a, const std::string& what) {
+  app->add_option("--count,-n", a.count, "number of " + what + "s")->required();
+  app->add_option("--out,-o", a.out, "output dataset directory (new or empty)")->required();
+  app->add_option("--seed", a.seed, "scene and operator seed")->capture_default_str();
+  app->add_option("--situations", a.situations,
+                  "base, or a comma list of perturbed,distractor,drop (ood = all three)")
+      ->capture_default_str();
+  app->add_option("--noise", a.noise, "operator hand noise in [0, 1]")->capture_default_str();
+  app->add_option("--skill", a.skill, "operator speed in [0, 1]")->capture_default_str();
+  app->add_option("--jpeg-quality", a.jpeg_quality, "camera JPEG quality 1..100")
+      ->capture_default_str();
+  app->add_option("--max-frames", a.max_frames, "cut (and mark truncated) after this many")
+      ->capture_default_str();
+  app->add_option("--site", a.site, "site attribute")->capture_default_str();
+  app->add_option("--station", a.station, "station attribute")->capture_default_str();
+  app->add_option("--name", a.name, "dataset name in the manifest (default: directory name)");
+}
+
+int RunDemos(const DemosArgs& a) {
+  auto recording = RecordingOptions(a);
+  if (!recording.ok()) return Fail("sim demos", recording.status());
+  sim::DemoOptions options = std::move(*recording);
   if (auto st = PrepareOutputDir(a.out); !st.ok()) return Fail("sim demos", st);
   Progress progress("sim demos", a.count, "episodes");
   size_t frames = 0, truncated = 0;
@@ -119,7 +144,7 @@ int RunDemos(const DemosArgs& a) {
                                  {"frames", frames},
                                  {"mean_length", mean},
                                  {"truncated", truncated},
-                                 {"situations", sim::SituationsName(*situations)},
+                                 {"situations", sim::SituationsName(options.situations)},
                                  {"seed", a.seed}})
                      .dump(2)
               << "\n";
@@ -150,21 +175,11 @@ int RunSegments(SegmentsArgs& s) {
   }
   if (s.round < 1) return Fail(what, InvalidArgumentError("--round must be >= 1"));
   if (s.earliest < 0 || s.latest < s.earliest) {
-    return Fail(what, InvalidArgumentError("--trigger-frames: need 0 <= earliest <= latest"));
+    return Fail(what, InvalidArgumentError("--earliest-trigger / --latest-trigger: need 0 <= earliest <= latest"));
   }
-  if (a.count == 0) return Fail(what, InvalidArgumentError("--count must be at least 1"));
-  auto situations = sim::ParseSituations(a.situations);
-  if (!situations.ok()) return Fail(what, situations.status().WithContext("--situations"));
-  sim::DemoOptions options;
-  options.situations = *situations;
-  options.operator_options = {a.noise, a.skill, 0};
-  if (auto st = sim::ValidateOperatorOptions(options.operator_options); !st.ok()) {
-    return Fail(what, st);
-  }
-  options.max_frames = a.max_frames;
-  options.jpeg_quality = a.jpeg_quality;
-  options.site = a.site;
-  options.station = a.station;
+  auto recording = RecordingOptions(a);
+  if (!recording.ok()) return Fail(what, recording.status());
+  sim::DemoOptions options = std::move(*recording);
   if (auto st = PrepareOutputDir(a.out); !st.ok()) return Fail(what, st);
   Progress progress(what, a.count, "segments");
   size_t frames = 0;
@@ -299,21 +314,7 @@ void AddSimCommands(CLI::App& root, Commands& out) {
       "record base demonstrations D_0 with the scripted operator: one episode_<id>.hdf5 per\n"
       "demonstration (ALOHA layout, docs/dataset-format.md) plus manifest.json. Same --seed,\n"
       "same files, byte for byte. Refuses a directory that already holds a dataset.");
-  demos->add_option("--count,-n", d->count, "number of demonstrations")->required();
-  demos->add_option("--out,-o", d->out, "output dataset directory (new or empty)")->required();
-  demos->add_option("--seed", d->seed, "scene and operator seed")->capture_default_str();
-  demos->add_option("--situations", d->situations,
-                    "base, or a comma list of perturbed,distractor,drop (ood = all three)")
-      ->capture_default_str();
-  demos->add_option("--noise", d->noise, "operator hand noise in [0, 1]")->capture_default_str();
-  demos->add_option("--skill", d->skill, "operator speed in [0, 1]")->capture_default_str();
-  demos->add_option("--jpeg-quality", d->jpeg_quality, "camera JPEG quality 1..100")
-      ->capture_default_str();
-  demos->add_option("--max-frames", d->max_frames, "cut (and mark truncated) after this many")
-      ->capture_default_str();
-  demos->add_option("--site", d->site, "site attribute")->capture_default_str();
-  demos->add_option("--station", d->station, "station attribute")->capture_default_str();
-  demos->add_option("--name", d->name, "dataset name in the manifest (default: directory name)");
+  AddRecordingFlags(demos, *d, "demonstration");
   demos->add_flag("--json", d->json, "print the summary as JSON");
   out.push_back({demos, [d] { return RunDemos(*d); }});
 
@@ -325,23 +326,13 @@ void AddSimCommands(CLI::App& root, Commands& out) {
       "the scripted operator performs a scene, recording starts at a seeded trigger frame and\n"
       "ends when the subtask in progress is complete. Triggers are marked 'manual' (no\n"
       "detector ran); stations record detector-triggered segments themselves.");
-  segments->add_option("--count,-n", g->demos.count, "number of segments")->required();
-  segments->add_option("--out,-o", g->demos.out, "output dataset directory")->required();
+  AddRecordingFlags(segments, g->demos, "segment");
   segments->add_option("--stream", g->stream, "advantage or policy")->required();
   segments->add_option("--round", g->round, "collection round r >= 1")->capture_default_str();
-  segments->add_option("--seed", g->demos.seed, "scene and operator seed")->capture_default_str();
-  segments->add_option("--situations", g->demos.situations,
-                       "base, or a comma list of perturbed,distractor,drop (ood = all three)")
-      ->capture_default_str();
   segments->add_option("--earliest-trigger", g->earliest, "first possible trigger frame")
       ->capture_default_str();
   segments->add_option("--latest-trigger", g->latest, "last possible trigger frame")
       ->capture_default_str();
-  segments->add_option("--max-frames", g->demos.max_frames, "cut (truncated) after this many")
-      ->capture_default_str();
-  segments->add_option("--site", g->demos.site, "site attribute")->capture_default_str();
-  segments->add_option("--station", g->demos.station, "station attribute")->capture_default_str();
-  segments->add_option("--name", g->demos.name, "dataset name (default: directory name)");
   out.push_back({segments, [g] { return RunSegments(*g); }});
 
   auto e = std::make_shared<EvalArgs>();
