@@ -2,7 +2,8 @@
 # kNN stochastic policy, the MLP advantage model, and their model files.
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 add_library(hilumi_models src/features.cc src/model_file.cc src/training_data.cc
-                          src/advantage_model.cc src/reference_policy.cc src/episode_scoring.cc)
+                          src/advantage_model.cc src/reference_policy.cc src/episode_scoring.cc
+                          src/feature_scaling.cc)
 target_include_directories(hilumi_models PUBLIC include)
 target_link_libraries(hilumi_models
   PUBLIC hilumi_base hilumi_dataset hilumi_math Eigen3::Eigen nlohmann_json::nlohmann_json

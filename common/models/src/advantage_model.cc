@@ -79,8 +79,8 @@ Status ValidateAdvantageTrainOptions(const AdvantageTrainOptions& o) {
 Eigen::VectorXd AdvantageModel::Input(const Eigen::VectorXd& fu, const Eigen::VectorXd& fv,
                                       const std::string& prompt) const {
   Eigen::VectorXd x(kInput);
-  const Eigen::VectorXd su = (fu - mean_).cwiseQuotient(scale_);
-  const Eigen::VectorXd sv = (fv - mean_).cwiseQuotient(scale_);
+  const Eigen::VectorXd su = scaling_.Apply(fu);
+  const Eigen::VectorXd sv = scaling_.Apply(fv);
   x << su, sv, sv - su, PromptEmbedding(prompt);
   return x;
 }
@@ -132,20 +132,13 @@ Result<AdvantageModel> AdvantageModel::Train(const std::vector<const EpisodeData
 
   std::mt19937_64 rng(options.seed);
   if (init != nullptr) {
-    model.mean_ = init->mean_;
-    model.scale_ = init->scale_;
+    model.scaling_ = init->scaling_;
     model.w1_ = init->w1_, model.w2_ = init->w2_, model.w3_ = init->w3_;
     model.b1_ = init->b1_, model.b2_ = init->b2_, model.b3_ = init->b3_;
   } else {
-    Eigen::VectorXd sum = Eigen::VectorXd::Zero(kFeatureSize), sq = sum;
-    double n = 0;
-    for (const EpisodeData* e : fresh) {
-      sum += e->features.colwise().sum().transpose();
-      sq += e->features.array().square().matrix().colwise().sum().transpose();
-      n += static_cast<double>(e->size());
-    }
-    model.mean_ = sum / n;
-    model.scale_ = ((sq / n).array() - model.mean_.array().square()).max(0.0).sqrt().max(1e-3);
+    std::vector<const Matrix*> rows;
+    for (const EpisodeData* e : fresh) rows.push_back(&e->features);
+    model.scaling_ = FeatureScaling::Fit(rows);
     const int h = options.hidden;
     model.w1_.resize(h, kInput), model.w2_.resize(h, h), model.w3_.resize(1, h);
     Glorot(model.w1_, rng), Glorot(model.w2_, rng), Glorot(model.w3_, rng);
@@ -163,9 +156,7 @@ Result<AdvantageModel> AdvantageModel::Train(const std::vector<const EpisodeData
   auto standardise = [&](const std::vector<const EpisodeData*>& eps) {
     std::vector<Matrix> out;
     for (const EpisodeData* e : eps) {
-      Matrix s = (e->features.rowwise() - model.mean_.transpose()).array().rowwise() /
-                 model.scale_.transpose().array();
-      out.push_back(std::move(s));
+      out.push_back(model.scaling_.Apply(e->features));
     }
     return out;
   };
@@ -237,8 +228,8 @@ Status AdvantageModel::Save(const std::string& path, const nlohmann::json& prove
   file.header = provenance;
   file.header["mean_base_length"] = mean_base_length_;
   file.header["final_loss"] = final_loss_;
-  file.tensors["mean"] = mean_.transpose();
-  file.tensors["scale"] = scale_.transpose();
+  file.tensors["mean"] = scaling_.mean.transpose();
+  file.tensors["scale"] = scaling_.scale.transpose();
   file.tensors["w1"] = w1_, file.tensors["w2"] = w2_, file.tensors["w3"] = w3_;
   file.tensors["b1"] = b1_.transpose(), file.tensors["b2"] = b2_.transpose();
   file.tensors["b3"] = b3_.transpose();
@@ -256,8 +247,8 @@ Result<AdvantageModel> AdvantageModel::Load(const std::string& path) {
     out = t.row(0).transpose();
     return Status::Ok();
   };
-  Status st = vec("mean", kFeatureSize, m.mean_);
-  if (st.ok()) st = vec("scale", kFeatureSize, m.scale_);
+  Status st = vec("mean", kFeatureSize, m.scaling_.mean);
+  if (st.ok()) st = vec("scale", kFeatureSize, m.scaling_.scale);
   if (!st.ok()) return st.WithContext(path);
   auto w1 = TakeTensor(file, "w1", -1, kInput);
   if (!w1.ok()) return w1.status().WithContext(path);

@@ -177,26 +177,11 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   for (Eigen::Index i = 0; i < m; ++i) {
     raw.row(i) = chosen[i]->episode->features.row(static_cast<Eigen::Index>(chosen[i]->frame));
   }
-  if (init != nullptr) {
-    policy.mean_ = init->mean_;
-    policy.scale_ = init->scale_;
-  } else {
-    policy.mean_ = raw.colwise().mean().transpose();
-    policy.scale_ = (raw.rowwise() - policy.mean_.transpose())
-                        .array()
-                        .square()
-                        .colwise()
-                        .mean()
-                        .sqrt()
-                        .max(1e-3)
-                        .transpose();
-  }
+  policy.scaling_ = init != nullptr ? init->scaling_ : FeatureScaling::Fit({&raw});
   policy.weights_.resize(kFeatureSize);
   for (int i = 0; i < kFeatureSize; ++i) policy.weights_[i] = BlockWeight(options, BlockOf(i));
-  policy.index_ = ((raw.rowwise() - policy.mean_.transpose()).array().rowwise() /
-                   policy.scale_.transpose().array())
-                      .rowwise() *
-                  policy.weights_.transpose().array().sqrt();
+  policy.index_ =
+      policy.scaling_.Apply(raw).array().rowwise() * policy.weights_.transpose().array().sqrt();
   policy.chunks_.resize(m, static_cast<Eigen::Index>(options.chunk_length * kStep));
   std::map<std::string, uint32_t> task_ids;
   for (Eigen::Index i = 0; i < m; ++i) {
@@ -227,7 +212,7 @@ Result<std::vector<PoseChunk>> ReferencePolicy::Sample(const Eigen::VectorXd& fe
   }
   const uint32_t task_id = static_cast<uint32_t>(task - tasks_.begin());
   const Eigen::RowVectorXd query =
-      ((features - mean_).cwiseQuotient(scale_).array() * weights_.array().sqrt()).transpose();
+      (scaling_.Apply(features).array() * weights_.array().sqrt()).transpose();
   // Hard conditioning (other_label_weight_ == 0) keeps only samples with the prompt's label
   // (any label if the index has none); soft conditioning keeps all and down-weights the rest.
   const bool hard = other_label_weight_ <= 0.0;
@@ -285,8 +270,8 @@ Status ReferencePolicy::Save(const std::string& path, const nlohmann::json& prov
                            {"positives", stats_.positives},
                            {"negatives", stats_.negatives},
                            {"segment_samples", stats_.segment_samples}};
-  file.tensors["mean"] = mean_.transpose();
-  file.tensors["scale"] = scale_.transpose();
+  file.tensors["mean"] = scaling_.mean.transpose();
+  file.tensors["scale"] = scaling_.scale.transpose();
   file.tensors["weights"] = weights_.transpose();
   file.tensors["index"] = index_;
   file.tensors["chunks"] = chunks_;
@@ -331,8 +316,8 @@ Result<ReferencePolicy> ReferencePolicy::Load(const std::string& path) {
   HILUMI_ASSIGN_OR_RETURN(p.chunks_,
                           take("chunks", m, static_cast<Eigen::Index>(p.chunk_length_ * kStep)));
   HILUMI_ASSIGN_OR_RETURN(Matrix meta, take("label_task", m, 2));
-  p.mean_ = mean.row(0).transpose();
-  p.scale_ = scale.row(0).transpose();
+  p.scaling_.mean = mean.row(0).transpose();
+  p.scaling_.scale = scale.row(0).transpose();
   p.weights_ = weights.row(0).transpose();
   for (Eigen::Index i = 0; i < m; ++i) {
     p.labels_.push_back(meta(i, 0) > 0.5 ? 1 : 0);

@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "hilumi/base/status.h"
+#include "hilumi/models/feature_scaling.h"
 #include "hilumi/models/model_file.h"
 #include "hilumi/models/training_data.h"
 
@@ -63,7 +64,7 @@ class AdvantageModel {
   Eigen::VectorXd Input(const Eigen::VectorXd& fu, const Eigen::VectorXd& fv,
                         const std::string& prompt) const;
 
-  Eigen::VectorXd mean_, scale_;  // feature standardisation
+  FeatureScaling scaling_;
   Matrix w1_, w2_, w3_;
   Eigen::VectorXd b1_, b2_, b3_;
   double mean_base_length_ = 0.0;

@@ -27,6 +27,7 @@
 
 #include "hilumi/base/status.h"
 #include "hilumi/models/advantage_model.h"
+#include "hilumi/models/feature_scaling.h"
 #include "hilumi/models/model_file.h"
 #include "hilumi/models/training_data.h"
 
@@ -82,7 +83,8 @@ class ReferencePolicy {
   const std::string& sha256() const { return sha256_; }
 
  private:
-  Eigen::VectorXd mean_, scale_, weights_;  // standardisation and per-feature distance weights
+  FeatureScaling scaling_;
+  Eigen::VectorXd weights_;  // per-feature distance weights
   Matrix index_;                            // M x D standardised, weighted features
   Matrix chunks_;                           // M x (T * 8): dp(3), q_rel(4), g(1) per step
   std::vector<uint8_t> labels_;             // M
