@@ -36,14 +36,13 @@ void AddDatasetCommands(CLI::App& root, Commands& out) {
                    }
                    const auto defects = dataset::CheckDataset(check_args->dir);
                    if (check_args->json) {
-                     nlohmann::json doc = {{"dir", check_args->dir},
-                                           {"defects", defects},
-                                           {"ok", defects.empty()}};
+                     nlohmann::json doc = {
+                         {"dir", check_args->dir}, {"defects", defects}, {"ok", defects.empty()}};
                      std::cout << doc.dump(2) << "\n";
                    } else if (defects.empty()) {
                      auto m = dataset::ReadManifest(check_args->dir);
-                     std::cout << check_args->dir << ": OK, " << m->episodes.size()
-                               << " episodes, " << m->total_frames << " frames\n";
+                     std::cout << check_args->dir << ": OK, " << m->episodes.size() << " episodes, "
+                               << m->total_frames << " frames\n";
                    } else {
                      for (const auto& d : defects) std::cout << d << "\n";
                      std::cout << defects.size() << " defect(s) in " << check_args->dir << "\n";

@@ -1,7 +1,6 @@
 // hilumi: the one command of the system. Each subcommand is a thin shell over
 // a component library: parse flags, build the object, run it.
 #include <CLI/CLI.hpp>
-
 #include <cstdio>
 #include <iostream>
 #include <string>

@@ -40,7 +40,9 @@ Status WritePlot(const std::string& path, const std::string& title,
     auto x_of = [&](double i) {
       return kLeft + static_cast<int>((kWidth - kLeft - kRight) * i / std::max(1, n - 1));
     };
-    auto y_of = [&](double v) { return bottom - static_cast<int>((bottom - top) * (v - lo) / (hi - lo)); };
+    auto y_of = [&](double v) {
+      return bottom - static_cast<int>((bottom - top) * (v - lo) / (hi - lo));
+    };
     cv::rectangle(img, {kLeft, top}, {kWidth - kRight, bottom}, {120, 120, 120}, 1);
     cv::putText(img, panel.title, {kLeft, top - 6}, cv::FONT_HERSHEY_SIMPLEX, 0.5, {0, 0, 0}, 1,
                 cv::LINE_AA);

@@ -11,10 +11,10 @@ namespace hilumi::cli {
 
 struct PlotPanel {
   std::string title;
-  std::vector<double> values;      // per frame; NaN = no value at that frame
-  double threshold = 0.0;          // drawn as a dashed line
+  std::vector<double> values;  // per frame; NaN = no value at that frame
+  double threshold = 0.0;      // drawn as a dashed line
   std::string threshold_label;
-  std::vector<size_t> onsets;      // frames marked with a vertical tick
+  std::vector<size_t> onsets;  // frames marked with a vertical tick
 };
 
 // Stacks the panels vertically over a shared frame axis and writes a PNG.

@@ -21,8 +21,7 @@ void Progress::Update(size_t done, const std::string& note) {
     constexpr int kWidth = 30;
     const int filled = total_ ? static_cast<int>(kWidth * done / total_) : kWidth;
     std::fprintf(stderr, "\r%s [%-*s] %zu/%zu %s (%.1f/s) %s\033[K", label_.c_str(), kWidth,
-                 std::string(filled, '#').c_str(), done, total_, unit_.c_str(), rate,
-                 note.c_str());
+                 std::string(filled, '#').c_str(), done, total_, unit_.c_str(), rate, note.c_str());
     std::fflush(stderr);
     return;
   }

@@ -14,8 +14,7 @@ std::string TypeName(const json& j) { return j.type_name(); }
 
 Result<math::Chunk> ParseChunk(const json& j, const std::string& where) {
   if (!j.is_array()) {
-    return InvalidArgumentError(where + ": is " + TypeName(j) +
-                                ", expected an array of T actions");
+    return InvalidArgumentError(where + ": is " + TypeName(j) + ", expected an array of T actions");
   }
   if (j.empty()) return InvalidArgumentError(where + ": is empty, expected T >= 1 actions");
   math::Chunk chunk;
@@ -24,10 +23,11 @@ Result<math::Chunk> ParseChunk(const json& j, const std::string& where) {
     const std::string at = where + "[" + std::to_string(k) + "]";
     const json& a = j[k];
     if (!a.is_array() || a.size() != 8) {
-      return InvalidArgumentError(at + ": expected an array of 8 numbers "
-                                       "[px,py,pz,qw,qx,qy,qz,g], got " +
-                                  (a.is_array() ? std::to_string(a.size()) + " elements"
-                                                : TypeName(a)));
+      return InvalidArgumentError(
+          at +
+          ": expected an array of 8 numbers "
+          "[px,py,pz,qw,qx,qy,qz,g], got " +
+          (a.is_array() ? std::to_string(a.size()) + " elements" : TypeName(a)));
     }
     double flat[8];
     for (size_t i = 0; i < 8; ++i) {

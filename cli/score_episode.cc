@@ -96,9 +96,9 @@ int Run(const EpisodeArgs& a) {
     adv_series.push_back(adv);
     csv += std::to_string(f.frame) + "," + Num(episode->timestamp[f.frame]) + "," + Num(es) + "," +
            Num(f.energy ? f.energy->fit_term : NAN) + "," +
-           Num(f.energy ? f.energy->spread_term : NAN) + "," +
-           (f.policy_triggered ? "1" : "0") + "," + Num(adv) + "," +
-           (f.advantage_triggered ? "1" : "0") + "," + Num(f.progress_from_start) + "\n";
+           Num(f.energy ? f.energy->spread_term : NAN) + "," + (f.policy_triggered ? "1" : "0") +
+           "," + Num(adv) + "," + (f.advantage_triggered ? "1" : "0") + "," +
+           Num(f.progress_from_start) + "\n";
     frames.push_back({{"frame", f.frame},
                       {"energy_score", f.energy ? nlohmann::json(es) : nlohmann::json()},
                       {"advantage", OrNull(f.advantage)},
@@ -135,11 +135,10 @@ int Run(const EpisodeArgs& a) {
   if (auto st = WriteFileAtomically(prefix + ".json", doc.dump(1) + "\n"); !st.ok()) {
     return Fail(what, st);
   }
-  std::vector<PlotPanel> panels = {
-      {"Energy Score ES(H_t) (policy OOD)", es_series, options.tau_p,
-       "tau_P = " + Num(options.tau_p), scores->policy_onsets},
-      {"Advantage A_t = f(o_{t-K}, o_t, c)", adv_series, options.tau_a,
-       "tau_A = " + Num(options.tau_a), scores->advantage_onsets}};
+  std::vector<PlotPanel> panels = {{"Energy Score ES(H_t) (policy OOD)", es_series, options.tau_p,
+                                    "tau_P = " + Num(options.tau_p), scores->policy_onsets},
+                                   {"Advantage A_t = f(o_{t-K}, o_t, c)", adv_series, options.tau_a,
+                                    "tau_A = " + Num(options.tau_a), scores->advantage_onsets}};
   if (auto st = WritePlot(prefix + ".png", a.file + " (" + episode->meta.task + ")", panels);
       !st.ok()) {
     return Fail(what, st);

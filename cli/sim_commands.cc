@@ -38,7 +38,8 @@ struct DemosArgs {
 Status PrepareOutputDir(const std::string& dir) {
   std::error_code ec;
   if (fs::exists(dir, ec)) {
-    if (!fs::is_directory(dir, ec)) return InvalidArgumentError("--out " + dir + ": not a directory");
+    if (!fs::is_directory(dir, ec))
+      return InvalidArgumentError("--out " + dir + ": not a directory");
     for (const auto& entry : fs::directory_iterator(dir, ec)) {
       const std::string name = entry.path().filename().string();
       if (name == dataset::kManifestFileName || name.rfind("episode_", 0) == 0) {
@@ -149,8 +150,8 @@ int RunDemos(const DemosArgs& a) {
                      .dump(2)
               << "\n";
   } else {
-    std::printf("wrote %zu episodes, %zu frames (mean length %.1f, %zu truncated) to %s\n",
-                a.count, frames, mean, truncated, a.out.c_str());
+    std::printf("wrote %zu episodes, %zu frames (mean length %.1f, %zu truncated) to %s\n", a.count,
+                frames, mean, truncated, a.out.c_str());
   }
   return kExitOk;
 }
@@ -175,7 +176,8 @@ int RunSegments(SegmentsArgs& s) {
   }
   if (s.round < 1) return Fail(what, InvalidArgumentError("--round must be >= 1"));
   if (s.earliest < 0 || s.latest < s.earliest) {
-    return Fail(what, InvalidArgumentError("--earliest-trigger / --latest-trigger: need 0 <= earliest <= latest"));
+    return Fail(what, InvalidArgumentError(
+                          "--earliest-trigger / --latest-trigger: need 0 <= earliest <= latest"));
   }
   auto recording = RecordingOptions(a);
   if (!recording.ok()) return Fail(what, recording.status());
@@ -210,7 +212,8 @@ int RunSegments(SegmentsArgs& s) {
     std::snprintf(id, sizeof id, "r%lld-%s-%06zu", static_cast<long long>(s.round),
                   s.stream.c_str(), i);
     auto segment = sim::RecordSegment(scene, options, spec, id);
-    if (!segment.ok()) return FailAfterPartialWrite(what, a.out, DatasetName(a), i, segment.status());
+    if (!segment.ok())
+      return FailAfterPartialWrite(what, a.out, DatasetName(a), i, segment.status());
     const std::string path = (fs::path(a.out) / dataset::EpisodeFileName(id)).string();
     if (auto st = dataset::WriteEpisodeFile(path, *segment); !st.ok()) {
       return FailAfterPartialWrite(what, a.out, DatasetName(a), i, st);
@@ -221,8 +224,8 @@ int RunSegments(SegmentsArgs& s) {
   auto manifest = dataset::IndexDataset(a.out, DatasetName(a));
   if (!manifest.ok()) return Fail(what, manifest.status());
   progress.Finish();
-  std::printf("wrote %zu %s segments of round %lld, %zu frames, to %s\n", a.count,
-              s.stream.c_str(), static_cast<long long>(s.round), frames, a.out.c_str());
+  std::printf("wrote %zu %s segments of round %lld, %zu frames, to %s\n", a.count, s.stream.c_str(),
+              static_cast<long long>(s.round), frames, a.out.c_str());
   return kExitOk;
 }
 
@@ -242,10 +245,10 @@ int RunEval(const EvalArgs& a) {
   auto policy = models::ReferencePolicy::Load(a.policy);
   if (!policy.ok()) return Fail("sim eval", policy.status().WithContext("--policy"));
   if (a.execute_steps > policy->chunk_length()) {
-    return Fail("sim eval", InvalidArgumentError("--execute-steps " +
-                                                 std::to_string(a.execute_steps) +
-                                                 " exceeds the policy's chunk length " +
-                                                 std::to_string(policy->chunk_length())));
+    return Fail("sim eval",
+                InvalidArgumentError("--execute-steps " + std::to_string(a.execute_steps) +
+                                     " exceeds the policy's chunk length " +
+                                     std::to_string(policy->chunk_length())));
   }
   sim::EvalOptions options;
   options.episodes = a.episodes;
@@ -254,8 +257,8 @@ int RunEval(const EvalArgs& a) {
   options.max_frames = a.max_frames;
   options.execute_steps = a.execute_steps;
   // Inference always uses the positive advantage tag (SPEC, ACBC).
-  sim::ChunkPolicy run = [&](const sim::SimObservation& obs)
-      -> Result<std::vector<dataset::PoseVector>> {
+  sim::ChunkPolicy run =
+      [&](const sim::SimObservation& obs) -> Result<std::vector<dataset::PoseVector>> {
     HILUMI_ASSIGN_OR_RETURN(Eigen::VectorXd f,
                             models::ObservationFeatures(obs.wrist_jpeg, obs.third_jpeg, obs.qpos));
     HILUMI_ASSIGN_OR_RETURN(
@@ -274,8 +277,10 @@ int RunEval(const EvalArgs& a) {
   if (a.json) {
     nlohmann::json eps = nlohmann::json::array();
     for (const auto& o : report->episodes) {
-      eps.push_back({{"scene_seed", o.scene_seed}, {"success", o.success},
-                     {"progress", o.progress}, {"frames", o.frames}});
+      eps.push_back({{"scene_seed", o.scene_seed},
+                     {"success", o.success},
+                     {"progress", o.progress},
+                     {"frames", o.frames}});
     }
     std::cout << nlohmann::json({{"policy", a.policy},
                                  {"policy_sha256", policy->sha256()},

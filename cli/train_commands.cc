@@ -98,13 +98,13 @@ int RunAdvantage(AdvantageArgs& a) {
   auto loaded = LoadAll(a.common, "train-reference advantage");
   if (!loaded.ok()) return Fail("train-reference advantage", loaded.status());
   Progress progress("train-reference advantage", a.options.steps, "steps");
-  auto model = models::AdvantageModel::Train(
-      loaded->Pointers(false), loaded->Pointers(true), a.options, init ? &*init : nullptr,
-      [&](size_t step, double loss) {
-        char note[48];
-        std::snprintf(note, sizeof note, "loss %.5f", loss);
-        progress.Update(step, note);
-      });
+  auto model =
+      models::AdvantageModel::Train(loaded->Pointers(false), loaded->Pointers(true), a.options,
+                                    init ? &*init : nullptr, [&](size_t step, double loss) {
+                                      char note[48];
+                                      std::snprintf(note, sizeof note, "loss %.5f", loss);
+                                      progress.Update(step, note);
+                                    });
   if (!model.ok()) return Fail("train-reference advantage", model.status());
   progress.Finish();
   // Calibration (SPEC): kappa = top-eta cutoff of f over all K-apart base pairs, tau_A = kappa/2.
@@ -119,15 +119,19 @@ int RunAdvantage(AdvantageArgs& a) {
   }
   nlohmann::json header = loaded->Provenance();
   header["init_sha256"] = init ? init->sha256() : "";
-  header["options"] = {{"steps", a.options.steps},   {"batch", a.options.batch},
+  header["options"] = {{"steps", a.options.steps},
+                       {"batch", a.options.batch},
                        {"learning_rate", a.options.learning_rate},
-                       {"hidden", a.options.hidden}, {"alpha", a.options.alpha},
+                       {"hidden", a.options.hidden},
+                       {"alpha", a.options.alpha},
                        {"seed", a.options.seed}};
   if (!scores.empty()) {
     auto kappa = math::TopFractionCutoff(scores, a.eta);
     if (!kappa.ok()) return Fail("train-reference advantage", kappa.status());
-    header["calibration"] = {{"horizon_k", a.horizon_k}, {"eta", a.eta},
-                             {"pairs", scores.size()}, {"kappa", *kappa},
+    header["calibration"] = {{"horizon_k", a.horizon_k},
+                             {"eta", a.eta},
+                             {"pairs", scores.size()},
+                             {"kappa", *kappa},
                              {"tau_a", math::AdvantageThreshold(*kappa)}};
   }
   if (auto st = model->Save(a.common.out, header); !st.ok()) {
@@ -187,31 +191,36 @@ int RunPolicy(PolicyArgs& a) {
   nlohmann::json header = loaded->Provenance();
   header["init_sha256"] = init ? init->sha256() : "";
   header["advantage_sha256"] = labeler ? labeler->sha256() : "";
-  header["options"] = {{"chunk_length", a.options.chunk_length},
-                       {"horizon_k", a.options.horizon_k},
-                       {"eta", a.options.eta},
-                       {"alpha", a.options.alpha},
-                       {"plain_bc", a.options.plain_bc},
-                       {"neighbours", a.options.neighbours},
-                       {"other_label_weight", a.options.other_label_weight},
-                       {"block_weights", {a.options.colour_weight, a.options.thumbnail_weight,
-                                          a.options.proprio_weight}},
-                       {"seed", a.options.seed}};
+  header["options"] = {
+      {"chunk_length", a.options.chunk_length},
+      {"horizon_k", a.options.horizon_k},
+      {"eta", a.options.eta},
+      {"alpha", a.options.alpha},
+      {"plain_bc", a.options.plain_bc},
+      {"neighbours", a.options.neighbours},
+      {"other_label_weight", a.options.other_label_weight},
+      {"block_weights",
+       {a.options.colour_weight, a.options.thumbnail_weight, a.options.proprio_weight}},
+      {"seed", a.options.seed}};
   if (auto st = policy->Save(a.common.out, header); !st.ok()) {
     return Fail("train-reference policy", st);
   }
   const auto& s = policy->label_stats();
-  nlohmann::json summary = {{"out", a.common.out},     {"sha256", policy->sha256()},
+  nlohmann::json summary = {{"out", a.common.out},
+                            {"sha256", policy->sha256()},
                             {"index_size", policy->index_size()},
-                            {"kappa", s.kappa},        {"positives", s.positives},
-                            {"negatives", s.negatives}, {"segment_samples", s.segment_samples}};
+                            {"kappa", s.kappa},
+                            {"positives", s.positives},
+                            {"negatives", s.negatives},
+                            {"segment_samples", s.segment_samples}};
   if (a.common.json) {
     std::cout << summary.dump(2) << "\n";
   } else {
-    std::printf("wrote policy %s (sha256 %.12s): %zu samples indexed; base labels: %zu positive, "
-                "%zu negative (kappa %.4f); %zu policy-segment samples\n",
-                a.common.out.c_str(), policy->sha256().c_str(), policy->index_size(),
-                s.positives, s.negatives, s.kappa, s.segment_samples);
+    std::printf(
+        "wrote policy %s (sha256 %.12s): %zu samples indexed; base labels: %zu positive, "
+        "%zu negative (kappa %.4f); %zu policy-segment samples\n",
+        a.common.out.c_str(), policy->sha256().c_str(), policy->index_size(), s.positives,
+        s.negatives, s.kappa, s.segment_samples);
   }
   return kExitOk;
 }
@@ -219,8 +228,8 @@ int RunPolicy(PolicyArgs& a) {
 }  // namespace
 
 void AddTrainCommands(CLI::App& root, Commands& out) {
-  auto* train = root.add_subcommand(
-      "train-reference", "train the built-in CPU reference models (advantage, policy)");
+  auto* train = root.add_subcommand("train-reference",
+                                    "train the built-in CPU reference models (advantage, policy)");
   train->require_subcommand(1);
 
   auto adv = std::make_shared<AdvantageArgs>();
@@ -254,16 +263,20 @@ void AddTrainCommands(CLI::App& root, Commands& out) {
   p->add_option("--chunk-length", pol->options.chunk_length, "T")->capture_default_str();
   p->add_option("--horizon-k", pol->options.horizon_k, "K")->capture_default_str();
   p->add_option("--eta", pol->options.eta, "top fraction labelled positive")->capture_default_str();
-  p->add_option("--neighbours", pol->options.neighbours, "k nearest samples")->capture_default_str();
+  p->add_option("--neighbours", pol->options.neighbours, "k nearest samples")
+      ->capture_default_str();
   p->add_option("--other-label-weight", pol->options.other_label_weight,
                 "kernel weight of neighbours with the other ACBC label (0 = hard conditioning)")
       ->capture_default_str();
   p->add_option("--colour-weight", pol->options.colour_weight,
-                "distance weight of the colour-moment features")->capture_default_str();
+                "distance weight of the colour-moment features")
+      ->capture_default_str();
   p->add_option("--thumbnail-weight", pol->options.thumbnail_weight,
-                "distance weight of the grey thumbnails")->capture_default_str();
+                "distance weight of the grey thumbnails")
+      ->capture_default_str();
   p->add_option("--proprio-weight", pol->options.proprio_weight,
-                "distance weight of pose + gripper")->capture_default_str();
+                "distance weight of pose + gripper")
+      ->capture_default_str();
   p->add_option("--max-index", pol->options.max_index, "samples drawn when mixing history")
       ->capture_default_str();
   out.push_back({p, [pol] { return RunPolicy(*pol); }});

@@ -34,8 +34,7 @@ TEST(ScoreEnergyTest, ErrorsNameTheField) {
                    {"samples", {{Identity(0)}, {Identity(1)}}}};
   EXPECT_NE(ScoreEnergy(bad_quat, 1.2, {}).status().message().find("norm"), std::string::npos);
   json one_sample = {{"human", {Identity(0)}}, {"samples", {{Identity(0)}}}};
-  EXPECT_NE(ScoreEnergy(one_sample, 1.2, {}).status().message().find("N >= 2"),
-            std::string::npos);
+  EXPECT_NE(ScoreEnergy(one_sample, 1.2, {}).status().message().find("N >= 2"), std::string::npos);
 }
 
 TEST(ParseWeightsTest, ParsesThreeNumbersAndRejectsOthers) {

@@ -33,8 +33,8 @@ void BM_RenderAndEncodeFrame(benchmark::State& state) {
     benchmark::DoNotOptimize(bytes);
   }
   state.counters["jpeg_bytes"] = static_cast<double>(bytes);
-  state.counters["frames_per_s"] = benchmark::Counter(static_cast<double>(state.iterations()),
-                                                      benchmark::Counter::kIsRate);
+  state.counters["frames_per_s"] =
+      benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_RenderAndEncodeFrame)->Unit(benchmark::kMicrosecond);
 

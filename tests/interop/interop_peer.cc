@@ -6,7 +6,6 @@
 //
 //   hilumi_interop_peer --dds fastdds --domain 150 --seed 1 --peer-seed 2
 #include <CLI/CLI.hpp>
-
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -70,7 +69,8 @@ class Peer {
           (bytes.size() == n || bytes.size() == padded) &&
           std::equal(expected_bytes->begin(), expected_bytes->end(), bytes.begin()) &&
           std::all_of(bytes.begin() + n, bytes.end(), [](uint8_t b) { return b == 0; });
-      const bool same_value = transport::DeserializeCdr(bytes, &decoded).ok() && decoded == expected;
+      const bool same_value =
+          transport::DeserializeCdr(bytes, &decoded).ok() && decoded == expected;
       if (!same_bytes || !same_value) {
         c->mismatch = true;
         std::fprintf(stderr, "%s: got %zu bytes, expected %zu; header %02x%02x%02x%02x\n",
@@ -230,14 +230,16 @@ int Run(int argc, char** argv) {
   // while the other still waits for its samples.
   std::atomic<bool> peer_done{false};
   const std::string done_text = "done:" + std::to_string(peer_seed);
-  auto done_sub = (*participant)->CreateSubscriber<msg::OperatorEvent>(
-      {"test/interop_done", transport::QosProfile::kEvent},
-      {.on_sample = [&](const msg::OperatorEvent& e, const transport::SampleInfo&) {
-        if (e.message() == done_text) peer_done = true;
-      }});
-  auto done_pub =
-      (*participant)->CreatePublisher<msg::OperatorEvent>({"test/interop_done",
-                                                           transport::QosProfile::kEvent});
+  auto done_sub =
+      (*participant)
+          ->CreateSubscriber<msg::OperatorEvent>(
+              {"test/interop_done", transport::QosProfile::kEvent},
+              {.on_sample = [&](const msg::OperatorEvent& e, const transport::SampleInfo&) {
+                if (e.message() == done_text) peer_done = true;
+              }});
+  auto done_pub = (*participant)
+                      ->CreatePublisher<msg::OperatorEvent>(
+                          {"test/interop_done", transport::QosProfile::kEvent});
   if (!done_sub.ok() || !done_pub.ok()) return 2;
   msg::OperatorEvent done;
   done.message("done:" + std::to_string(seed));

@@ -12,7 +12,7 @@
 #include "hilumi/inference.h"
 #include "hilumi/status.h"
 
-static int check_image(const hilumi_msg_Image *img, unsigned mul, const char *name) {
+static int check_image(const hilumi_msg_Image* img, unsigned mul, const char* name) {
   if (img->data._length != 60000) {
     fprintf(stderr, "%s: %u bytes, expected 60000\n", name, img->data._length);
     return 0;
@@ -26,22 +26,32 @@ static int check_image(const hilumi_msg_Image *img, unsigned mul, const char *na
   return 1;
 }
 
-int main(int argc, char **argv) {
+int main(int argc, char** argv) {
   const dds_domainid_t domain = argc > 1 ? (dds_domainid_t)atoi(argv[1]) : 160;
-  const char *config =
-      "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface address=\"127.0.0.1\"/>"
+  const char* config =
+      "<CycloneDDS><Domain id=\"any\"><General><Interfaces><NetworkInterface "
+      "address=\"127.0.0.1\"/>"
       "</Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery>"
-      "<ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>31</MaxAutoParticipantIndex>"
+      "<ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>31</"
+      "MaxAutoParticipantIndex>"
       "<Peers><Peer address=\"127.0.0.1\"/></Peers></Discovery></Domain></CycloneDDS>";
   dds_entity_t dom = dds_create_domain(domain, config);
-  if (dom < 0) { fprintf(stderr, "domain: %s\n", dds_strretcode(dom)); return 2; }
+  if (dom < 0) {
+    fprintf(stderr, "domain: %s\n", dds_strretcode(dom));
+    return 2;
+  }
   dds_entity_t pp = dds_create_participant(domain, NULL, NULL);
-  dds_entity_t req_topic = dds_create_topic(pp, &hilumi_msg_PolicyRequest_desc, "hilumi/policy_request", NULL, NULL);
-  dds_entity_t ev_topic = dds_create_topic(pp, &hilumi_msg_OperatorEvent_desc, "hilumi/operator_event", NULL, NULL);
-  if (pp < 0 || req_topic < 0 || ev_topic < 0) { fprintf(stderr, "entities failed\n"); return 2; }
+  dds_entity_t req_topic =
+      dds_create_topic(pp, &hilumi_msg_PolicyRequest_desc, "hilumi/policy_request", NULL, NULL);
+  dds_entity_t ev_topic =
+      dds_create_topic(pp, &hilumi_msg_OperatorEvent_desc, "hilumi/operator_event", NULL, NULL);
+  if (pp < 0 || req_topic < 0 || ev_topic < 0) {
+    fprintf(stderr, "entities failed\n");
+    return 2;
+  }
 
   /* QoS as docs/topics.md says: request_reply = reliable, volatile, keep last 16. */
-  dds_qos_t *qos = dds_create_qos();
+  dds_qos_t* qos = dds_create_qos();
   dds_qset_reliability(qos, DDS_RELIABILITY_RELIABLE, DDS_SECS(1));
   dds_qset_history(qos, DDS_HISTORY_KEEP_LAST, 16);
   dds_entity_t reader = dds_create_reader(pp, req_topic, qos, NULL);
@@ -49,13 +59,13 @@ int main(int argc, char **argv) {
   dds_entity_t writer = dds_create_writer(pp, ev_topic, qos, NULL);
   dds_delete_qos(qos);
 
-  void *samples[1] = {NULL};
+  void* samples[1] = {NULL};
   dds_sample_info_t info;
   int ok = 0;
   for (int tries = 0; tries < 300 && !ok; tries++) {
     dds_return_t n = dds_take(reader, samples, &info, 1, 1);
     if (n == 1 && info.valid_data) {
-      const hilumi_msg_PolicyRequest *r = samples[0];
+      const hilumi_msg_PolicyRequest* r = samples[0];
       ok = strcmp(r->header.client_id, "fixture") == 0 && r->num_samples == 10 &&
            r->chunk_length == 20 && strcmp(r->prompt, "stack the cube Advantage: positive") == 0 &&
            r->observation.id.frame == 42 && r->observation.state.position.x == 0.1 &&
@@ -71,18 +81,29 @@ int main(int argc, char **argv) {
       samples[0] = NULL;
       if (!ok) return 1;
     } else {
-      if (n > 0) { dds_return_loan(reader, samples, n); samples[0] = NULL; }
+      if (n > 0) {
+        dds_return_loan(reader, samples, n);
+        samples[0] = NULL;
+      }
       dds_sleepfor(DDS_MSECS(100));
     }
   }
-  if (!ok) { fprintf(stderr, "no PolicyRequest within 30 s\n"); return 1; }
+  if (!ok) {
+    fprintf(stderr, "no PolicyRequest within 30 s\n");
+    return 1;
+  }
 
   hilumi_msg_OperatorEvent ack;
   memset(&ack, 0, sizeof ack);
-  ack.id.site = "third-party"; ack.id.station = "c-reader"; ack.id.episode = "";
+  ack.id.site = "third-party";
+  ack.id.station = "c-reader";
+  ack.id.episode = "";
   ack.message = "thirdparty-ack";
   ack.kind = hilumi_msg_EVENT_WARNING;
-  for (int i = 0; i < 20; i++) { dds_write(writer, &ack); dds_sleepfor(DDS_MSECS(100)); }
+  for (int i = 0; i < 20; i++) {
+    dds_write(writer, &ack);
+    dds_sleepfor(DDS_MSECS(100));
+  }
   dds_delete(dom);
   return 0;
 }

@@ -1,6 +1,5 @@
 #include "hilumi/dataset/hdf5_episode.h"
 
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -8,8 +7,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "hilumi/base/file_util.h"
 #include "hdf5_util.h"
+#include "hilumi/base/file_util.h"
 
 namespace hilumi::dataset {
 namespace {
@@ -163,8 +162,8 @@ std::optional<size_t> ExpectMatrix(hid_t file, const std::string& path, H5T_clas
     return std::nullopt;
   }
   if (shape->type_class != cls) {
-    AddDefect(out.defects, path + ": element type is not " +
-                               (cls == H5T_FLOAT ? "floating point" : "integer"));
+    AddDefect(out.defects,
+              path + ": element type is not " + (cls == H5T_FLOAT ? "floating point" : "integer"));
     return std::nullopt;
   }
   return shape->dims[0];
@@ -184,8 +183,7 @@ void LoadCamera(hid_t file, int cam, size_t frames, Loaded& out) {
     return;
   }
   if (shape->dims.empty() || shape->dims[0] != frames) {
-    AddDefect(out.defects, path + ": " +
-                               std::to_string(shape->dims.empty() ? 0 : shape->dims[0]) +
+    AddDefect(out.defects, path + ": " + std::to_string(shape->dims.empty() ? 0 : shape->dims[0]) +
                                " frames, qpos has " + std::to_string(frames));
     return;
   }
@@ -209,8 +207,8 @@ void LoadCamera(hid_t file, int cam, size_t frames, Loaded& out) {
     for (size_t t = 0; t < frames; ++t) {
       if (lengths[t] == 0 || lengths[t] > width) {
         if (bad++ < kMaxDefectsPerArray) {
-          AddDefect(out.defects, sizes_path + "[" + std::to_string(t) + "]: " +
-                                     std::to_string(lengths[t]) + " bytes, expected 1.." +
+          AddDefect(out.defects, sizes_path + "[" + std::to_string(t) +
+                                     "]: " + std::to_string(lengths[t]) + " bytes, expected 1.." +
                                      std::to_string(width));
         }
         continue;
@@ -225,8 +223,8 @@ void LoadCamera(hid_t file, int cam, size_t frames, Loaded& out) {
     const int h = static_cast<int>(shape->dims[1]), w = static_cast<int>(shape->dims[2]);
     cv::Mat rgb(h, w, CV_8UC3), bgr;
     for (size_t t = 0; t < frames; ++t) {
-      auto st = h5::ReadRow(ds.get(), t, static_cast<hsize_t>(h) * w * 3, H5T_NATIVE_UINT8,
-                            rgb.data);
+      auto st =
+          h5::ReadRow(ds.get(), t, static_cast<hsize_t>(h) * w * 3, H5T_NATIVE_UINT8, rgb.data);
       if (!st.ok()) return AddDefect(out.defects, path + ": " + st.message());
       cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
       cv::imencode(".png", bgr, dest[t]);
@@ -289,8 +287,8 @@ Loaded Load(const std::string& path, bool with_images) {
   Episode& e = out.episode;
   out.header_ok = out.defects.empty();
   for (const char* cam : kCameras) {
-    out.header_ok = out.header_ok &&
-                    h5::PathExists(file.get(), std::string("/observations/images/") + cam);
+    out.header_ok =
+        out.header_ok && h5::PathExists(file.get(), std::string("/observations/images/") + cam);
   }
   if (with_images) {
     LoadPoses(file.get(), "/observations/qpos", e.qpos, n, out);
@@ -330,12 +328,12 @@ void CheckValues(Loaded& in) {
   poses(e.action, "/action");
   size_t bad = 0;
   for (size_t t = 0; t < e.timestamp.size(); ++t) {
-    const bool ok = std::isfinite(e.timestamp[t]) && (t == 0 || e.timestamp[t] > e.timestamp[t - 1]);
+    const bool ok =
+        std::isfinite(e.timestamp[t]) && (t == 0 || e.timestamp[t] > e.timestamp[t - 1]);
     if (!ok && bad++ < kMaxDefectsPerArray) {
       char buf[160];
-      std::snprintf(buf, sizeof buf,
-                    "/timestamp[%zu]: not strictly increasing (%.6f after %.6f)", t,
-                    e.timestamp[t], t > 0 ? e.timestamp[t - 1] : NAN);
+      std::snprintf(buf, sizeof buf, "/timestamp[%zu]: not strictly increasing (%.6f after %.6f)",
+                    t, e.timestamp[t], t > 0 ? e.timestamp[t - 1] : NAN);
       AddDefect(in.defects, buf);
     }
   }

@@ -23,7 +23,9 @@ constexpr const char* kSchema = "hilumi.dataset";
 constexpr int64_t kManifestVersion = 1;
 
 struct Hasher {
-  Hasher() : ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free) { EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr); }
+  Hasher() : ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free) {
+    EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr);
+  }
   void Update(const void* data, size_t size) { EVP_DigestUpdate(ctx.get(), data, size); }
   std::string HexDigest() {
     unsigned char digest[EVP_MAX_MD_SIZE];
@@ -46,11 +48,15 @@ bool IsEpisodeFileName(const std::string& name) {
 }
 
 json EntryToJson(const ManifestEntry& e) {
-  return {{"file", e.file},       {"episode_id", e.episode_id},
-          {"frames", e.frames},   {"sha256", e.sha256},
+  return {{"file", e.file},
+          {"episode_id", e.episode_id},
+          {"frames", e.frames},
+          {"sha256", e.sha256},
           {"stream", std::string(EpisodeStreamName(e.stream))},
-          {"round", e.round},     {"site", e.site},
-          {"station", e.station}, {"truncated", e.truncated}};
+          {"round", e.round},
+          {"site", e.site},
+          {"station", e.station},
+          {"truncated", e.truncated}};
 }
 
 Result<ManifestEntry> EntryFromJson(const json& j, size_t index) {
@@ -159,8 +165,8 @@ Result<Manifest> ReadManifest(const std::string& dir) {
     return InvalidArgumentError(path + ": not valid JSON: " + ex.what());
   }
   if (!doc.is_object() || doc.value("schema", "") != kSchema) {
-    return InvalidArgumentError(path + ": not a hilumi dataset manifest (schema != " +
-                                std::string(kSchema) + ")");
+    return InvalidArgumentError(
+        path + ": not a hilumi dataset manifest (schema != " + std::string(kSchema) + ")");
   }
   if (doc.value("schema_version", int64_t{0}) != kManifestVersion) {
     return InvalidArgumentError(path + ": schema_version " +

@@ -46,14 +46,14 @@ Result<BaseLabels> LabelBaseEpisodes(std::span<const BaseEpisodeScores> episodes
     const size_t expected = e.length > horizon_k ? e.length - horizon_k : 0;
     if (e.scores.size() != expected) {
       return InvalidArgumentError("episodes[" + std::to_string(i) + "]: has " +
-                                  std::to_string(e.scores.size()) + " scores for L = " +
-                                  std::to_string(e.length) + ", expected L - K = " +
-                                  std::to_string(expected));
+                                  std::to_string(e.scores.size()) +
+                                  " scores for L = " + std::to_string(e.length) +
+                                  ", expected L - K = " + std::to_string(expected));
     }
     if (expected == 0 && unscored == UnscoredFrames::kInheritLast) {
-      return InvalidArgumentError("episodes[" + std::to_string(i) + "]: L = " +
-                                  std::to_string(e.length) + " <= K = " +
-                                  std::to_string(horizon_k) +
+      return InvalidArgumentError("episodes[" + std::to_string(i) +
+                                  "]: L = " + std::to_string(e.length) +
+                                  " <= K = " + std::to_string(horizon_k) +
                                   ", no frame can be scored and there is no label to inherit");
     }
     pooled.insert(pooled.end(), e.scores.begin(), e.scores.end());

@@ -69,10 +69,9 @@ Result<EnergyScoreResult> EnergyScore(const std::vector<Chunk>& samples, const C
   }
   for (size_t i = 0; i < n; ++i) {
     if (samples[i].size() != human.size()) {
-      return InvalidArgumentError("samples[" + std::to_string(i) + "]: has " +
-                                  std::to_string(samples[i].size()) +
-                                  " actions, expected T = " + std::to_string(human.size()) +
-                                  " like the human chunk");
+      return InvalidArgumentError(
+          "samples[" + std::to_string(i) + "]: has " + std::to_string(samples[i].size()) +
+          " actions, expected T = " + std::to_string(human.size()) + " like the human chunk");
     }
   }
 

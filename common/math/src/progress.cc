@@ -54,7 +54,7 @@ ProgressPairSampler::ProgressPairSampler(std::vector<double> progress, uint64_t 
     : progress_(std::move(progress)), engine_(seed) {}
 
 Result<ProgressPairSampler> ProgressPairSampler::Create(std::vector<double> progress,
-                                                         uint64_t seed) {
+                                                        uint64_t seed) {
   if (progress.size() < 2) {
     return InvalidArgumentError("progress pair sampler: episode has " +
                                 std::to_string(progress.size()) +

@@ -90,8 +90,8 @@ TEST(GeodesicTest, QuaternionAndMatrixFormsAgreeOnRandomRotations) {
     Quaterniond b(n(rng), n(rng), n(rng), n(rng));
     a.normalize();
     b.normalize();
-    EXPECT_NEAR(GeodesicDistance(a, b), GeodesicDistance(a.toRotationMatrix(), b.toRotationMatrix()),
-                1e-7);
+    EXPECT_NEAR(GeodesicDistance(a, b),
+                GeodesicDistance(a.toRotationMatrix(), b.toRotationMatrix()), 1e-7);
   }
 }
 

@@ -49,8 +49,8 @@ TEST(LabelBaseEpisodesTest, TopFractionPositiveAndUnscoredInheritLast) {
   using L = AcbcLabel;
   EXPECT_EQ(labels->labels[0],
             (std::vector<L>{L::kNegative, L::kNegative, L::kPositive, L::kPositive, L::kPositive}));
-  EXPECT_EQ(labels->labels[1], (std::vector<L>{L::kNegative, L::kPositive, L::kPositive,
-                                               L::kPositive}));
+  EXPECT_EQ(labels->labels[1],
+            (std::vector<L>{L::kNegative, L::kPositive, L::kPositive, L::kPositive}));
   EXPECT_EQ(labels->positives, 6u);
   EXPECT_EQ(labels->negatives, 3u);
   EXPECT_EQ(labels->dropped, 0u);
@@ -61,8 +61,8 @@ TEST(LabelBaseEpisodesTest, DropPolicyLeavesTailUnlabelled) {
   auto labels = LabelBaseEpisodes(eps, 2, 0.5, UnscoredFrames::kDrop);
   ASSERT_TRUE(labels.ok());
   using L = AcbcLabel;
-  EXPECT_EQ(labels->labels[0], (std::vector<L>{L::kNegative, L::kPositive, L::kDropped,
-                                               L::kDropped}));
+  EXPECT_EQ(labels->labels[0],
+            (std::vector<L>{L::kNegative, L::kPositive, L::kDropped, L::kDropped}));
   EXPECT_EQ(labels->dropped, 2u);
 }
 

@@ -228,9 +228,7 @@ TEST(EnergyScoreTest, SampleLengthMismatchNamesTheSample) {
   EXPECT_NE(es.status().message().find("samples[1]"), std::string::npos);
 }
 
-TEST(EnergyScoreTest, EmptyHumanChunkIsAnError) {
-  EXPECT_FALSE(EnergyScore({{}, {}}, {}).ok());
-}
+TEST(EnergyScoreTest, EmptyHumanChunkIsAnError) { EXPECT_FALSE(EnergyScore({{}, {}}, {}).ok()); }
 
 }  // namespace
 }  // namespace hilumi::math

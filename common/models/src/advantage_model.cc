@@ -147,10 +147,9 @@ Result<AdvantageModel> AdvantageModel::Train(const std::vector<const EpisodeData
   }
 
   FramePicker fresh_pick(fresh), hist_pick(history);
-  HILUMI_ASSIGN_OR_RETURN(
-      math::MixSampler mix,
-      math::MixSampler::Create(fresh_pick.total(), hist_pick.total(),
-                               history.empty() ? 1.0 : options.alpha, rng()));
+  HILUMI_ASSIGN_OR_RETURN(math::MixSampler mix,
+                          math::MixSampler::Create(fresh_pick.total(), hist_pick.total(),
+                                                   history.empty() ? 1.0 : options.alpha, rng()));
 
   // Pre-standardised features, one matrix per episode, to keep the inner loop lean.
   auto standardise = [&](const std::vector<const EpisodeData*>& eps) {

@@ -34,9 +34,8 @@ Result<EpisodeScores> ScoreEpisode(const EpisodeData& e, const ReferencePolicy& 
                                 ToAction(e.action[t + k], "action[" + std::to_string(t + k) + "]"));
         human.push_back(a);
       }
-      HILUMI_ASSIGN_OR_RETURN(auto drawn,
-                              policy.Sample(ft, e.qpos[t], prompt, o.samples,
-                                            o.seed * 0x9E3779B97F4A7C15ull + t));
+      HILUMI_ASSIGN_OR_RETURN(auto drawn, policy.Sample(ft, e.qpos[t], prompt, o.samples,
+                                                        o.seed * 0x9E3779B97F4A7C15ull + t));
       std::vector<math::Chunk> samples;
       for (const auto& chunk : drawn) {
         math::Chunk c;

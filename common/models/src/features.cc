@@ -57,7 +57,8 @@ Status CameraFeatures(std::span<const uint8_t> encoded, const char* name, double
   }
   cv::cvtColor(small, grey, cv::COLOR_BGR2GRAY);
   cv::resize(grey, thumb, cv::Size(4, 4), 0, 0, cv::INTER_AREA);
-  for (int i = 0; i < 16; ++i) out[3 * kColourClasses + i] = thumb.at<uint8_t>(i / 4, i % 4) / 255.0;
+  for (int i = 0; i < 16; ++i)
+    out[3 * kColourClasses + i] = thumb.at<uint8_t>(i / 4, i % 4) / 255.0;
   return Status::Ok();
 }
 
@@ -66,7 +67,7 @@ Status CameraFeatures(std::span<const uint8_t> encoded, const char* name, double
 FeatureBlock BlockOf(int index) {
   if (index >= kProprioOffset) return FeatureBlock::kProprio;
   return index % kPerCamera < 3 * kColourClasses ? FeatureBlock::kColourMoments
-                                                  : FeatureBlock::kThumbnail;
+                                                 : FeatureBlock::kThumbnail;
 }
 
 Result<Eigen::VectorXd> ObservationFeatures(std::span<const uint8_t> wrist_image,

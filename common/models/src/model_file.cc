@@ -19,7 +19,8 @@ void PutU64(std::string& out, uint64_t v) {
 
 uint64_t GetU64(const std::string& in, size_t at) {
   uint64_t v = 0;
-  for (int i = 0; i < 8; ++i) v |= static_cast<uint64_t>(static_cast<uint8_t>(in[at + i])) << (8 * i);
+  for (int i = 0; i < 8; ++i)
+    v |= static_cast<uint64_t>(static_cast<uint8_t>(in[at + i])) << (8 * i);
   return v;
 }
 
@@ -33,8 +34,8 @@ Status WriteModelFile(const std::string& path, ModelFile& file) {
   std::string payload;
   nlohmann::json tensors = nlohmann::json::array();
   for (const auto& [name, m] : file.tensors) {
-    tensors.push_back({{"name", name}, {"rows", m.rows()}, {"cols", m.cols()},
-                       {"offset", payload.size()}});
+    tensors.push_back(
+        {{"name", name}, {"rows", m.rows()}, {"cols", m.cols()}, {"offset", payload.size()}});
     payload.append(reinterpret_cast<const char*>(m.data()), sizeof(double) * m.size());
   }
   header["tensors"] = tensors;
@@ -64,7 +65,8 @@ Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expe
   if (header_len > bytes.size() - 8 - 16 - kTrailer) return corrupt("header length out of range");
   const size_t payload_at = 16 + header_len + 8;
   const uint64_t payload_len = GetU64(bytes, 16 + header_len);
-  if (payload_len != bytes.size() - payload_at - kTrailer) return corrupt("payload length mismatch");
+  if (payload_len != bytes.size() - payload_at - kTrailer)
+    return corrupt("payload length mismatch");
   const std::string expected = dataset::Sha256Hex(bytes.data(), bytes.size() - kTrailer);
   if (bytes.compare(bytes.size() - kTrailer, kTrailer, expected) != 0) {
     return corrupt("SHA-256 mismatch");
@@ -88,7 +90,8 @@ Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expe
       const auto cols = t.at("cols").get<Eigen::Index>();
       const auto offset = t.at("offset").get<uint64_t>();
       const uint64_t size = static_cast<uint64_t>(rows) * cols * sizeof(double);
-      if (rows < 0 || cols < 0 || offset + size > payload_len) return corrupt("tensor out of range");
+      if (rows < 0 || cols < 0 || offset + size > payload_len)
+        return corrupt("tensor out of range");
       Matrix m(rows, cols);
       std::memcpy(m.data(), bytes.data() + payload_at + offset, size);
       file.tensors[t.at("name").get<std::string>()] = std::move(m);
@@ -97,7 +100,9 @@ Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expe
     return corrupt(std::string("header: ") + e.what());
   }
   if (!expected_kind.empty() && file.kind != expected_kind) {
-    auto article = [](const std::string& k) { return k.find_first_of("aeiou") == 0 ? "an " : "a "; };
+    auto article = [](const std::string& k) {
+      return k.find_first_of("aeiou") == 0 ? "an " : "a ";
+    };
     return InvalidArgumentError("model file " + path + " is " + article(file.kind) + file.kind +
                                 " model, expected " + article(expected_kind) + expected_kind +
                                 " model");

@@ -2,8 +2,8 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
-#include <map>
 #include <cmath>
+#include <map>
 #include <random>
 
 #include "hilumi/math/advantage.h"
@@ -158,7 +158,7 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
     for (size_t i = 0; i < m; ++i) {
       const math::MixDraw d = mix.Draw();
       chosen.push_back(d.source == math::MixSource::kNew ? &fresh_samples[d.index]
-                                                          : &hist_samples[d.index]);
+                                                         : &hist_samples[d.index]);
     }
   }
   for (const IndexedSample* s : chosen) {
@@ -188,7 +188,8 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
     const IndexedSample& s = *chosen[i];
     policy.chunks_.row(i) = RelativeChunk(*s.episode, s.frame, options.chunk_length);
     policy.labels_.push_back(s.positive ? 1 : 0);
-    auto [it, added] = task_ids.emplace(s.episode->meta.task, static_cast<uint32_t>(task_ids.size()));
+    auto [it, added] =
+        task_ids.emplace(s.episode->meta.task, static_cast<uint32_t>(task_ids.size()));
     if (added) policy.tasks_.push_back(s.episode->meta.task);
     policy.task_of_.push_back(it->second);
   }
@@ -225,7 +226,8 @@ Result<std::vector<PoseChunk>> ReferencePolicy::Sample(const Eigen::VectorXd& fe
     }
   }
   const size_t k = std::min(neighbours_, candidates.size());
-  std::partial_sort(candidates.begin(), candidates.begin() + static_cast<long>(k), candidates.end());
+  std::partial_sort(candidates.begin(), candidates.begin() + static_cast<long>(k),
+                    candidates.end());
   candidates.resize(k);
   const double bandwidth = std::max(candidates[k / 2].first, 1e-9);
   std::vector<double> weights;
@@ -248,11 +250,11 @@ Result<std::vector<PoseChunk>> ReferencePolicy::Sample(const Eigen::VectorXd& fe
       const Eigen::Quaterniond rel(chunks_(row, o + 3), chunks_(row, o + 4), chunks_(row, o + 5),
                                    chunks_(row, o + 6));
       const Eigen::Quaterniond q = (q0 * rel).normalized();
-      out[s][j] = {static_cast<float>(p.x()), static_cast<float>(p.y()),
-                   static_cast<float>(p.z()), static_cast<float>(q.w()),
-                   static_cast<float>(q.x()), static_cast<float>(q.y()),
-                   static_cast<float>(q.z()),
-                   static_cast<float>(std::clamp(chunks_(row, o + 7), 0.0, 1.0))};
+      out[s][j] = {
+          static_cast<float>(p.x()), static_cast<float>(p.y()),
+          static_cast<float>(p.z()), static_cast<float>(q.w()),
+          static_cast<float>(q.x()), static_cast<float>(q.y()),
+          static_cast<float>(q.z()), static_cast<float>(std::clamp(chunks_(row, o + 7), 0.0, 1.0))};
     }
   }
   return out;

@@ -33,9 +33,9 @@ Result<DatasetData> LoadDataset(const std::string& dir,
   DatasetData data;
   data.dir = dir;
   HILUMI_ASSIGN_OR_RETURN(data.manifest, dataset::ReadManifest(dir));
-  HILUMI_ASSIGN_OR_RETURN(data.manifest_sha256,
-                          dataset::Sha256File((std::filesystem::path(dir) /
-                                               dataset::kManifestFileName).string()));
+  HILUMI_ASSIGN_OR_RETURN(
+      data.manifest_sha256,
+      dataset::Sha256File((std::filesystem::path(dir) / dataset::kManifestFileName).string()));
   size_t done = 0;
   for (const auto& entry : data.manifest.episodes) {
     const std::string path = (std::filesystem::path(dir) / entry.file).string();
@@ -43,7 +43,8 @@ Result<DatasetData> LoadDataset(const std::string& dir,
     if (sha != entry.sha256) {
       return DataLossError(path + ": SHA-256 does not match " + dir +
                            "/manifest.json (changed after indexing?); run `hilumi dataset "
-                           "check " + dir + "`");
+                           "check " +
+                           dir + "`");
     }
     HILUMI_ASSIGN_OR_RETURN(dataset::Episode episode, dataset::ReadEpisodeFile(path));
     HILUMI_ASSIGN_OR_RETURN(EpisodeData e, ComputeEpisodeData(episode, path));
@@ -57,7 +58,9 @@ Result<DatasetData> LoadDataset(const std::string& dir,
 nlohmann::json Provenance(const DatasetData& data) {
   nlohmann::json files = nlohmann::json::array();
   for (const auto& e : data.manifest.episodes) {
-    files.push_back({{"file", e.file}, {"frames", e.frames}, {"sha256", e.sha256},
+    files.push_back({{"file", e.file},
+                     {"frames", e.frames},
+                     {"sha256", e.sha256},
                      {"stream", std::string(dataset::EpisodeStreamName(e.stream))}});
   }
   return {{"dir", data.dir},

@@ -58,8 +58,8 @@ TEST(AdvantageModel, PredictsProgressOnHeldOutEpisodes) {
     const Eigen::VectorXd f0 = e.features.row(0).transpose();
     std::vector<double> pred;
     for (size_t i = 0; i < e.size(); i += 5) {
-      pred.push_back(t.advantage.Predict(f0, e.features.row(Eigen::Index(i)).transpose(),
-                                         e.meta.task));
+      pred.push_back(
+          t.advantage.Predict(f0, e.features.row(Eigen::Index(i)).transpose(), e.meta.task));
     }
     for (size_t a = 0; a < pred.size(); ++a) {
       for (size_t b = a + 3; b < pred.size(); ++b, ++total) agree += pred[b] > pred[a];
@@ -124,8 +124,9 @@ TEST(ReferencePolicy, DrawsNChunksOfTNearTheCurrentPose) {
     EXPECT_LT(std::hypot(dx, dy), 0.03);  // first action is one step away
   }
   // Same seed, same draw; labels split roughly by eta.
-  EXPECT_EQ(chunks->front(), policy->Sample(e.features.row(10).transpose(), e.qpos[10],
-                                            e.meta.task, 10, 7)->front());
+  EXPECT_EQ(
+      chunks->front(),
+      policy->Sample(e.features.row(10).transpose(), e.qpos[10], e.meta.task, 10, 7)->front());
   const LabelStats& s = policy->label_stats();
   EXPECT_NEAR(static_cast<double>(s.positives) / (s.positives + s.negatives), 0.3, 0.1);
 }

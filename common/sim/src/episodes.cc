@@ -27,7 +27,6 @@ void AddFrame(const World& world, const Renderer& renderer, int quality, double 
   e.third.push_back(EncodeJpeg(renderer.RenderThird(s), quality));
 }
 
-
 bool DemonstrationDone(const World& w) {
   const WorldState& s = w.state();
   return s.stacked && s.gripper_position.z() > 0.14 && s.gripper_opening > 0.95;
@@ -119,9 +118,8 @@ Result<dataset::Episode> RecordSegment(uint64_t seed, const DemoOptions& options
   if (spec.stream == dataset::EpisodeStream::kBase) {
     return InvalidArgumentError("a corrective segment belongs to the advantage or policy stream");
   }
-  HILUMI_ASSIGN_OR_RETURN(
-      dataset::Episode e,
-      Record(seed, options, spec.start_frame, StopRule::kSubtaskDone, episode_id));
+  HILUMI_ASSIGN_OR_RETURN(dataset::Episode e, Record(seed, options, spec.start_frame,
+                                                     StopRule::kSubtaskDone, episode_id));
   e.meta.stream = spec.stream;
   e.meta.round = spec.round;
   e.meta.trigger = spec.trigger;
@@ -129,9 +127,9 @@ Result<dataset::Episode> RecordSegment(uint64_t seed, const DemoOptions& options
   return e;
 }
 
-Result<EvalReport> EvaluatePolicy(const ChunkPolicy& policy, const EvalOptions& options,
-                                  const std::function<void(size_t, const EpisodeOutcome&)>&
-                                      on_episode) {
+Result<EvalReport> EvaluatePolicy(
+    const ChunkPolicy& policy, const EvalOptions& options,
+    const std::function<void(size_t, const EpisodeOutcome&)>& on_episode) {
   if (options.episodes == 0) return InvalidArgumentError("episodes must be at least 1");
   if (options.execute_steps == 0) return InvalidArgumentError("execute_steps must be >= 1");
   Renderer renderer;
@@ -154,9 +152,9 @@ Result<EvalReport> EvaluatePolicy(const ChunkPolicy& policy, const EvalOptions& 
                                           std::to_string(obs.frame));
       }
       if (chunk->size() < options.execute_steps) {
-        return InvalidArgumentError("policy returned a chunk of " +
-                                    std::to_string(chunk->size()) + " actions, expected >= " +
-                                    std::to_string(options.execute_steps));
+        return InvalidArgumentError(
+            "policy returned a chunk of " + std::to_string(chunk->size()) +
+            " actions, expected >= " + std::to_string(options.execute_steps));
       }
       for (size_t k = 0; k < options.execute_steps && !world.Success(); ++k) {
         HILUMI_RETURN_IF_ERROR(world.Step((*chunk)[k]));

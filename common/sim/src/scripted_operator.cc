@@ -8,9 +8,9 @@ namespace hilumi::sim {
 namespace {
 
 constexpr double kPi = std::numbers::pi;
-constexpr double kHoverZ = 0.09;   // above a cube before descending onto it
-constexpr double kCarryZ = 0.11;   // carrying height
-constexpr double kAlignXy = 0.005; // how precisely the hand lines up before descending
+constexpr double kHoverZ = 0.09;       // above a cube before descending onto it
+constexpr double kCarryZ = 0.11;       // carrying height
+constexpr double kAlignXy = 0.005;     // how precisely the hand lines up before descending
 constexpr double kMaxYawRate = 0.07;   // rad per frame
 constexpr double kGripperRate = 0.16;  // opening change per frame
 
@@ -33,12 +33,10 @@ double NearestFaceYaw(double gripper_yaw, double cube_yaw) {
 
 Status ValidateOperatorOptions(const OperatorOptions& o) {
   if (!(o.noise >= 0 && o.noise <= 1)) {
-    return InvalidArgumentError("operator noise " + std::to_string(o.noise) +
-                                " is outside [0, 1]");
+    return InvalidArgumentError("operator noise " + std::to_string(o.noise) + " is outside [0, 1]");
   }
   if (!(o.skill >= 0 && o.skill <= 1)) {
-    return InvalidArgumentError("operator skill " + std::to_string(o.skill) +
-                                " is outside [0, 1]");
+    return InvalidArgumentError("operator skill " + std::to_string(o.skill) + " is outside [0, 1]");
   }
   return Status::Ok();
 }
@@ -86,9 +84,9 @@ dataset::PoseVector ScriptedOperator::NextAction(const WorldState& s) {
       goal = {p.x(), p.y(), p.z() + 0.01};
     } else if (!aligned) {
       const bool low = p.z() < kHoverZ - 0.02;
-      goal = low && to_red.norm() > 0.02 ? Eigen::Vector3d(p.x(), p.y(), kHoverZ)
-                                         : Eigen::Vector3d(red.center.x(), red.center.y(),
-                                                           std::max(kHoverZ - 0.01, p.z()));
+      goal = low && to_red.norm() > 0.02
+                 ? Eigen::Vector3d(p.x(), p.y(), kHoverZ)
+                 : Eigen::Vector3d(red.center.x(), red.center.y(), std::max(kHoverZ - 0.01, p.z()));
     } else if (p.z() > red.center.z() + 0.004) {
       goal = {red.center.x(), red.center.y(), red.center.z()};
       locked_xy = true;
@@ -127,9 +125,9 @@ dataset::PoseVector ScriptedOperator::NextAction(const WorldState& s) {
   const double open = s.gripper_opening +
                       std::clamp(goal_open - s.gripper_opening, -kGripperRate, kGripperRate) * rate;
   return {static_cast<float>(next.x()), static_cast<float>(next.y()),
-          static_cast<float>(next.z()), static_cast<float>(q.w()), static_cast<float>(q.x()),
-          static_cast<float>(q.y()),    static_cast<float>(q.z()),
-          static_cast<float>(std::clamp(open, 0.0, 1.0))};
+          static_cast<float>(next.z()), static_cast<float>(q.w()),
+          static_cast<float>(q.x()),    static_cast<float>(q.y()),
+          static_cast<float>(q.z()),    static_cast<float>(std::clamp(open, 0.0, 1.0))};
 }
 
 }  // namespace hilumi::sim

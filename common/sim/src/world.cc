@@ -10,13 +10,13 @@ namespace hilumi::sim {
 namespace {
 
 constexpr double kPi = std::numbers::pi;
-constexpr double kGraspXy = 0.015;       // fingertip centre to cube centre, m
+constexpr double kGraspXy = 0.015;  // fingertip centre to cube centre, m
 constexpr double kGraspZ = 0.015;
 constexpr double kGraspYaw = 20.0 * kPi / 180.0;
-constexpr double kCloseBelow = 0.45;     // opening below which the fingers hold a cube
-constexpr double kOpenAbove = 0.55;      // opening above which a held cube is released
-constexpr double kStackXy = 0.02;        // red centre within this of blue centre to stack
-constexpr double kLift = 0.04;           // lift above the resting height that completes kPick
+constexpr double kCloseBelow = 0.45;  // opening below which the fingers hold a cube
+constexpr double kOpenAbove = 0.55;   // opening above which a held cube is released
+constexpr double kStackXy = 0.02;     // red centre within this of blue centre to stack
+constexpr double kLift = 0.04;        // lift above the resting height that completes kPick
 
 double Uniform(std::mt19937_64& rng, double lo, double hi) {
   return std::uniform_real_distribution<double>(lo, hi)(rng);
@@ -108,8 +108,9 @@ void World::Reset(uint64_t seed, const Situations& situations) {
 dataset::PoseVector World::Pose() const {
   const auto& p = state_.gripper_position;
   const auto& q = state_.gripper_orientation;
-  return {static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z()),
-          static_cast<float>(q.w()), static_cast<float>(q.x()), static_cast<float>(q.y()),
+  return {static_cast<float>(p.x()), static_cast<float>(p.y()),
+          static_cast<float>(p.z()), static_cast<float>(q.w()),
+          static_cast<float>(q.x()), static_cast<float>(q.y()),
           static_cast<float>(q.z()), static_cast<float>(state_.gripper_opening)};
 }
 
@@ -170,8 +171,7 @@ Status World::Step(const dataset::PoseVector& command) {
     Block& b = state_.blocks[state_.held];
     b.center = state_.gripper_position;
     b.yaw = YawOf(state_.gripper_orientation);
-    if (b.role == BlockRole::kPick && !state_.pick_done &&
-        b.center.z() >= b.size / 2 + kLift) {
+    if (b.role == BlockRole::kPick && !state_.pick_done && b.center.z() >= b.size / 2 + kLift) {
       state_.pick_done = true;
       pick_frame_ = state_.frame;
     }

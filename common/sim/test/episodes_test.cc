@@ -8,7 +8,8 @@ namespace {
 TEST(Demonstrations, ScriptedOperatorCompletesBaseScenes) {
   DemoOptions options;
   for (uint64_t i = 0; i < 10; ++i) {
-    auto e = RecordDemonstration(EpisodeSeed(1, i, SeedSalt::kDemos), options, "d" + std::to_string(i));
+    auto e =
+        RecordDemonstration(EpisodeSeed(1, i, SeedSalt::kDemos), options, "d" + std::to_string(i));
     ASSERT_TRUE(e.ok()) << e.status().ToString();
     EXPECT_FALSE(e->meta.truncated) << "scene " << i << " took " << e->size() << " frames";
     EXPECT_GT(e->size(), 60u);  // longer than the advantage horizon K = 50

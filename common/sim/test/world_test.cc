@@ -12,8 +12,8 @@ namespace {
 
 dataset::PoseVector PoseAt(const Eigen::Vector3d& p, double yaw, double open) {
   const Eigen::Quaterniond q(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()));
-  return {float(p.x()), float(p.y()), float(p.z()), float(q.w()), float(q.x()), float(q.y()),
-          float(q.z()), float(open)};
+  return {float(p.x()), float(p.y()), float(p.z()), float(q.w()),
+          float(q.x()), float(q.y()), float(q.z()), float(open)};
 }
 
 // Drives the gripper to `p` with opening `open`, in as many steps as the limits need.

@@ -98,8 +98,7 @@ void SerdataToSer(const ddsi_serdata* dcmn, size_t off, size_t sz, void* buf) {
   std::memcpy(buf, reinterpret_cast<const RawSerdata*>(dcmn)->data + off, sz);
 }
 
-ddsi_serdata* SerdataToSerRef(const ddsi_serdata* dcmn, size_t off, size_t sz,
-                              ddsrt_iovec_t* ref) {
+ddsi_serdata* SerdataToSerRef(const ddsi_serdata* dcmn, size_t off, size_t sz, ddsrt_iovec_t* ref) {
   const auto* d = reinterpret_cast<const RawSerdata*>(dcmn);
   ref->iov_base = d->data + off;
   ref->iov_len = static_cast<ddsrt_iov_len_t>(sz);
@@ -124,8 +123,7 @@ ddsi_serdata* SerdataToUntyped(const ddsi_serdata* dcmn) {
   return &d->c;
 }
 
-bool SerdataUntypedToSample(const ddsi_sertype*, const ddsi_serdata*, void* sample, void**,
-                            void*) {
+bool SerdataUntypedToSample(const ddsi_sertype*, const ddsi_serdata*, void* sample, void**, void*) {
   auto* buffer = static_cast<RawBuffer*>(sample);
   buffer->data = nullptr;
   buffer->size = 0;
@@ -256,8 +254,8 @@ dds_qos_t* MakeQos(const QosSettings& s, int32_t depth, bool is_reader) {
   dds_qos_t* qos = dds_create_qos();
   dds_qset_reliability(qos, s.reliable ? DDS_RELIABILITY_RELIABLE : DDS_RELIABILITY_BEST_EFFORT,
                        DDS_MSECS(s.max_blocking_ms));
-  dds_qset_durability(qos, s.transient_local ? DDS_DURABILITY_TRANSIENT_LOCAL
-                                             : DDS_DURABILITY_VOLATILE);
+  dds_qset_durability(qos,
+                      s.transient_local ? DDS_DURABILITY_TRANSIENT_LOCAL : DDS_DURABILITY_VOLATILE);
   dds_qset_history(qos, s.keep_all ? DDS_HISTORY_KEEP_ALL : DDS_HISTORY_KEEP_LAST,
                    s.keep_all ? 1 : depth);
   if (s.liveliness_lease_ms > 0 && !is_reader) {
@@ -357,8 +355,7 @@ class CycloneWriter final : public RawWriter {
     ddsi_serdata* d = SerdataFromSerIov(type_, SDK_DATA, 1, &iov, sample.size());
     const dds_return_t rc = dds_writecdr(writer_, d);  // takes the reference
     if (rc != DDS_RETCODE_OK) {
-      return UnavailableError("cyclonedds: write on '" + topic_ + "' failed: " +
-                              RetcodeText(rc));
+      return UnavailableError("cyclonedds: write on '" + topic_ + "' failed: " + RetcodeText(rc));
     }
     return Status::Ok();
   }
@@ -474,16 +471,14 @@ class CycloneBackend final : public Backend {
  public:
   static Result<std::unique_ptr<Backend>> Create(const ParticipantOptions& options) {
     // A lab's own Cyclone configuration (file path or XML) replaces ours.
-    const std::string config = options.vendor_config.empty()
-                                   ? ConfigXml(options)
-                                   : "file://" + options.vendor_config;
+    const std::string config =
+        options.vendor_config.empty() ? ConfigXml(options) : "file://" + options.vendor_config;
     HILUMI_RETURN_IF_ERROR(DomainRegistry::Get().Acquire(options.domain_id, config));
     const dds_entity_t participant = dds_create_participant(options.domain_id, nullptr, nullptr);
     if (participant < 0) {
       DomainRegistry::Get().Release(options.domain_id);
       return UnavailableError("cyclonedds: cannot create a participant on domain " +
-                              std::to_string(options.domain_id) + ": " +
-                              RetcodeText(participant));
+                              std::to_string(options.domain_id) + ": " + RetcodeText(participant));
     }
     return std::unique_ptr<Backend>(new CycloneBackend(options.domain_id, participant));
   }
@@ -509,7 +504,7 @@ class CycloneBackend final : public Backend {
   }
 
   Result<std::unique_ptr<RawReader>> CreateReader(const TopicSpec& spec,
-                                                 RawReaderCallbacks callbacks) override {
+                                                  RawReaderCallbacks callbacks) override {
     HILUMI_ASSIGN_OR_RETURN(TopicEntry entry, GetTopic(spec));
     const QosSettings s = SettingsFor(spec.qos);
     dds_qos_t* qos = MakeQos(s, s.reader_depth, /*is_reader=*/true);
@@ -546,8 +541,8 @@ class CycloneBackend final : public Backend {
                                                         &type, nullptr, nullptr, nullptr);
     if (topic < 0) {
       SertypeFree(type);
-      return InternalError("cyclonedds: cannot create topic '" + spec.topic_name + "': " +
-                           RetcodeText(topic));
+      return InternalError("cyclonedds: cannot create topic '" + spec.topic_name +
+                           "': " + RetcodeText(topic));
     }
     TopicEntry entry{topic, type, spec.type_name};
     topics_.emplace(spec.topic_name, entry);

@@ -2,6 +2,13 @@
 // TopicDataType that copies the caller's serialisation (encapsulation header
 // included) into the RTPS payload and back, registered under the IDL type
 // name, so Fast DDS never re-encodes what fastcdr produced.
+#include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
+#include <fastdds/rtps/transport/shared_mem/SharedMemTransportDescriptor.h>
+#include <fastrtps/utils/IPLocator.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cstring>
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/publisher/DataWriter.hpp>
@@ -15,13 +22,6 @@
 #include <fastdds/dds/topic/Topic.hpp>
 #include <fastdds/dds/topic/TopicDataType.hpp>
 #include <fastdds/dds/topic/TypeSupport.hpp>
-#include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
-#include <fastdds/rtps/transport/shared_mem/SharedMemTransportDescriptor.h>
-#include <fastrtps/utils/IPLocator.h>
-
-#include <algorithm>
-#include <atomic>
-#include <cstring>
 #include <map>
 #include <mutex>
 #include <set>
@@ -54,8 +54,7 @@ class RawType final : public dds::TopicDataType {
     if (sample->bytes.size() > payload->max_size) return false;
     std::memcpy(payload->data, sample->bytes.data(), sample->bytes.size());
     payload->length = static_cast<uint32_t>(sample->bytes.size());
-    payload->encapsulation =
-        sample->bytes.size() >= 2 && sample->bytes[1] == 0 ? CDR_BE : CDR_LE;
+    payload->encapsulation = sample->bytes.size() >= 2 && sample->bytes[1] == 0 ? CDR_BE : CDR_LE;
     return true;
   }
 
@@ -86,9 +85,9 @@ void ApplyQos(const QosSettings& s, dds::ReliabilityQosPolicy& reliability,
               dds::DurabilityQosPolicy& durability, dds::HistoryQosPolicy& history,
               dds::LivelinessQosPolicy& liveliness, int32_t depth) {
   reliability.kind = s.reliable ? dds::RELIABLE_RELIABILITY_QOS : dds::BEST_EFFORT_RELIABILITY_QOS;
-  reliability.max_blocking_time = eprosima::fastrtps::Duration_t(
-      static_cast<int32_t>(s.max_blocking_ms / 1000),
-      static_cast<uint32_t>((s.max_blocking_ms % 1000) * 1000000));
+  reliability.max_blocking_time =
+      eprosima::fastrtps::Duration_t(static_cast<int32_t>(s.max_blocking_ms / 1000),
+                                     static_cast<uint32_t>((s.max_blocking_ms % 1000) * 1000000));
   durability.kind =
       s.transient_local ? dds::TRANSIENT_LOCAL_DURABILITY_QOS : dds::VOLATILE_DURABILITY_QOS;
   history.kind = s.keep_all ? dds::KEEP_ALL_HISTORY_QOS : dds::KEEP_LAST_HISTORY_QOS;
@@ -172,9 +171,9 @@ class FastDdsReader final : public RawReader, public dds::DataReaderListener {
       if (!info.valid_data) continue;
       SampleInfo meta;
       meta.writer = ToWriterId(info.publication_handle);
-      meta.source_timestamp_ns = static_cast<int64_t>(info.source_timestamp.seconds()) *
-                                     1000000000LL +
-                                 info.source_timestamp.nanosec();
+      meta.source_timestamp_ns =
+          static_cast<int64_t>(info.source_timestamp.seconds()) * 1000000000LL +
+          info.source_timestamp.nanosec();
       if (callbacks_.on_data) callbacks_.on_data(sample.bytes, meta);
     }
   }
@@ -282,7 +281,7 @@ class FastDdsBackend final : public Backend {
   }
 
   Result<std::unique_ptr<RawReader>> CreateReader(const TopicSpec& spec,
-                                                 RawReaderCallbacks callbacks) override {
+                                                  RawReaderCallbacks callbacks) override {
     HILUMI_ASSIGN_OR_RETURN(dds::Topic * topic, GetTopic(spec));
     const QosSettings s = SettingsFor(spec.qos);
     dds::DataReaderQos qos = dds::DATAREADER_QOS_DEFAULT;

@@ -208,7 +208,7 @@ class InProcessBackend final : public Backend {
     return std::unique_ptr<RawWriter>(new InProcessWriter(bus_, topic));
   }
   Result<std::unique_ptr<RawReader>> CreateReader(const TopicSpec& topic,
-                                                 RawReaderCallbacks callbacks) override {
+                                                  RawReaderCallbacks callbacks) override {
     return std::unique_ptr<RawReader>(new InProcessReader(bus_, topic, std::move(callbacks)));
   }
 

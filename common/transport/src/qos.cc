@@ -40,12 +40,18 @@ QosSettings SettingsFor(QosProfile profile) {
 
 std::string_view QosProfileName(QosProfile profile) {
   switch (profile) {
-    case QosProfile::kSensorStream: return "sensor_stream";
-    case QosProfile::kRequestReply: return "request_reply";
-    case QosProfile::kPresence: return "presence";
-    case QosProfile::kState: return "state";
-    case QosProfile::kEvent: return "event";
-    case QosProfile::kBulk: return "bulk";
+    case QosProfile::kSensorStream:
+      return "sensor_stream";
+    case QosProfile::kRequestReply:
+      return "request_reply";
+    case QosProfile::kPresence:
+      return "presence";
+    case QosProfile::kState:
+      return "state";
+    case QosProfile::kEvent:
+      return "event";
+    case QosProfile::kBulk:
+      return "bulk";
   }
   return "unknown";
 }

@@ -62,9 +62,12 @@ Result<Vendor> ParseVendor(std::string_view name) {
 
 std::string_view VendorName(Vendor vendor) {
   switch (vendor) {
-    case Vendor::kFastDds: return "fastdds";
-    case Vendor::kCycloneDds: return "cyclonedds";
-    case Vendor::kInProcess: return "inproc";
+    case Vendor::kFastDds:
+      return "fastdds";
+    case Vendor::kCycloneDds:
+      return "cyclonedds";
+    case Vendor::kInProcess:
+      return "inproc";
   }
   return "unknown";
 }
@@ -93,9 +96,12 @@ size_t WriterIdHash::operator()(const WriterId& id) const {
 Result<std::unique_ptr<Backend>> CreateBackend(const ParticipantOptions& options) {
   HILUMI_RETURN_IF_ERROR(ValidateOptions(options));
   switch (options.vendor) {
-    case Vendor::kFastDds: return CreateFastDdsBackend(options);
-    case Vendor::kCycloneDds: return CreateCycloneDdsBackend(options);
-    case Vendor::kInProcess: return CreateInProcessBackend(options);
+    case Vendor::kFastDds:
+      return CreateFastDdsBackend(options);
+    case Vendor::kCycloneDds:
+      return CreateCycloneDdsBackend(options);
+    case Vendor::kInProcess:
+      return CreateInProcessBackend(options);
   }
   return InternalError("unknown vendor");
 }
@@ -130,13 +136,18 @@ int64_t UnixNanos() {
 Status StatusFromReply(const msg::ReplyHeader& header) {
   const std::string where = "server '" + header.server_id() + "'";
   switch (header.code()) {
-    case msg::REPLY_OK: return Status::Ok();
-    case msg::REPLY_INVALID_ARGUMENT: return InvalidArgumentError(where + ": " + header.error());
-    case msg::REPLY_WRONG_MODEL: return FailedPreconditionError(where + ": " + header.error());
-    case msg::REPLY_OVERLOADED: return UnavailableError(where + " overloaded: " + header.error());
+    case msg::REPLY_OK:
+      return Status::Ok();
+    case msg::REPLY_INVALID_ARGUMENT:
+      return InvalidArgumentError(where + ": " + header.error());
+    case msg::REPLY_WRONG_MODEL:
+      return FailedPreconditionError(where + ": " + header.error());
+    case msg::REPLY_OVERLOADED:
+      return UnavailableError(where + " overloaded: " + header.error());
     case msg::REPLY_DEADLINE_EXCEEDED:
       return DeadlineExceededError(where + ": " + header.error());
-    case msg::REPLY_INTERNAL: return InternalError(where + ": " + header.error());
+    case msg::REPLY_INTERNAL:
+      return InternalError(where + ": " + header.error());
   }
   return InternalError(where + ": unknown reply code " +
                        std::to_string(static_cast<int>(header.code())));

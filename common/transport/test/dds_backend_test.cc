@@ -59,8 +59,8 @@ TEST_P(DdsBackendTest, LargeObservationArrivesIntact) {
         got.push_back(o);
       }});
   ASSERT_TRUE(sub.ok()) << sub.status().ToString();
-  auto pub = writer_side->CreatePublisher<msg::Observation>(
-      {"test/observation", QosProfile::kEvent});
+  auto pub =
+      writer_side->CreatePublisher<msg::Observation>({"test/observation", QosProfile::kEvent});
   ASSERT_TRUE(pub.ok()) << pub.status().ToString();
   ASSERT_TRUE(WaitFor([&] { return (*pub)->MatchedReaders() == 1; }));
 
@@ -117,12 +117,13 @@ TEST_P(DdsBackendTest, RequestReplyAcrossParticipants) {
   auto client_side = Join(GetParam().reader_vendor, 3);
   using Req = Requester<msg::AdvantageRequest, msg::AdvantageScore>;
   using Rep = Replier<msg::AdvantageRequest, msg::AdvantageScore>;
-  auto server = Rep::Create(*server_side, {"srv", topics::kAdvantageRequest, topics::kAdvantageScore},
-                            [](const msg::AdvantageRequest& req, Rep::ReplyFn reply) {
-                              msg::AdvantageScore s;
-                              s.advantage(0.01 * req.horizon_k());
-                              (void)reply(s);
-                            });
+  auto server =
+      Rep::Create(*server_side, {"srv", topics::kAdvantageRequest, topics::kAdvantageScore},
+                  [](const msg::AdvantageRequest& req, Rep::ReplyFn reply) {
+                    msg::AdvantageScore s;
+                    s.advantage(0.01 * req.horizon_k());
+                    (void)reply(s);
+                  });
   ASSERT_TRUE(server.ok()) << server.status().ToString();
   auto client =
       Req::Create(*client_side, {"st-1", topics::kAdvantageRequest, topics::kAdvantageScore});
@@ -135,13 +136,12 @@ TEST_P(DdsBackendTest, RequestReplyAcrossParticipants) {
   EXPECT_DOUBLE_EQ(reply->advantage(), 0.5);
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    Vendors, DdsBackendTest,
-    ::testing::Values(Case{Vendor::kFastDds, Vendor::kFastDds, 110},
-                      Case{Vendor::kCycloneDds, Vendor::kCycloneDds, 115},
-                      Case{Vendor::kFastDds, Vendor::kCycloneDds, 120},
-                      Case{Vendor::kCycloneDds, Vendor::kFastDds, 125}),
-    CaseName);
+INSTANTIATE_TEST_SUITE_P(Vendors, DdsBackendTest,
+                         ::testing::Values(Case{Vendor::kFastDds, Vendor::kFastDds, 110},
+                                           Case{Vendor::kCycloneDds, Vendor::kCycloneDds, 115},
+                                           Case{Vendor::kFastDds, Vendor::kCycloneDds, 120},
+                                           Case{Vendor::kCycloneDds, Vendor::kFastDds, 125}),
+                         CaseName);
 
 }  // namespace
 }  // namespace hilumi::transport

@@ -104,8 +104,8 @@ TEST_F(InProcessTest, UndecodableSampleGoesToOnInvalid) {
       {.on_sample = [&](const msg::OperatorEvent&, const SampleInfo&) { ++good; },
        .on_invalid = [&](const Status&, const SampleInfo&) { ++bad; }});
   // A foreign writer of the same topic and type name that sends garbage.
-  auto raw = p->backend().CreateWriter({topics::kOperatorEvent.name, "hilumi::msg::OperatorEvent",
-                                        topics::kOperatorEvent.qos});
+  auto raw = p->backend().CreateWriter(
+      {topics::kOperatorEvent.name, "hilumi::msg::OperatorEvent", topics::kOperatorEvent.qos});
   ASSERT_TRUE(raw.ok());
   const std::vector<uint8_t> garbage = {0, 1, 0, 0, 0xff, 0xff, 0xff, 0x7f};
   ASSERT_TRUE((*raw)->Write(garbage).ok());

@@ -150,9 +150,9 @@ TEST_F(RequestReplyTest, DestroyingRequesterFailsPendingRequests) {
 }
 
 TEST_F(RequestReplyTest, RejectsBadArguments) {
-  EXPECT_FALSE(PolicyRequester::Create(*participant_,
-                                       {"", topics::kPolicyRequest, topics::kPolicySamples})
-                   .ok());
+  EXPECT_FALSE(
+      PolicyRequester::Create(*participant_, {"", topics::kPolicyRequest, topics::kPolicySamples})
+          .ok());
   auto client = Client("st");
   EXPECT_EQ(client->Send(Request(), "x", 0ms, [](Result<msg::PolicySamples>) {}).status().code(),
             StatusCode::kInvalidArgument);

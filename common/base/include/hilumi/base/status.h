@@ -20,15 +20,15 @@ namespace hilumi {
 
 enum class StatusCode {
   kOk = 0,
-  kInvalidArgument,   // the caller passed bad input (config, flag, sample, file content)
-  kNotFound,          // a named thing (file, topic, server, round) does not exist
-  kAlreadyExists,     // creating something that is already there
-  kFailedPrecondition,// the system is not in a state where the call makes sense
-  kDeadlineExceeded,  // no answer before the deadline
-  kUnavailable,       // a peer or resource is (maybe temporarily) unreachable
-  kDataLoss,          // corrupt or truncated data (checksums, CDR, HDF5)
-  kUnimplemented,     // not built (yet); never returned as a fake success
-  kInternal,          // a broken invariant or an error from a third-party library
+  kInvalidArgument,     // the caller passed bad input (config, flag, sample, file content)
+  kNotFound,            // a named thing (file, topic, server, round) does not exist
+  kAlreadyExists,       // creating something that is already there
+  kFailedPrecondition,  // the system is not in a state where the call makes sense
+  kDeadlineExceeded,    // no answer before the deadline
+  kUnavailable,         // a peer or resource is (maybe temporarily) unreachable
+  kDataLoss,            // corrupt or truncated data (checksums, CDR, HDF5)
+  kUnimplemented,       // not built (yet); never returned as a fake success
+  kInternal,            // a broken invariant or an error from a third-party library
 };
 
 // Human-readable name of a code, e.g. "INVALID_ARGUMENT".
@@ -71,7 +71,7 @@ Status InternalError(std::string message);
 template <typename T>
 class [[nodiscard]] Result {
  public:
-  Result(T value) : storage_(std::move(value)) {}  // NOLINT: implicit by design
+  Result(T value) : storage_(std::move(value)) {}         // NOLINT: implicit by design
   Result(Status status) : storage_(std::move(status)) {}  // NOLINT: implicit by design
 
   bool ok() const { return std::holds_alternative<T>(storage_); }
@@ -96,9 +96,9 @@ class [[nodiscard]] Result {
 }  // namespace hilumi
 
 // Returns early from the enclosing function if `expr` (a Status) is not OK.
-#define HILUMI_RETURN_IF_ERROR(expr)              \
-  do {                                            \
-    ::hilumi::Status hilumi_status_ = (expr);     \
+#define HILUMI_RETURN_IF_ERROR(expr)                 \
+  do {                                               \
+    ::hilumi::Status hilumi_status_ = (expr);        \
     if (!hilumi_status_.ok()) return hilumi_status_; \
   } while (0)
 
@@ -106,10 +106,10 @@ class [[nodiscard]] Result {
 #define HILUMI_CONCAT_(a, b) HILUMI_CONCAT_INNER_(a, b)
 
 // `HILUMI_ASSIGN_OR_RETURN(auto x, MakeX());` unwraps a Result or returns its error.
-#define HILUMI_ASSIGN_OR_RETURN(lhs, expr)                                 \
-  auto HILUMI_CONCAT_(hilumi_result_, __LINE__) = (expr);                  \
-  if (!HILUMI_CONCAT_(hilumi_result_, __LINE__).ok())                      \
-    return HILUMI_CONCAT_(hilumi_result_, __LINE__).status();              \
+#define HILUMI_ASSIGN_OR_RETURN(lhs, expr)                    \
+  auto HILUMI_CONCAT_(hilumi_result_, __LINE__) = (expr);     \
+  if (!HILUMI_CONCAT_(hilumi_result_, __LINE__).ok())         \
+    return HILUMI_CONCAT_(hilumi_result_, __LINE__).status(); \
   lhs = std::move(HILUMI_CONCAT_(hilumi_result_, __LINE__)).value()
 
 #endif  // HILUMI_BASE_STATUS_H_

@@ -45,29 +45,29 @@ struct TriggerRecord {
 
 // Attributes of one episode file.
 struct EpisodeMeta {
-  std::string episode_id;         // [A-Za-z0-9_.-]+, the file is episode_<id>.hdf5
-  std::string task;               // instruction c, e.g. "stack the red cube on the blue cube"
-  std::string site;               // collecting site, e.g. "sim" or "lab-zurich"
-  std::string station;            // station id within the site
-  std::string operator_id;        // who demonstrated
-  int64_t round = 0;              // collection round r (0 for base data)
+  std::string episode_id;   // [A-Za-z0-9_.-]+, the file is episode_<id>.hdf5
+  std::string task;         // instruction c, e.g. "stack the red cube on the blue cube"
+  std::string site;         // collecting site, e.g. "sim" or "lab-zurich"
+  std::string station;      // station id within the site
+  std::string operator_id;  // who demonstrated
+  int64_t round = 0;        // collection round r (0 for base data)
   EpisodeStream stream = EpisodeStream::kBase;
-  TriggerRecord trigger;          // why a segment was recorded
-  bool truncated = false;         // recording stopped before the (sub)task was complete
-  bool simulated = false;         // produced by the built-in simulator
-  double fps = 30.0;              // nominal frame rate
+  TriggerRecord trigger;   // why a segment was recorded
+  bool truncated = false;  // recording stopped before the (sub)task was complete
+  bool simulated = false;  // produced by the built-in simulator
+  double fps = 30.0;       // nominal frame rate
 };
 
 // Per-frame data. Images are camera frames as encoded bytes (JPEG) exactly as
 // stored; decode with OpenCV's imdecode.
 struct Episode {
   EpisodeMeta meta;
-  std::vector<PoseVector> qpos;               // o_t's pose + gripper
-  std::vector<PoseVector> action;             // a_t, the human's next pose + gripper
-  std::vector<double> timestamp;              // seconds since the Unix epoch (UTC)
-  std::vector<int64_t> frame_id;              // station stream frame id of each frame
-  std::vector<std::vector<uint8_t>> wrist;    // encoded wrist camera image per frame
-  std::vector<std::vector<uint8_t>> third;    // encoded third-person image per frame
+  std::vector<PoseVector> qpos;             // o_t's pose + gripper
+  std::vector<PoseVector> action;           // a_t, the human's next pose + gripper
+  std::vector<double> timestamp;            // seconds since the Unix epoch (UTC)
+  std::vector<int64_t> frame_id;            // station stream frame id of each frame
+  std::vector<std::vector<uint8_t>> wrist;  // encoded wrist camera image per frame
+  std::vector<std::vector<uint8_t>> third;  // encoded third-person image per frame
 
   size_t size() const { return qpos.size(); }
 };

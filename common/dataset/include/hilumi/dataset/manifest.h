@@ -23,10 +23,10 @@ namespace hilumi::dataset {
 inline constexpr const char* kManifestFileName = "manifest.json";
 
 struct ManifestEntry {
-  std::string file;        // file name inside the dataset directory
+  std::string file;  // file name inside the dataset directory
   std::string episode_id;
   size_t frames = 0;
-  std::string sha256;      // lower-case hex of the whole file
+  std::string sha256;  // lower-case hex of the whole file
   EpisodeStream stream = EpisodeStream::kBase;
   int64_t round = 0;
   std::string site;
@@ -35,8 +35,8 @@ struct ManifestEntry {
 };
 
 struct Manifest {
-  std::string name;                    // dataset name, e.g. "D0" or "r2-policy"
-  std::vector<ManifestEntry> episodes; // sorted by file
+  std::string name;                     // dataset name, e.g. "D0" or "r2-policy"
+  std::vector<ManifestEntry> episodes;  // sorted by file
   size_t total_frames = 0;
 };
 

@@ -30,7 +30,7 @@ inline constexpr double kQuaternionNormTolerance = 1e-3;
 inline constexpr int kActionFlatSize = 8;
 
 struct Action {
-  Eigen::Vector3d position = Eigen::Vector3d::Zero();  // metres
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();               // metres
   Eigen::Quaterniond orientation = Eigen::Quaterniond::Identity();  // unit, (w, x, y, z)
   double gripper = 0.0;
 };

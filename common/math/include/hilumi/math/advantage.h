@@ -33,9 +33,9 @@
 
 namespace hilumi::math {
 
-inline constexpr double kDefaultEta = 0.3;    // top fraction labelled positive
+inline constexpr double kDefaultEta = 0.3;      // top fraction labelled positive
 inline constexpr size_t kDefaultHorizonK = 50;  // frames between o_u and o_v online
-inline constexpr double kDefaultAlpha = 0.5;  // Mix weight of the new data
+inline constexpr double kDefaultAlpha = 0.5;    // Mix weight of the new data
 
 // kappa: the top-eta cutoff of `scores` (convention above). Scores must be finite.
 Result<double> TopFractionCutoff(std::span<const double> scores, double eta = kDefaultEta);
@@ -61,8 +61,8 @@ struct BaseEpisodeScores {
 };
 
 struct BaseLabels {
-  double kappa = 0.0;                           // the top-eta cutoff of all scores
-  std::vector<std::vector<AcbcLabel>> labels;   // per episode, per frame (size L)
+  double kappa = 0.0;                          // the top-eta cutoff of all scores
+  std::vector<std::vector<AcbcLabel>> labels;  // per episode, per frame (size L)
   size_t positives = 0;
   size_t negatives = 0;
   size_t dropped = 0;

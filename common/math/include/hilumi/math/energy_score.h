@@ -24,9 +24,9 @@ namespace hilumi::math {
 
 // Weights (lambda_p, lambda_R, lambda_g) of the chunk distance.
 struct ChunkWeights {
-  double position = 0.5;  // lambda_p, per m^2
-  double rotation = 0.25; // lambda_R, per rad^2
-  double gripper = 0.25;  // lambda_g, per gripper-unit^2
+  double position = 0.5;   // lambda_p, per m^2
+  double rotation = 0.25;  // lambda_R, per rad^2
+  double gripper = 0.25;   // lambda_g, per gripper-unit^2
 };
 
 // The policy OOD threshold tau_P shared across tasks in the paper.
@@ -53,9 +53,7 @@ Result<EnergyScoreResult> EnergyScore(const std::vector<Chunk>& samples, const C
                                       const ChunkWeights& weights = {});
 
 // The policy OOD trigger delta^P = 1[ES > tau_P] (strictly greater).
-inline bool PolicyOodTriggered(double energy_score, double tau_p) {
-  return energy_score > tau_p;
-}
+inline bool PolicyOodTriggered(double energy_score, double tau_p) { return energy_score > tau_p; }
 
 }  // namespace hilumi::math
 

@@ -27,12 +27,12 @@
 namespace hilumi::models {
 
 struct AdvantageTrainOptions {
-  size_t steps = 3000;         // Adam steps
-  size_t batch = 64;           // pairs per step
-  double learning_rate = 1e-3; // peak; cosine decay to 10% over the steps
-  double weight_decay = 1e-6;  // L2 on weights
-  int hidden = 64;             // units per hidden layer (ignored when continuing)
-  double alpha = 0.5;          // Mix weight of the new data
+  size_t steps = 3000;          // Adam steps
+  size_t batch = 64;            // pairs per step
+  double learning_rate = 1e-3;  // peak; cosine decay to 10% over the steps
+  double weight_decay = 1e-6;   // L2 on weights
+  int hidden = 64;              // units per hidden layer (ignored when continuing)
+  double alpha = 0.5;           // Mix weight of the new data
   uint64_t seed = 1;
 };
 Status ValidateAdvantageTrainOptions(const AdvantageTrainOptions& options);

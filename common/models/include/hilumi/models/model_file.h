@@ -26,10 +26,10 @@ namespace hilumi::models {
 using Matrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 struct ModelFile {
-  std::string kind;                      // "policy" | "advantage"
-  nlohmann::json header;                 // model-specific header fields
+  std::string kind;       // "policy" | "advantage"
+  nlohmann::json header;  // model-specific header fields
   std::map<std::string, Matrix> tensors;
-  std::string sha256;                    // of the file, set by Read/Write
+  std::string sha256;  // of the file, set by Read/Write
 };
 
 // Serialises and writes atomically; sets file.sha256 on success.

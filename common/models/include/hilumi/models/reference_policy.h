@@ -36,12 +36,12 @@ namespace hilumi::models {
 using PoseChunk = std::vector<dataset::PoseVector>;
 
 struct PolicyTrainOptions {
-  size_t chunk_length = 20;   // T
-  size_t horizon_k = 50;      // K, frames between o_t and o_{t+K} when scoring base data
-  double eta = 0.3;           // top fraction of base samples labelled positive
-  double alpha = 0.5;         // Mix weight of the new data
-  size_t max_index = 30000;   // samples drawn into the index when there is history
-  size_t neighbours = 4;      // k
+  size_t chunk_length = 20;  // T
+  size_t horizon_k = 50;     // K, frames between o_t and o_{t+K} when scoring base data
+  double eta = 0.3;          // top fraction of base samples labelled positive
+  double alpha = 0.5;        // Mix weight of the new data
+  size_t max_index = 30000;  // samples drawn into the index when there is history
+  size_t neighbours = 4;     // k
   // Kernel weight of a neighbour whose ACBC label differs from the prompt's: 0 = only
   // same-label samples (hard conditioning), 1 = labels ignored.
   double other_label_weight = 0.1;
@@ -49,7 +49,7 @@ struct PolicyTrainOptions {
   double colour_weight = 1.0;
   double thumbnail_weight = 1.0;
   double proprio_weight = 1.0;
-  bool plain_bc = false;      // label everything positive (the SFT baseline; no advantage model)
+  bool plain_bc = false;  // label everything positive (the SFT baseline; no advantage model)
   uint64_t seed = 1;
 };
 
@@ -84,11 +84,11 @@ class ReferencePolicy {
 
  private:
   FeatureScaling scaling_;
-  Eigen::VectorXd weights_;  // per-feature distance weights
-  Matrix index_;                            // M x D standardised, weighted features
-  Matrix chunks_;                           // M x (T * 8): dp(3), q_rel(4), g(1) per step
-  std::vector<uint8_t> labels_;             // M
-  std::vector<uint32_t> task_of_;           // M, index into tasks_
+  Eigen::VectorXd weights_;        // per-feature distance weights
+  Matrix index_;                   // M x D standardised, weighted features
+  Matrix chunks_;                  // M x (T * 8): dp(3), q_rel(4), g(1) per step
+  std::vector<uint8_t> labels_;    // M
+  std::vector<uint32_t> task_of_;  // M, index into tasks_
   std::vector<std::string> tasks_;
   size_t chunk_length_ = 20;
   size_t neighbours_ = 4;

@@ -21,10 +21,10 @@ namespace hilumi::models {
 
 struct EpisodeData {
   dataset::EpisodeMeta meta;
-  std::string file;                          // path it came from
-  Matrix features;                           // L x kFeatureSize
-  std::vector<dataset::PoseVector> qpos;     // L
-  std::vector<dataset::PoseVector> action;   // L
+  std::string file;                         // path it came from
+  Matrix features;                          // L x kFeatureSize
+  std::vector<dataset::PoseVector> qpos;    // L
+  std::vector<dataset::PoseVector> action;  // L
   size_t size() const { return qpos.size(); }
 };
 

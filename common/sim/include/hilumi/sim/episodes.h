@@ -30,11 +30,11 @@ enum class SeedSalt : uint64_t { kDemos = 0x44454d4f, kEval = 0x4556414c };
 uint64_t EpisodeSeed(uint64_t base_seed, uint64_t index, SeedSalt salt);
 
 struct DemoOptions {
-  Situations situations;          // base demonstrations: none
+  Situations situations;  // base demonstrations: none
   OperatorOptions operator_options;
-  size_t max_frames = 900;        // 30 s; a longer demonstration is cut and marked truncated
+  size_t max_frames = 900;  // 30 s; a longer demonstration is cut and marked truncated
   int jpeg_quality = 90;
-  double start_time = 1.8e9;      // Unix seconds of frame 0 (fixed, so files are reproducible)
+  double start_time = 1.8e9;  // Unix seconds of frame 0 (fixed, so files are reproducible)
   std::string site = "sim";
   std::string station = "sim-station-0";
   std::string operator_id = "scripted";
@@ -98,9 +98,9 @@ struct EvalReport {
 
 // Runs the policy for options.episodes scenes. `on_episode` (optional) is
 // called after each one, for progress display.
-Result<EvalReport> EvaluatePolicy(const ChunkPolicy& policy, const EvalOptions& options,
-                                  const std::function<void(size_t, const EpisodeOutcome&)>&
-                                      on_episode = nullptr);
+Result<EvalReport> EvaluatePolicy(
+    const ChunkPolicy& policy, const EvalOptions& options,
+    const std::function<void(size_t, const EpisodeOutcome&)>& on_episode = nullptr);
 
 }  // namespace hilumi::sim
 

@@ -102,7 +102,7 @@ class World {
 
   WorldState state_;
   Situations situations_;
-  int64_t slip_frame_ = -1;       // frames after the pick at which the cube slips
+  int64_t slip_frame_ = -1;  // frames after the pick at which the cube slips
   int64_t pick_frame_ = -1;
   bool slipped_ = false;
 };

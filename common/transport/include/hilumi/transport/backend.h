@@ -41,16 +41,16 @@ class InProcessBus;
 // loopback with unicast discovery, which is what tests, the demo and
 // single-host load tests want; deploy/ has LAN and WAN profiles.
 struct ParticipantOptions {
-  Vendor vendor = Vendor::kFastDds;          // which DDS implementation
-  uint32_t domain_id = 0;                    // DDS domain (0..232)
-  std::string name = "hilumi";               // participant name shown in discovery tools
+  Vendor vendor = Vendor::kFastDds;                     // which DDS implementation
+  uint32_t domain_id = 0;                               // DDS domain (0..232)
+  std::string name = "hilumi";                          // participant name shown in discovery tools
   std::vector<std::string> interfaces = {"127.0.0.1"};  // IPv4 addresses to bind; empty = all
   std::vector<std::string> peers = {"127.0.0.1"};       // unicast discovery peers (IPv4)
-  bool multicast = false;                    // multicast discovery (LANs that allow it)
-  uint32_t max_participants_per_host = 32;   // unicast discovery probes this many per peer
-  bool shared_memory = false;                // Fast DDS shared-memory transport between local peers
-  std::string vendor_config;                 // optional vendor XML file, applied on top
-  std::shared_ptr<InProcessBus> bus;         // required for kInProcess, ignored otherwise
+  bool multicast = false;                               // multicast discovery (LANs that allow it)
+  uint32_t max_participants_per_host = 32;  // unicast discovery probes this many per peer
+  bool shared_memory = false;               // Fast DDS shared-memory transport between local peers
+  std::string vendor_config;                // optional vendor XML file, applied on top
+  std::shared_ptr<InProcessBus> bus;        // required for kInProcess, ignored otherwise
 };
 
 // Identity of a remote (or local) writer as seen by this participant. Opaque:
@@ -108,7 +108,7 @@ class Backend {
   virtual Vendor vendor() const = 0;
   virtual Result<std::unique_ptr<RawWriter>> CreateWriter(const TopicSpec& topic) = 0;
   virtual Result<std::unique_ptr<RawReader>> CreateReader(const TopicSpec& topic,
-                                                         RawReaderCallbacks callbacks) = 0;
+                                                          RawReaderCallbacks callbacks) = 0;
 };
 
 // Creates a backend for options.vendor, validating the options first.

@@ -35,8 +35,7 @@ Status CheckEncapsulation(std::span<const uint8_t> sample, const char* type_name
 template <typename T>
 std::vector<uint8_t> SerializeCdr(const T& message) {
   std::vector<uint8_t> buffer(kEncapsulationHeaderSize + T::getCdrSerializedSize(message));
-  eprosima::fastcdr::FastBuffer fast_buffer(reinterpret_cast<char*>(buffer.data()),
-                                            buffer.size());
+  eprosima::fastcdr::FastBuffer fast_buffer(reinterpret_cast<char*>(buffer.data()), buffer.size());
   eprosima::fastcdr::Cdr cdr(fast_buffer, eprosima::fastcdr::Cdr::DEFAULT_ENDIAN,
                              eprosima::fastcdr::Cdr::DDS_CDR);
   cdr.serialize_encapsulation();

@@ -39,10 +39,10 @@ struct QosSettings {
   bool reliable = true;
   bool transient_local = false;
   bool keep_all = false;
-  int32_t writer_depth = 1;        // KEEP_LAST depth of writers (ignored if keep_all)
-  int32_t reader_depth = 1;        // KEEP_LAST depth of readers (ignored if keep_all)
-  int64_t liveliness_lease_ms = 0; // AUTOMATIC liveliness lease; 0 = infinite
-  int64_t max_blocking_ms = 1000;  // how long a reliable write may block on a full history
+  int32_t writer_depth = 1;         // KEEP_LAST depth of writers (ignored if keep_all)
+  int32_t reader_depth = 1;         // KEEP_LAST depth of readers (ignored if keep_all)
+  int64_t liveliness_lease_ms = 0;  // AUTOMATIC liveliness lease; 0 = infinite
+  int64_t max_blocking_ms = 1000;   // how long a reliable write may block on a full history
 };
 
 QosSettings SettingsFor(QosProfile profile);

@@ -16,8 +16,7 @@ inline constexpr TopicDef kObservation{"hilumi/observation", QosProfile::kSensor
 // Stations <-> inference servers.
 inline constexpr TopicDef kPolicyRequest{"hilumi/policy_request", QosProfile::kRequestReply};
 inline constexpr TopicDef kPolicySamples{"hilumi/policy_samples", QosProfile::kRequestReply};
-inline constexpr TopicDef kAdvantageRequest{"hilumi/advantage_request",
-                                            QosProfile::kRequestReply};
+inline constexpr TopicDef kAdvantageRequest{"hilumi/advantage_request", QosProfile::kRequestReply};
 inline constexpr TopicDef kAdvantageScore{"hilumi/advantage_score", QosProfile::kRequestReply};
 
 // Presence announcements. msg::ServerStatus, msg::StationStatus.
