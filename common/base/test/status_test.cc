@@ -39,5 +39,20 @@ TEST(ResultTest, AssignOrReturnPropagatesErrors) {
   EXPECT_TRUE(Quarter(8).status().ok());
 }
 
+TEST(ResultTest, OkStatusWithoutValueBecomesInternalError) {
+  Result<int> r = Status::Ok();
+  EXPECT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kInternal);
+}
+
+TEST(ResultTest, ValueOfAnErrorResultThrowsRatherThanReadingGarbage) {
+  Result<int> r = NotFoundError("x");
+  EXPECT_THROW((void)r.value(), std::bad_variant_access);
+}
+
+TEST(StatusTest, ResourceExhaustedHasItsName) {
+  EXPECT_EQ(ResourceExhaustedError("queue full").ToString(), "RESOURCE_EXHAUSTED: queue full");
+}
+
 }  // namespace
 }  // namespace hilumi

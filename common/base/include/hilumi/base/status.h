@@ -29,6 +29,7 @@ enum class StatusCode {
   kDataLoss,            // corrupt or truncated data (checksums, CDR, HDF5)
   kUnimplemented,       // not built (yet); never returned as a fake success
   kInternal,            // a broken invariant or an error from a third-party library
+  kResourceExhausted,   // a bounded queue or budget is full; retry later or elsewhere
 };
 
 // Human-readable name of a code, e.g. "INVALID_ARGUMENT".
@@ -65,14 +66,19 @@ Status UnavailableError(std::string message);
 Status DataLossError(std::string message);
 Status UnimplementedError(std::string message);
 Status InternalError(std::string message);
+Status ResourceExhaustedError(std::string message);
 
 // A value of type T or an error Status. Accessing value() of an error Result
-// is a programming error (checked by an assertion in debug builds).
+// is a programming error: std::get throws std::bad_variant_access, which ends
+// the process (no code catches it). A Result built from an OK Status holds no
+// value, so it becomes an INTERNAL error that says so.
 template <typename T>
 class [[nodiscard]] Result {
  public:
-  Result(T value) : storage_(std::move(value)) {}         // NOLINT: implicit by design
-  Result(Status status) : storage_(std::move(status)) {}  // NOLINT: implicit by design
+  Result(T value) : storage_(std::move(value)) {}  // NOLINT: implicit by design
+  Result(Status status)                            // NOLINT: implicit by design
+      : storage_(status.ok() ? InternalError("Result<T> built from an OK Status without a value")
+                             : std::move(status)) {}
 
   bool ok() const { return std::holds_alternative<T>(storage_); }
   const Status& status() const {
