@@ -35,7 +35,7 @@ struct Check {
   std::atomic<bool> own_writer_known{false};
   transport::WriterId own_writer;  // our own samples loop back locally: skip them
   std::function<Status()> publish;
-  std::unique_ptr<transport::RawReader> reader;
+  std::shared_ptr<transport::ReaderCore> reader;
   std::shared_ptr<void> publisher;
 };
 
@@ -55,10 +55,10 @@ class Peer {
     auto expected_bytes = std::make_shared<std::vector<uint8_t>>(transport::SerializeCdr(expected));
     check->bytes = expected_bytes->size();
     Check* c = check.get();
-    transport::RawReaderCallbacks raw;
-    raw.on_data = [c, expected_bytes, expected](std::span<const uint8_t> bytes,
-                                                const transport::SampleInfo& info) {
-      if (!c->own_writer_known || info.writer == c->own_writer) return;
+    transport::ReaderCore::Handlers raw;
+    raw.on_sample = [c, expected_bytes, expected](std::span<const uint8_t> bytes,
+                                                  const transport::SampleInfo& info) {
+      if (!c->own_writer_known || info.writer == c->own_writer) return true;
       T decoded;
       // RTPS pads a serialized payload to a multiple of 4 bytes; XCDR1 has no
       // field for the pad count, so a receiver sees up to 3 zero bytes more.
@@ -73,14 +73,19 @@ class Peer {
           transport::DeserializeCdr(bytes, &decoded).ok() && decoded == expected;
       if (!same_bytes || !same_value) {
         c->mismatch = true;
+        size_t at = 0;
+        while (at < std::min(n, bytes.size()) && bytes[at] == (*expected_bytes)[at]) ++at;
+        std::fprintf(stderr, "%s: first difference at byte %zu\n", c->type.c_str(), at);
         std::fprintf(stderr, "%s: got %zu bytes, expected %zu; header %02x%02x%02x%02x\n",
                      c->type.c_str(), bytes.size(), expected_bytes->size(), bytes[0], bytes[1],
                      bytes[2], bytes[3]);
       }
       c->received = true;
+      return true;
     };
-    transport::TopicSpec spec{topic.name, msg::MessageTraits<T>::kTypeName, topic.qos};
-    HILUMI_ASSIGN_OR_RETURN(check->reader, participant_.backend().CreateReader(spec, raw));
+    HILUMI_ASSIGN_OR_RETURN(
+        check->reader, transport::ReaderCore::Create(*participant_.core(),
+                                                     transport::SpecFor<T>(topic), std::move(raw)));
     HILUMI_ASSIGN_OR_RETURN(auto pub, participant_.CreatePublisher<T>(topic));
     std::shared_ptr<transport::Publisher<T>> shared(std::move(pub));
     check->own_writer = shared->id();

@@ -74,21 +74,24 @@ class Factory {
     t.kind(Enum<msg::TriggerKind>(4));
     t.score(Real());
     t.threshold(Real());
-    t.frame(U64());
+    t.frame(I64());
   }
   void Fill(msg::RequestHeader& h) {
     h.request_id(U64());
+    h.incarnation(U64());
     h.client_id(Str());
     h.target_server(Str());
+    h.reply_to(Str());
     h.sent_ns(I64());
-    h.deadline_ns(I64());
+    h.budget_ms(Real());
     h.round(U32());
   }
   void Fill(msg::ReplyHeader& h) {
     h.request_id(U64());
+    h.incarnation(U64());
     h.client_id(Str());
     h.server_id(Str());
-    h.code(Enum<msg::ReplyCode>(6));
+    h.code(Enum<msg::ReplyCode>(7));
     h.error(Str());
     h.received_ns(I64());
     h.sent_ns(I64());
@@ -139,6 +142,7 @@ class Factory {
     s.server_id(Str());
     s.host(Str());
     s.backend(Str());
+    s.state(Enum<msg::ServerState>(3));
     s.policy_version(Str());
     s.advantage_version(Str());
     s.queue_depth(U32());
@@ -200,6 +204,7 @@ class Factory {
     l.round(U32());
     l.frames_granted(U32());
     l.expires_ns(I64());
+    l.epoch(U64());
   }
   void Fill(msg::LeaseReturn& l) {
     l.lease_id(Str());
@@ -247,6 +252,7 @@ class Factory {
     a.error(Str());
     a.frames_counted(U32());
     a.stamp_ns(I64());
+    a.epoch(U64());
   }
   void Fill(msg::SiteProgress& p) {
     p.site(Str());
@@ -272,6 +278,7 @@ class Factory {
     r.tau_p(Real());
     r.tau_a(Real());
     r.coordinator_id(Str());
+    r.epoch(U64());
     r.stamp_ns(I64());
   }
   void Fill(msg::AdminCommand& c) {

@@ -3,6 +3,10 @@
 // serdata simply owns the bytes, dds_writecdr() sends them and dds_takecdr()
 // hands back what arrived. Cyclone's own (de)serialiser is never used, so
 // the bytes on the wire are exactly fastcdr's, as with the Fast DDS backend.
+//
+// On write the typed layer serialises straight into the serdata's buffer; on
+// receive Cyclone assembles the fragments into one serdata buffer, which the
+// reader hands out without another copy.
 #include <dds/dds.h>
 #include <dds/ddsi/ddsi_serdata.h>
 #include <dds/ddsi/ddsi_sertype.h>
@@ -14,6 +18,7 @@
 #include <cstring>
 #include <map>
 #include <mutex>
+#include <new>
 #include <set>
 
 #include "backends.h"
@@ -30,77 +35,103 @@ struct RawBuffer {
   uint32_t size;
 };
 
+// One allocation: this header, then the sample bytes, zero-padded to a
+// multiple of 4 (RTPS pads payloads so; only the pad is zeroed, not the rest).
 struct RawSerdata {
-  ddsi_serdata c;  // must be first: Cyclone sees only this part
-  uint8_t* data;   // `size` bytes, zero-padded up to a multiple of 4
-  uint32_t size;
+  ddsi_serdata c;             // must be first: Cyclone sees only this part
+  uint32_t size;              // bytes of sample
+  uint32_t capacity;          // bytes allocated after the header
+  int64_t arrival_steady_ns;  // when it was received (0 for local samples)
+  uint8_t* data() { return reinterpret_cast<uint8_t*>(this + 1); }
+  const uint8_t* data() const { return reinterpret_cast<const uint8_t*>(this + 1); }
 };
 
 uint32_t AlignUp4(size_t n) { return static_cast<uint32_t>((n + 3) & ~size_t{3}); }
 
-RawSerdata* NewSerdata(const ddsi_sertype* type, ddsi_serdata_kind kind, size_t size) {
-  auto* d = new RawSerdata();
+// A serdata with room for `capacity` bytes; size set to `size`.
+RawSerdata* NewSerdata(const ddsi_sertype* type, ddsi_serdata_kind kind, size_t capacity,
+                       size_t size) {
+  const uint32_t padded = AlignUp4(capacity) + 4;
+  void* memory = std::malloc(sizeof(RawSerdata) + padded);
+  if (memory == nullptr) return nullptr;
+  auto* d = new (memory) RawSerdata();
   ddsi_serdata_init(&d->c, type, kind);
   d->size = static_cast<uint32_t>(size);
-  d->data = static_cast<uint8_t*>(std::calloc(AlignUp4(size) + 4, 1));
+  d->capacity = padded;
+  d->arrival_steady_ns = 0;
   return d;
+}
+
+// Zeroes the bytes between the end of the sample and the next multiple of 4.
+void ZeroPad(RawSerdata* d) {
+  const uint32_t end = AlignUp4(d->size);
+  if (end > d->size) std::memset(d->data() + d->size, 0, end - d->size);
 }
 
 uint32_t SerdataSize(const ddsi_serdata* d) { return reinterpret_cast<const RawSerdata*>(d)->size; }
 
 void SerdataFree(ddsi_serdata* dcmn) {
   auto* d = reinterpret_cast<RawSerdata*>(dcmn);
-  std::free(d->data);
-  delete d;
+  d->~RawSerdata();
+  std::free(d);
 }
 
 ddsi_serdata* SerdataFromSer(const ddsi_sertype* type, ddsi_serdata_kind kind,
                              const nn_rdata* fragchain, size_t size) {
-  RawSerdata* d = NewSerdata(type, kind, size);
+  RawSerdata* d = NewSerdata(type, kind, size, size);
+  if (d == nullptr) return nullptr;
   uint32_t off = 0;
   // Fragments are in order and may overlap; copy only what each one adds.
   for (const nn_rdata* frag = fragchain; frag != nullptr; frag = frag->nextfrag) {
     if (frag->maxp1 > off) {
       const unsigned char* payload = NN_RMSG_PAYLOADOFF(frag->rmsg, NN_RDATA_PAYLOAD_OFF(frag));
-      std::memcpy(d->data + off, payload + (off - frag->min), frag->maxp1 - off);
+      std::memcpy(d->data() + off, payload + (off - frag->min), frag->maxp1 - off);
       off = frag->maxp1;
     }
   }
+  ZeroPad(d);
+  d->arrival_steady_ns = SteadyNanos();
   return &d->c;
 }
 
 ddsi_serdata* SerdataFromSerIov(const ddsi_sertype* type, ddsi_serdata_kind kind,
                                 ddsrt_msg_iovlen_t niov, const ddsrt_iovec_t* iov, size_t size) {
-  RawSerdata* d = NewSerdata(type, kind, size);
+  RawSerdata* d = NewSerdata(type, kind, size, size);
+  if (d == nullptr) return nullptr;
   size_t off = 0;
   for (ddsrt_msg_iovlen_t i = 0; i < niov && off < size; ++i) {
     const size_t n = std::min(static_cast<size_t>(iov[i].iov_len), size - off);
-    std::memcpy(d->data + off, iov[i].iov_base, n);
+    std::memcpy(d->data() + off, iov[i].iov_base, n);
     off += n;
   }
+  ZeroPad(d);
+  d->arrival_steady_ns = SteadyNanos();
   return &d->c;
 }
 
 ddsi_serdata* SerdataFromKeyhash(const ddsi_sertype* type, const ddsi_keyhash*) {
-  return &NewSerdata(type, SDK_KEY, 0)->c;  // keyless: nothing to keep
+  RawSerdata* d = NewSerdata(type, SDK_KEY, 0, 0);  // keyless: nothing to keep
+  return d == nullptr ? nullptr : &d->c;
 }
 
 ddsi_serdata* SerdataFromSample(const ddsi_sertype* type, ddsi_serdata_kind kind,
                                 const void* sample) {
-  if (kind != SDK_DATA) return &NewSerdata(type, kind, 0)->c;
   const auto* buffer = static_cast<const RawBuffer*>(sample);
-  RawSerdata* d = NewSerdata(type, kind, buffer->size);
-  if (buffer->size > 0) std::memcpy(d->data, buffer->data, buffer->size);
+  const size_t size = kind == SDK_DATA ? buffer->size : 0;
+  RawSerdata* d = NewSerdata(type, kind, size, size);
+  if (d == nullptr) return nullptr;
+  if (size > 0) std::memcpy(d->data(), buffer->data, size);
+  ZeroPad(d);
   return &d->c;
 }
 
 void SerdataToSer(const ddsi_serdata* dcmn, size_t off, size_t sz, void* buf) {
-  std::memcpy(buf, reinterpret_cast<const RawSerdata*>(dcmn)->data + off, sz);
+  std::memcpy(buf, reinterpret_cast<const RawSerdata*>(dcmn)->data() + off, sz);
 }
 
 ddsi_serdata* SerdataToSerRef(const ddsi_serdata* dcmn, size_t off, size_t sz, ddsrt_iovec_t* ref) {
   const auto* d = reinterpret_cast<const RawSerdata*>(dcmn);
-  ref->iov_base = d->data + off;
+  ref->iov_base = const_cast<uint8_t*>(d->data()) + off;
   ref->iov_len = static_cast<ddsrt_iov_len_t>(sz);
   return ddsi_serdata_ref(dcmn);
 }
@@ -112,13 +143,14 @@ bool SerdataToSample(const ddsi_serdata* dcmn, void* sample, void**, void*) {
   auto* buffer = static_cast<RawBuffer*>(sample);
   buffer->data = static_cast<uint8_t*>(std::malloc(d->size > 0 ? d->size : 1));
   if (buffer->data == nullptr) return false;
-  std::memcpy(buffer->data, d->data, d->size);
+  std::memcpy(buffer->data, d->data(), d->size);
   buffer->size = d->size;
   return true;
 }
 
 ddsi_serdata* SerdataToUntyped(const ddsi_serdata* dcmn) {
-  RawSerdata* d = NewSerdata(dcmn->type, SDK_KEY, 0);
+  RawSerdata* d = NewSerdata(dcmn->type, SDK_KEY, 0, 0);
+  if (d == nullptr) return nullptr;
   d->c.type = nullptr;
   return &d->c;
 }
@@ -130,7 +162,8 @@ bool SerdataUntypedToSample(const ddsi_sertype*, const ddsi_serdata*, void* samp
   return true;
 }
 
-bool SerdataEqKey(const ddsi_serdata*, const ddsi_serdata*) { return true; }  // keyless
+// Every hilumi topic is keyless: all samples belong to the one instance.
+bool SerdataEqKey(const ddsi_serdata*, const ddsi_serdata*) { return true; }
 
 size_t SerdataPrint(const ddsi_sertype*, const ddsi_serdata* dcmn, char* buf, size_t size) {
   const auto* d = reinterpret_cast<const RawSerdata*>(dcmn);
@@ -201,8 +234,21 @@ void SertypeFreeSamples(const ddsi_sertype*, void** ptrs, size_t count, dds_free
   if (op & DDS_FREE_ALL_BIT) std::free(first);
 }
 
-bool SertypeEqual(const ddsi_sertype*, const ddsi_sertype*) { return true; }
-uint32_t SertypeHash(const ddsi_sertype*) { return 0x68696c75u; }
+// Cyclone keeps one sertype per distinct type in a domain and shares it among
+// topics: ddsi_sertype_equal() first compares the type names, ops tables and
+// keyness, and only then asks us. Raw sertypes carry nothing but their name,
+// so two of them are the same type exactly when the names are equal, and the
+// name is all the hash needs.
+bool SertypeEqual(const ddsi_sertype* a, const ddsi_sertype* b) {
+  return std::strcmp(a->type_name, b->type_name) == 0;
+}
+uint32_t SertypeHash(const ddsi_sertype* type) {
+  uint32_t h = 2166136261u;  // FNV-1a 32
+  for (const char* c = type->type_name; *c != '\0'; ++c) {
+    h = (h ^ static_cast<uint8_t>(*c)) * 16777619u;
+  }
+  return h;
+}
 
 size_t SertypeSerializedSize(const ddsi_sertype*, const void* sample) {
   return static_cast<const RawBuffer*>(sample)->size;
@@ -250,7 +296,8 @@ WriterId ToWriterId(dds_instance_handle_t handle) {
   return id;
 }
 
-dds_qos_t* MakeQos(const QosSettings& s, int32_t depth, bool is_reader) {
+dds_qos_t* MakeQos(const QosSettings& s, int32_t depth, bool is_reader,
+                   const std::vector<std::string>& partitions) {
   dds_qos_t* qos = dds_create_qos();
   dds_qset_reliability(qos, s.reliable ? DDS_RELIABILITY_RELIABLE : DDS_RELIABILITY_BEST_EFFORT,
                        DDS_MSECS(s.max_blocking_ms));
@@ -258,56 +305,22 @@ dds_qos_t* MakeQos(const QosSettings& s, int32_t depth, bool is_reader) {
                       s.transient_local ? DDS_DURABILITY_TRANSIENT_LOCAL : DDS_DURABILITY_VOLATILE);
   dds_qset_history(qos, s.keep_all ? DDS_HISTORY_KEEP_ALL : DDS_HISTORY_KEEP_LAST,
                    s.keep_all ? 1 : depth);
+  if (s.keep_all && s.max_samples > 0) {
+    dds_qset_resource_limits(qos, s.max_samples, 1, s.max_samples);
+  }
   if (s.liveliness_lease_ms > 0 && !is_reader) {
     dds_qset_liveliness(qos, DDS_LIVELINESS_AUTOMATIC, DDS_MSECS(s.liveliness_lease_ms));
+  }
+  if (!partitions.empty()) {
+    std::vector<const char*> names;
+    for (const std::string& p : partitions) names.push_back(p.c_str());
+    // Set on the endpoint: Cyclone puts it on the implicit publisher/subscriber.
+    dds_qset_partition(qos, static_cast<uint32_t>(names.size()), names.data());
   }
   const dds_data_representation_id_t xcdr1 = DDS_DATA_REPRESENTATION_XCDR1;
   dds_qset_data_representation(qos, 1, &xcdr1);
   return qos;
 }
-
-// Cyclone allows one domain object per id per process; participants share it.
-class DomainRegistry {
- public:
-  static DomainRegistry& Get() {
-    static DomainRegistry registry;
-    return registry;
-  }
-
-  Status Acquire(uint32_t domain_id, const std::string& config) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    auto& entry = domains_[domain_id];
-    if (entry.refs == 0) {
-      const dds_entity_t domain = dds_create_domain(domain_id, config.c_str());
-      if (domain < 0) {
-        domains_.erase(domain_id);
-        return UnavailableError("cyclonedds: cannot create domain " + std::to_string(domain_id) +
-                                ": " + RetcodeText(domain) + " (config: " + config + ")");
-      }
-      entry.domain = domain;
-    }
-    ++entry.refs;
-    return Status::Ok();
-  }
-
-  void Release(uint32_t domain_id) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    auto it = domains_.find(domain_id);
-    if (it == domains_.end()) return;
-    if (--it->second.refs == 0) {
-      dds_delete(it->second.domain);
-      domains_.erase(it);
-    }
-  }
-
- private:
-  struct Entry {
-    dds_entity_t domain = 0;
-    int refs = 0;
-  };
-  std::mutex mutex_;
-  std::map<uint32_t, Entry> domains_;
-};
 
 std::string ConfigXml(const ParticipantOptions& o) {
   std::string xml = "<CycloneDDS><Domain id=\"any\"><General>";
@@ -334,26 +347,164 @@ std::string ConfigXml(const ParticipantOptions& o) {
   // the lease short (Fast DDS's own is set to the same in fastdds_backend.cc).
   xml += "<LeaseDuration>3s</LeaseDuration>";
   xml += "</Discovery>";
+  // Ask for large socket buffers but accept what the kernel gives (a "min"
+  // that cannot be met would make domain creation fail).
+  const std::string bytes = std::to_string(o.socket_buffer_bytes) + "B";
+  xml += "<Internal><SocketReceiveBufferSize min=\"default\" max=\"" + bytes +
+         "\"/><SocketSendBufferSize min=\"default\" max=\"" + bytes + "\"/></Internal>";
   xml += "</Domain></CycloneDDS>";
   return xml;
 }
+
+// Cyclone allows one domain object per id per process, and its configuration
+// is fixed when it is created: participants share it, and a participant that
+// asks for a different configuration of a domain already open is refused
+// rather than silently given the first one.
+class DomainRegistry {
+ public:
+  static DomainRegistry& Get() {
+    static DomainRegistry registry;
+    return registry;
+  }
+
+  Status Acquire(uint32_t domain_id, const std::string& config) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto& entry = domains_[domain_id];
+    if (entry.refs == 0) {
+      const dds_entity_t domain = dds_create_domain(domain_id, config.c_str());
+      if (domain < 0) {
+        domains_.erase(domain_id);
+        return UnavailableError("cyclonedds: cannot create domain " + std::to_string(domain_id) +
+                                ": " + RetcodeText(domain) + " (config: " + config + ")");
+      }
+      entry.domain = domain;
+      entry.config = config;
+    } else if (entry.config != config) {
+      return FailedPreconditionError(
+          "cyclonedds: domain " + std::to_string(domain_id) +
+          " is already open in this process with other participant options (interfaces, peers, "
+          "multicast, buffers or vendor config); Cyclone DDS fixes them per domain and process. "
+          "Open: " +
+          entry.config + " Asked: " + config);
+    }
+    ++entry.refs;
+    return Status::Ok();
+  }
+
+  void Release(uint32_t domain_id) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = domains_.find(domain_id);
+    if (it == domains_.end()) return;
+    if (--it->second.refs == 0) {
+      dds_delete(it->second.domain);
+      domains_.erase(it);
+    }
+  }
+
+ private:
+  struct Entry {
+    dds_entity_t domain = 0;
+    int refs = 0;
+    std::string config;
+  };
+  std::mutex mutex_;
+  std::map<uint32_t, Entry> domains_;
+};
+
+// The DDS participant, shared by the backend and every writer and reader so
+// that it outlives them all.
+class CycloneParticipant {
+ public:
+  CycloneParticipant(uint32_t domain_id, dds_entity_t participant)
+      : domain_id_(domain_id), participant_(participant) {}
+  ~CycloneParticipant() {
+    dds_delete(participant_);
+    DomainRegistry::Get().Release(domain_id_);
+  }
+  dds_entity_t entity() const { return participant_; }
+
+  struct TopicEntry {
+    dds_entity_t topic;
+    const ddsi_sertype* type;
+    std::string type_name;
+  };
+
+  Result<TopicEntry> GetTopic(const TopicSpec& spec) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = topics_.find(spec.topic_name);
+    if (it != topics_.end()) {
+      if (it->second.type_name != spec.type_name) {
+        return InvalidArgumentError("cyclonedds: topic '" + spec.topic_name +
+                                    "' already has type " + it->second.type_name + ", not " +
+                                    spec.type_name);
+      }
+      return it->second;
+    }
+    ddsi_sertype* type = NewSertype(spec.type_name);
+    // On success `type` may be replaced by an equal sertype already known to
+    // the domain; either way Cyclone owns it from here.
+    const dds_entity_t topic = dds_create_topic_sertype(participant_, spec.topic_name.c_str(),
+                                                        &type, nullptr, nullptr, nullptr);
+    if (topic < 0) {
+      SertypeFree(type);
+      return InternalError("cyclonedds: cannot create topic '" + spec.topic_name +
+                           "': " + RetcodeText(topic));
+    }
+    TopicEntry entry{topic, type, spec.type_name};
+    topics_.emplace(spec.topic_name, entry);
+    return entry;
+  }
+
+ private:
+  uint32_t domain_id_;
+  dds_entity_t participant_;
+  std::mutex mutex_;
+  std::map<std::string, TopicEntry> topics_;
+};
 
 // ----------------------------------------------------------------- writer --
 
 class CycloneWriter final : public RawWriter {
  public:
-  CycloneWriter(dds_entity_t writer, const ddsi_sertype* type, std::string topic)
-      : writer_(writer), type_(type), topic_(std::move(topic)) {
-    dds_get_instance_handle(writer_, &handle_);
+  CycloneWriter(std::shared_ptr<CycloneParticipant> participant, const ddsi_sertype* type,
+                std::string topic, RawWriterListener listener)
+      : participant_(std::move(participant)),
+        type_(type),
+        topic_(std::move(topic)),
+        listener_(std::move(listener)) {}
+  ~CycloneWriter() override {
+    if (writer_ > 0) dds_delete(writer_);  // waits for running listener calls
   }
-  ~CycloneWriter() override { dds_delete(writer_); }
 
-  Status Write(std::span<const uint8_t> sample) override {
-    ddsrt_iovec_t iov;
-    iov.iov_base = const_cast<uint8_t*>(sample.data());
-    iov.iov_len = static_cast<ddsrt_iov_len_t>(sample.size());
-    ddsi_serdata* d = SerdataFromSerIov(type_, SDK_DATA, 1, &iov, sample.size());
-    const dds_return_t rc = dds_writecdr(writer_, d);  // takes the reference
+  Status Start(dds_entity_t topic, const dds_qos_t* qos) {
+    dds_listener_t* listener = dds_create_listener(this);
+    dds_lset_publication_matched(listener, &CycloneWriter::OnPublicationMatched);
+    writer_ = dds_create_writer(participant_->entity(), topic, qos, listener);
+    dds_delete_listener(listener);
+    if (writer_ < 0) {
+      return InternalError("cyclonedds: cannot create a writer on '" + topic_ +
+                           "': " + RetcodeText(writer_));
+    }
+    dds_get_instance_handle(writer_, &handle_);
+    return Status::Ok();
+  }
+
+  Status Write(const OutgoingSample& sample) override {
+    RawSerdata* d = NewSerdata(type_, SDK_DATA, sample.max_size, 0);
+    if (d == nullptr) {
+      return ResourceExhaustedError("cyclonedds: no memory for a sample of " +
+                                    std::to_string(sample.max_size) + " bytes on '" + topic_ + "'");
+    }
+    const size_t written = sample.write(sample.context, d->data(), sample.max_size);
+    if (written < 4 || written > sample.max_size) {
+      ddsi_serdata_unref(&d->c);
+      return InternalError("cyclonedds: a sample for '" + topic_ + "' did not serialise");
+    }
+    d->size = static_cast<uint32_t>(written);
+    ZeroPad(d);
+    // Readers in this process get this very serdata: now is when they receive it.
+    d->arrival_steady_ns = SteadyNanos();
+    const dds_return_t rc = dds_writecdr(writer_, &d->c);  // takes the reference
     if (rc != DDS_RETCODE_OK) {
       return UnavailableError("cyclonedds: write on '" + topic_ + "' failed: " + RetcodeText(rc));
     }
@@ -378,9 +529,17 @@ class CycloneWriter final : public RawWriter {
   WriterId id() const override { return ToWriterId(handle_); }
 
  private:
-  dds_entity_t writer_;
+  static void OnPublicationMatched(dds_entity_t, const dds_publication_matched_status_t status,
+                                   void* arg) {
+    auto* self = static_cast<CycloneWriter*>(arg);
+    if (self->listener_.on_matched) self->listener_.on_matched(status.current_count);
+  }
+
+  std::shared_ptr<CycloneParticipant> participant_;
   const ddsi_sertype* type_;
   std::string topic_;
+  RawWriterListener listener_;
+  dds_entity_t writer_ = 0;
   dds_instance_handle_t handle_ = 0;
 };
 
@@ -388,17 +547,18 @@ class CycloneWriter final : public RawWriter {
 
 class CycloneReader final : public RawReader {
  public:
-  explicit CycloneReader(RawReaderCallbacks callbacks) : callbacks_(std::move(callbacks)) {}
+  CycloneReader(std::shared_ptr<CycloneParticipant> participant, RawReaderListener listener)
+      : participant_(std::move(participant)), listener_(std::move(listener)) {}
   ~CycloneReader() override {
     if (reader_ > 0) dds_delete(reader_);  // waits for running listener calls
   }
 
-  Status Start(dds_entity_t participant, dds_entity_t topic, const dds_qos_t* qos) {
+  Status Start(dds_entity_t topic, const dds_qos_t* qos) {
     dds_listener_t* listener = dds_create_listener(this);
     dds_lset_data_available(listener, &CycloneReader::OnDataAvailable);
     dds_lset_liveliness_changed(listener, &CycloneReader::OnLivelinessChanged);
     dds_lset_subscription_matched(listener, &CycloneReader::OnSubscriptionMatched);
-    reader_ = dds_create_reader(participant, topic, qos, listener);
+    reader_ = dds_create_reader(participant_->entity(), topic, qos, listener);
     dds_delete_listener(listener);
     if (reader_ < 0) {
       return InternalError("cyclonedds: cannot create a reader: " + RetcodeText(reader_));
@@ -406,25 +566,46 @@ class CycloneReader final : public RawReader {
     return Status::Ok();
   }
 
+  size_t Take(size_t max_samples, const SampleFn& fn) override {
+    size_t taken = 0;
+    ddsi_serdata* d = nullptr;
+    dds_sample_info_t info;
+    while (taken < max_samples && dds_takecdr(reader_, &d, 1, &info, DDS_ANY_STATE) == 1) {
+      ++taken;
+      if (info.valid_data && d->ops == &kSerdataOps) {
+        const auto* raw = reinterpret_cast<const RawSerdata*>(d);
+        SampleInfo meta{ToWriterId(info.publication_handle), info.source_timestamp,
+                        raw->arrival_steady_ns != 0 ? raw->arrival_steady_ns : SteadyNanos()};
+        fn({raw->data(), raw->size}, meta);
+      }
+      ddsi_serdata_unref(d);
+      d = nullptr;
+    }
+    return taken;
+  }
+
   size_t MatchedWriters() const override {
     const dds_return_t n = dds_get_matched_publications(reader_, nullptr, 0);
     return n < 0 ? 0 : static_cast<size_t>(n);
   }
 
- private:
-  static void OnDataAvailable(dds_entity_t reader, void* arg) {
-    auto* self = static_cast<CycloneReader*>(arg);
-    ddsi_serdata* d = nullptr;
-    dds_sample_info_t info;
-    while (dds_takecdr(reader, &d, 1, &info, DDS_ANY_STATE) == 1) {
-      if (info.valid_data && d->ops == &kSerdataOps) {
-        const auto* raw = reinterpret_cast<const RawSerdata*>(d);
-        SampleInfo meta{ToWriterId(info.publication_handle), info.source_timestamp};
-        if (self->callbacks_.on_data) self->callbacks_.on_data({raw->data, raw->size}, meta);
-      }
-      ddsi_serdata_unref(d);
-      d = nullptr;
+  ReaderLossCounts loss() const override {
+    ReaderLossCounts counts;
+    dds_sample_lost_status_t lost;
+    if (dds_get_sample_lost_status(reader_, &lost) == DDS_RETCODE_OK) {
+      counts.lost = lost.total_count;
     }
+    dds_sample_rejected_status_t rejected;
+    if (dds_get_sample_rejected_status(reader_, &rejected) == DDS_RETCODE_OK) {
+      counts.rejected = rejected.total_count;
+    }
+    return counts;
+  }
+
+ private:
+  static void OnDataAvailable(dds_entity_t, void* arg) {
+    auto* self = static_cast<CycloneReader*>(arg);
+    if (self->listener_.on_data_available) self->listener_.on_data_available();
   }
 
   static void OnLivelinessChanged(dds_entity_t, const dds_liveliness_changed_status_t status,
@@ -447,7 +628,7 @@ class CycloneReader final : public RawReader {
       std::lock_guard<std::mutex> lock(mutex_);
       inserted = alive_.insert(handle).second;
     }
-    if (inserted && callbacks_.on_writer_alive) callbacks_.on_writer_alive(ToWriterId(handle));
+    if (inserted && listener_.on_writer_alive) listener_.on_writer_alive(ToWriterId(handle));
   }
 
   void Lost(dds_instance_handle_t handle) {
@@ -456,10 +637,11 @@ class CycloneReader final : public RawReader {
       std::lock_guard<std::mutex> lock(mutex_);
       erased = alive_.erase(handle) > 0;
     }
-    if (erased && callbacks_.on_writer_lost) callbacks_.on_writer_lost(ToWriterId(handle));
+    if (erased && listener_.on_writer_lost) listener_.on_writer_lost(ToWriterId(handle));
   }
 
-  RawReaderCallbacks callbacks_;
+  std::shared_ptr<CycloneParticipant> participant_;
+  RawReaderListener listener_;
   dds_entity_t reader_ = 0;
   std::mutex mutex_;
   std::set<dds_instance_handle_t> alive_;
@@ -474,85 +656,51 @@ class CycloneBackend final : public Backend {
     const std::string config =
         options.vendor_config.empty() ? ConfigXml(options) : "file://" + options.vendor_config;
     HILUMI_RETURN_IF_ERROR(DomainRegistry::Get().Acquire(options.domain_id, config));
-    const dds_entity_t participant = dds_create_participant(options.domain_id, nullptr, nullptr);
+    dds_qos_t* qos = dds_create_qos();
+    dds_qset_entity_name(qos, options.name.c_str());
+    const dds_entity_t participant = dds_create_participant(options.domain_id, qos, nullptr);
+    dds_delete_qos(qos);
     if (participant < 0) {
       DomainRegistry::Get().Release(options.domain_id);
       return UnavailableError("cyclonedds: cannot create a participant on domain " +
                               std::to_string(options.domain_id) + ": " + RetcodeText(participant));
     }
-    return std::unique_ptr<Backend>(new CycloneBackend(options.domain_id, participant));
-  }
-
-  ~CycloneBackend() override {
-    dds_delete(participant_);
-    DomainRegistry::Get().Release(domain_id_);
+    return std::unique_ptr<Backend>(
+        new CycloneBackend(std::make_shared<CycloneParticipant>(options.domain_id, participant)));
   }
 
   Vendor vendor() const override { return Vendor::kCycloneDds; }
 
-  Result<std::unique_ptr<RawWriter>> CreateWriter(const TopicSpec& spec) override {
-    HILUMI_ASSIGN_OR_RETURN(TopicEntry entry, GetTopic(spec));
+  Result<std::unique_ptr<RawWriter>> CreateWriter(const TopicSpec& spec,
+                                                  RawWriterListener listener) override {
+    HILUMI_ASSIGN_OR_RETURN(CycloneParticipant::TopicEntry entry, participant_->GetTopic(spec));
     const QosSettings s = SettingsFor(spec.qos);
-    dds_qos_t* qos = MakeQos(s, s.writer_depth, /*is_reader=*/false);
-    const dds_entity_t writer = dds_create_writer(participant_, entry.topic, qos, nullptr);
+    dds_qos_t* qos = MakeQos(s, s.writer_depth, /*is_reader=*/false, spec.partitions);
+    auto writer = std::make_unique<CycloneWriter>(participant_, entry.type, spec.topic_name,
+                                                  std::move(listener));
+    Status status = writer->Start(entry.topic, qos);
     dds_delete_qos(qos);
-    if (writer < 0) {
-      return InternalError("cyclonedds: cannot create a writer on '" + spec.topic_name +
-                           "': " + RetcodeText(writer));
-    }
-    return std::unique_ptr<RawWriter>(new CycloneWriter(writer, entry.type, spec.topic_name));
+    HILUMI_RETURN_IF_ERROR(status);
+    return std::unique_ptr<RawWriter>(std::move(writer));
   }
 
   Result<std::unique_ptr<RawReader>> CreateReader(const TopicSpec& spec,
-                                                  RawReaderCallbacks callbacks) override {
-    HILUMI_ASSIGN_OR_RETURN(TopicEntry entry, GetTopic(spec));
+                                                  RawReaderListener listener) override {
+    HILUMI_ASSIGN_OR_RETURN(CycloneParticipant::TopicEntry entry, participant_->GetTopic(spec));
     const QosSettings s = SettingsFor(spec.qos);
-    dds_qos_t* qos = MakeQos(s, s.reader_depth, /*is_reader=*/true);
-    auto reader = std::make_unique<CycloneReader>(std::move(callbacks));
-    Status status = reader->Start(participant_, entry.topic, qos);
+    dds_qos_t* qos = MakeQos(s, s.reader_depth, /*is_reader=*/true, spec.partitions);
+    auto reader = std::make_unique<CycloneReader>(participant_, std::move(listener));
+    Status status = reader->Start(entry.topic, qos);
     dds_delete_qos(qos);
     HILUMI_RETURN_IF_ERROR(status.WithContext("topic '" + spec.topic_name + "'"));
     return std::unique_ptr<RawReader>(std::move(reader));
   }
 
  private:
-  struct TopicEntry {
-    dds_entity_t topic;
-    const ddsi_sertype* type;
-    std::string type_name;
-  };
+  explicit CycloneBackend(std::shared_ptr<CycloneParticipant> participant)
+      : participant_(std::move(participant)) {}
 
-  CycloneBackend(uint32_t domain_id, dds_entity_t participant)
-      : domain_id_(domain_id), participant_(participant) {}
-
-  Result<TopicEntry> GetTopic(const TopicSpec& spec) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    auto it = topics_.find(spec.topic_name);
-    if (it != topics_.end()) {
-      if (it->second.type_name != spec.type_name) {
-        return InvalidArgumentError("cyclonedds: topic '" + spec.topic_name +
-                                    "' already has type " + it->second.type_name + ", not " +
-                                    spec.type_name);
-      }
-      return it->second;
-    }
-    ddsi_sertype* type = NewSertype(spec.type_name);
-    const dds_entity_t topic = dds_create_topic_sertype(participant_, spec.topic_name.c_str(),
-                                                        &type, nullptr, nullptr, nullptr);
-    if (topic < 0) {
-      SertypeFree(type);
-      return InternalError("cyclonedds: cannot create topic '" + spec.topic_name +
-                           "': " + RetcodeText(topic));
-    }
-    TopicEntry entry{topic, type, spec.type_name};
-    topics_.emplace(spec.topic_name, entry);
-    return entry;
-  }
-
-  uint32_t domain_id_;
-  dds_entity_t participant_;
-  std::mutex mutex_;
-  std::map<std::string, TopicEntry> topics_;
+  std::shared_ptr<CycloneParticipant> participant_;
 };
 
 }  // namespace

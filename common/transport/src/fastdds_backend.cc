@@ -1,7 +1,8 @@
 // Fast DDS 2.9 backend. Samples travel as opaque bytes through a
-// TopicDataType that copies the caller's serialisation (encapsulation header
-// included) into the RTPS payload and back, registered under the IDL type
-// name, so Fast DDS never re-encodes what fastcdr produced.
+// TopicDataType registered under the IDL type name: on write, the typed
+// layer serialises straight into the RTPS payload Fast DDS allocated; on
+// read, the payload is copied once into a reusable buffer and handed out.
+// Fast DDS never re-encodes what fastcdr produced.
 #include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
 #include <fastdds/rtps/transport/shared_mem/SharedMemTransportDescriptor.h>
 #include <fastrtps/utils/IPLocator.h>
@@ -12,13 +13,16 @@
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/publisher/DataWriter.hpp>
+#include <fastdds/dds/publisher/DataWriterListener.hpp>
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/publisher/qos/DataWriterQos.hpp>
+#include <fastdds/dds/publisher/qos/PublisherQos.hpp>
 #include <fastdds/dds/subscriber/DataReader.hpp>
 #include <fastdds/dds/subscriber/DataReaderListener.hpp>
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/dds/subscriber/qos/DataReaderQos.hpp>
+#include <fastdds/dds/subscriber/qos/SubscriberQos.hpp>
 #include <fastdds/dds/topic/Topic.hpp>
 #include <fastdds/dds/topic/TopicDataType.hpp>
 #include <fastdds/dds/topic/TypeSupport.hpp>
@@ -35,26 +39,30 @@ namespace dds = eprosima::fastdds::dds;
 namespace rtps = eprosima::fastrtps::rtps;
 using eprosima::fastrtps::types::ReturnCode_t;
 
+// What a reader's take() deserialises into: the payload bytes, buffer reused.
 struct RawSample {
   std::vector<uint8_t> bytes;
 };
 
-// A TopicDataType whose "sample" is already-serialised CDR bytes.
+// A TopicDataType whose written "sample" is an OutgoingSample and whose read
+// sample is a RawSample.
 class RawType final : public dds::TopicDataType {
  public:
   explicit RawType(const std::string& type_name) {
     setName(type_name.c_str());
-    // Initial payload allocation; payloads grow as needed (DYNAMIC_RESERVE).
-    m_typeSize = 1024;
+    m_typeSize = 1024;  // initial payload guess; DYNAMIC memory grows per sample
     m_isGetKeyDefined = false;
+    auto_fill_type_object(false);
+    auto_fill_type_information(false);
   }
 
   bool serialize(void* data, rtps::SerializedPayload_t* payload) override {
-    const auto* sample = static_cast<const RawSample*>(data);
-    if (sample->bytes.size() > payload->max_size) return false;
-    std::memcpy(payload->data, sample->bytes.data(), sample->bytes.size());
-    payload->length = static_cast<uint32_t>(sample->bytes.size());
-    payload->encapsulation = sample->bytes.size() >= 2 && sample->bytes[1] == 0 ? CDR_BE : CDR_LE;
+    const auto* sample = static_cast<const OutgoingSample*>(data);
+    if (sample->max_size > payload->max_size) return false;
+    const size_t written = sample->write(sample->context, payload->data, payload->max_size);
+    if (written < 4 || written > payload->max_size) return false;
+    payload->length = static_cast<uint32_t>(written);
+    payload->encapsulation = payload->data[1] == 0 ? CDR_BE : CDR_LE;
     return true;
   }
 
@@ -65,8 +73,8 @@ class RawType final : public dds::TopicDataType {
   }
 
   std::function<uint32_t()> getSerializedSizeProvider(void* data) override {
-    const auto* sample = static_cast<const RawSample*>(data);
-    return [sample] { return static_cast<uint32_t>(sample->bytes.size()); };
+    const auto* sample = static_cast<const OutgoingSample*>(data);
+    return [sample] { return static_cast<uint32_t>(sample->max_size); };
   }
 
   void* createData() override { return new RawSample(); }
@@ -81,47 +89,204 @@ WriterId ToWriterId(const rtps::InstanceHandle_t& handle) {
   return id;
 }
 
-void ApplyQos(const QosSettings& s, dds::ReliabilityQosPolicy& reliability,
-              dds::DurabilityQosPolicy& durability, dds::HistoryQosPolicy& history,
-              dds::LivelinessQosPolicy& liveliness, int32_t depth) {
-  reliability.kind = s.reliable ? dds::RELIABLE_RELIABILITY_QOS : dds::BEST_EFFORT_RELIABILITY_QOS;
-  reliability.max_blocking_time =
-      eprosima::fastrtps::Duration_t(static_cast<int32_t>(s.max_blocking_ms / 1000),
-                                     static_cast<uint32_t>((s.max_blocking_ms % 1000) * 1000000));
-  durability.kind =
-      s.transient_local ? dds::TRANSIENT_LOCAL_DURABILITY_QOS : dds::VOLATILE_DURABILITY_QOS;
-  history.kind = s.keep_all ? dds::KEEP_ALL_HISTORY_QOS : dds::KEEP_LAST_HISTORY_QOS;
-  history.depth = s.keep_all ? 1 : depth;
-  if (s.liveliness_lease_ms > 0) {
-    liveliness.kind = dds::AUTOMATIC_LIVELINESS_QOS;
-    const double lease = static_cast<double>(s.liveliness_lease_ms) / 1000.0;
-    liveliness.lease_duration = eprosima::fastrtps::Duration_t(lease);
-    liveliness.announcement_period = eprosima::fastrtps::Duration_t(lease / 4.0);
-  }
+eprosima::fastrtps::Duration_t Millis(int64_t ms) {
+  return eprosima::fastrtps::Duration_t(static_cast<int32_t>(ms / 1000),
+                                        static_cast<uint32_t>((ms % 1000) * 1000000));
 }
 
-class FastDdsBackend;
+template <typename Qos>
+void ApplyCommonQos(const QosSettings& s, int32_t depth, Qos& qos) {
+  qos.reliability().kind =
+      s.reliable ? dds::RELIABLE_RELIABILITY_QOS : dds::BEST_EFFORT_RELIABILITY_QOS;
+  qos.reliability().max_blocking_time = Millis(s.max_blocking_ms);
+  qos.durability().kind =
+      s.transient_local ? dds::TRANSIENT_LOCAL_DURABILITY_QOS : dds::VOLATILE_DURABILITY_QOS;
+  qos.history().kind = s.keep_all ? dds::KEEP_ALL_HISTORY_QOS : dds::KEEP_LAST_HISTORY_QOS;
+  qos.history().depth = s.keep_all ? 1 : depth;
+  if (s.keep_all && s.max_samples > 0) {
+    qos.resource_limits().max_samples = s.max_samples;
+    qos.resource_limits().max_instances = 1;
+    qos.resource_limits().max_samples_per_instance = s.max_samples;
+    qos.resource_limits().allocated_samples = std::min(s.max_samples, 16);
+  }
+  qos.endpoint().history_memory_policy = rtps::DYNAMIC_REUSABLE_MEMORY_MODE;
+}
 
-class FastDdsWriter final : public RawWriter {
+dds::PartitionQosPolicy Partitions(const std::vector<std::string>& names) {
+  dds::PartitionQosPolicy policy;
+  for (const std::string& name : names) policy.push_back(name.c_str());
+  return policy;
+}
+
+// Fast DDS numbers participants with a process-wide counter that never goes
+// down, and derives each one's discovery port from that number: after 32
+// participants in one process (tests, load tests) the ports lie beyond what
+// unicast peers probe, and discovery fails. So hilumi picks the number itself:
+// the lowest one free in this process for the domain. (If another process
+// holds that port, Fast DDS moves on to the next free one by itself.)
+class ParticipantIds {
  public:
-  FastDdsWriter(dds::Publisher* publisher, dds::DataWriter* writer)
-      : publisher_(publisher), writer_(writer) {}
-  ~FastDdsWriter() override { publisher_->delete_datawriter(writer_); }
+  static int32_t Acquire(uint32_t domain) {
+    std::lock_guard<std::mutex> lock(mutex());
+    std::set<int32_t>& taken = used()[domain];
+    int32_t id = 0;
+    while (taken.count(id) > 0) ++id;
+    taken.insert(id);
+    return id;
+  }
+  static void Release(uint32_t domain, int32_t id) {
+    std::lock_guard<std::mutex> lock(mutex());
+    used()[domain].erase(id);
+  }
 
-  Status Write(std::span<const uint8_t> sample) override {
-    RawSample raw{std::vector<uint8_t>(sample.begin(), sample.end())};
-    if (!writer_->write(&raw)) {
+ private:
+  static std::mutex& mutex() {
+    static std::mutex m;
+    return m;
+  }
+  static std::map<uint32_t, std::set<int32_t>>& used() {
+    static std::map<uint32_t, std::set<int32_t>> u;
+    return u;
+  }
+};
+
+// The DDS participant and the publishers/subscribers/topics under it, shared
+// by every writer and reader so that it outlives them all.
+class FastDdsDomain {
+ public:
+  FastDdsDomain(dds::DomainParticipant* participant, uint32_t domain_id, int32_t participant_id)
+      : participant_(participant), domain_id_(domain_id), participant_id_(participant_id) {}
+  ~FastDdsDomain() {
+    participant_->delete_contained_entities();
+    dds::DomainParticipantFactory::get_instance()->delete_participant(participant_);
+    if (participant_id_ >= 0) ParticipantIds::Release(domain_id_, participant_id_);
+  }
+
+  Result<dds::Topic*> GetTopic(const TopicSpec& spec) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = topics_.find(spec.topic_name);
+    if (it != topics_.end()) {
+      if (it->second->get_type_name() != spec.type_name) {
+        return InvalidArgumentError("fastdds: topic '" + spec.topic_name + "' already has type " +
+                                    it->second->get_type_name() + ", not " + spec.type_name);
+      }
+      return it->second;
+    }
+    if (participant_->find_type(spec.type_name).empty()) {
+      dds::TypeSupport type(new RawType(spec.type_name));
+      if (type.register_type(participant_) != ReturnCode_t::RETCODE_OK) {
+        return InternalError("fastdds: cannot register type " + spec.type_name);
+      }
+    }
+    dds::Topic* topic =
+        participant_->create_topic(spec.topic_name, spec.type_name, dds::TOPIC_QOS_DEFAULT);
+    if (topic == nullptr) {
+      return InternalError("fastdds: cannot create topic '" + spec.topic_name + "'");
+    }
+    topics_.emplace(spec.topic_name, topic);
+    return topic;
+  }
+
+  // Partition is a publisher/subscriber policy in DDS: one of each per
+  // distinct partition list, created with its first endpoint and deleted
+  // with its last (a server sees a new reply partition per client process).
+  Result<dds::Publisher*> AcquirePublisher(const std::vector<std::string>& partitions) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto& entry = publishers_[partitions];
+    if (entry.refs == 0) {
+      dds::PublisherQos qos = dds::PUBLISHER_QOS_DEFAULT;
+      qos.partition(Partitions(partitions));
+      entry.entity = participant_->create_publisher(qos);
+      if (entry.entity == nullptr) {
+        publishers_.erase(partitions);
+        return InternalError("fastdds: cannot create a publisher");
+      }
+    }
+    ++entry.refs;
+    return entry.entity;
+  }
+  void ReleasePublisher(const std::vector<std::string>& partitions) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = publishers_.find(partitions);
+    if (it == publishers_.end() || --it->second.refs > 0) return;
+    participant_->delete_publisher(it->second.entity);
+    publishers_.erase(it);
+  }
+
+  Result<dds::Subscriber*> AcquireSubscriber(const std::vector<std::string>& partitions) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto& entry = subscribers_[partitions];
+    if (entry.refs == 0) {
+      dds::SubscriberQos qos = dds::SUBSCRIBER_QOS_DEFAULT;
+      qos.partition(Partitions(partitions));
+      entry.entity = participant_->create_subscriber(qos);
+      if (entry.entity == nullptr) {
+        subscribers_.erase(partitions);
+        return InternalError("fastdds: cannot create a subscriber");
+      }
+    }
+    ++entry.refs;
+    return entry.entity;
+  }
+  void ReleaseSubscriber(const std::vector<std::string>& partitions) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = subscribers_.find(partitions);
+    if (it == subscribers_.end() || --it->second.refs > 0) return;
+    participant_->delete_subscriber(it->second.entity);
+    subscribers_.erase(it);
+  }
+
+ private:
+  template <typename E>
+  struct Counted {
+    E* entity = nullptr;
+    int refs = 0;
+  };
+  dds::DomainParticipant* participant_;
+  uint32_t domain_id_;
+  int32_t participant_id_;  // ours to release; -1 if Fast DDS chose it
+  std::mutex mutex_;
+  std::map<std::string, dds::Topic*> topics_;
+  std::map<std::vector<std::string>, Counted<dds::Publisher>> publishers_;
+  std::map<std::vector<std::string>, Counted<dds::Subscriber>> subscribers_;
+};
+
+class FastDdsWriter final : public RawWriter, public dds::DataWriterListener {
+ public:
+  FastDdsWriter(std::shared_ptr<FastDdsDomain> domain, std::vector<std::string> partitions,
+                RawWriterListener listener)
+      : domain_(std::move(domain)),
+        partitions_(std::move(partitions)),
+        listener_(std::move(listener)) {}
+  ~FastDdsWriter() override {
+    if (writer_ != nullptr) {
+      writer_->set_listener(nullptr);
+      publisher_->delete_datawriter(writer_);
+    }
+    if (publisher_ != nullptr) domain_->ReleasePublisher(partitions_);
+  }
+
+  Status Start(dds::Topic* topic, const dds::DataWriterQos& qos) {
+    HILUMI_ASSIGN_OR_RETURN(publisher_, domain_->AcquirePublisher(partitions_));
+    writer_ =
+        publisher_->create_datawriter(topic, qos, this, dds::StatusMask::publication_matched());
+    if (writer_ == nullptr) {
+      return InternalError("fastdds: cannot create a writer on '" + topic->get_name() + "'");
+    }
+    return Status::Ok();
+  }
+
+  Status Write(const OutgoingSample& sample) override {
+    if (!writer_->write(const_cast<OutgoingSample*>(&sample))) {
       return UnavailableError("fastdds: write on '" + writer_->get_topic()->get_name() +
-                              "' failed (history full past max_blocking_time, or sample of " +
-                              std::to_string(sample.size()) + " bytes too large)");
+                              "' failed (history full past max_blocking_time, or a sample of " +
+                              std::to_string(sample.max_size) + " bytes that did not serialise)");
     }
     return Status::Ok();
   }
 
   Status WaitForAcknowledgments(std::chrono::milliseconds timeout) override {
-    const double seconds = static_cast<double>(timeout.count()) / 1000.0;
-    if (writer_->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(seconds)) !=
-        ReturnCode_t::RETCODE_OK) {
+    if (writer_->wait_for_acknowledgments(Millis(timeout.count())) != ReturnCode_t::RETCODE_OK) {
       return DeadlineExceededError("fastdds: readers of '" + writer_->get_topic()->get_name() +
                                    "' did not acknowledge within " +
                                    std::to_string(timeout.count()) + " ms");
@@ -129,34 +294,73 @@ class FastDdsWriter final : public RawWriter {
     return Status::Ok();
   }
 
-  size_t MatchedReaders() const override {
-    // get_matched_subscriptions() is unsupported in Fast DDS 2.9; the status
-    // works, and no listener of ours consumes its change counters.
-    dds::PublicationMatchedStatus status;
-    if (writer_->get_publication_matched_status(status) != ReturnCode_t::RETCODE_OK) return 0;
-    return static_cast<size_t>(status.current_count);
-  }
+  // Tracked from the listener: get_matched_subscriptions() is unsupported in
+  // Fast DDS 2.9, and reading the status would reset its change counters.
+  size_t MatchedReaders() const override { return matched_.load(); }
 
   WriterId id() const override { return ToWriterId(writer_->get_instance_handle()); }
 
+  void on_publication_matched(dds::DataWriter*,
+                              const dds::PublicationMatchedStatus& status) override {
+    const size_t now = static_cast<size_t>(std::max(0, status.current_count));
+    matched_.store(now);
+    if (listener_.on_matched) listener_.on_matched(now);
+  }
+
  private:
-  dds::Publisher* publisher_;
-  dds::DataWriter* writer_;
+  std::shared_ptr<FastDdsDomain> domain_;
+  std::vector<std::string> partitions_;
+  RawWriterListener listener_;
+  dds::Publisher* publisher_ = nullptr;
+  dds::DataWriter* writer_ = nullptr;
+  std::atomic<size_t> matched_{0};
 };
 
 class FastDdsReader final : public RawReader, public dds::DataReaderListener {
  public:
-  explicit FastDdsReader(RawReaderCallbacks callbacks) : callbacks_(std::move(callbacks)) {}
+  FastDdsReader(std::shared_ptr<FastDdsDomain> domain, std::vector<std::string> partitions,
+                RawReaderListener listener)
+      : domain_(std::move(domain)),
+        partitions_(std::move(partitions)),
+        listener_(std::move(listener)) {}
   ~FastDdsReader() override {
     if (reader_ != nullptr) {
       reader_->set_listener(nullptr);
       subscriber_->delete_datareader(reader_);
     }
+    if (subscriber_ != nullptr) domain_->ReleaseSubscriber(partitions_);
   }
 
-  void Attach(dds::Subscriber* subscriber, dds::DataReader* reader) {
-    subscriber_ = subscriber;
-    reader_ = reader;
+  Status Start(dds::Topic* topic, const dds::DataReaderQos& qos) {
+    HILUMI_ASSIGN_OR_RETURN(subscriber_, domain_->AcquireSubscriber(partitions_));
+    dds::StatusMask mask = dds::StatusMask::data_available();
+    mask << dds::StatusMask::subscription_matched() << dds::StatusMask::liveliness_changed();
+    reader_ = subscriber_->create_datareader(topic, qos, this, mask);
+    if (reader_ == nullptr) {
+      return InternalError("fastdds: cannot create a reader on '" + topic->get_name() + "'");
+    }
+    return Status::Ok();
+  }
+
+  size_t Take(size_t max_samples, const SampleFn& fn) override {
+    size_t taken = 0;
+    dds::SampleInfo info;
+    const int64_t steady_now = SteadyNanos();
+    const int64_t unix_now = UnixNanos();
+    while (taken < max_samples &&
+           reader_->take_next_sample(&sample_, &info) == ReturnCode_t::RETCODE_OK) {
+      ++taken;
+      if (!info.valid_data) continue;
+      SampleInfo meta;
+      meta.writer = ToWriterId(info.publication_handle);
+      meta.source_timestamp_ns = info.source_timestamp.to_ns();
+      // reception_timestamp is this host's wall clock at arrival; move it to
+      // the steady clock (both read just now, so no cross-host comparison).
+      meta.arrival_steady_ns =
+          std::min(steady_now, steady_now - (unix_now - info.reception_timestamp.to_ns()));
+      fn(sample_.bytes, meta);
+    }
+    return taken;
   }
 
   // Tracked from on_subscription_matched (get_matched_publications() is
@@ -164,18 +368,21 @@ class FastDdsReader final : public RawReader, public dds::DataReaderListener {
   // change counters the listener relies on).
   size_t MatchedWriters() const override { return matched_.load(); }
 
-  void on_data_available(dds::DataReader* reader) override {
-    RawSample sample;
-    dds::SampleInfo info;
-    while (reader->take_next_sample(&sample, &info) == ReturnCode_t::RETCODE_OK) {
-      if (!info.valid_data) continue;
-      SampleInfo meta;
-      meta.writer = ToWriterId(info.publication_handle);
-      meta.source_timestamp_ns =
-          static_cast<int64_t>(info.source_timestamp.seconds()) * 1000000000LL +
-          info.source_timestamp.nanosec();
-      if (callbacks_.on_data) callbacks_.on_data(sample.bytes, meta);
+  ReaderLossCounts loss() const override {
+    ReaderLossCounts counts;
+    dds::SampleLostStatus lost;
+    if (reader_->get_sample_lost_status(lost) == ReturnCode_t::RETCODE_OK) {
+      counts.lost = static_cast<uint64_t>(std::max(0, lost.total_count));
     }
+    dds::SampleRejectedStatus rejected;
+    if (reader_->get_sample_rejected_status(rejected) == ReturnCode_t::RETCODE_OK) {
+      counts.rejected = static_cast<uint64_t>(rejected.total_count);
+    }
+    return counts;
+  }
+
+  void on_data_available(dds::DataReader*) override {
+    if (listener_.on_data_available) listener_.on_data_available();
   }
 
   void on_subscription_matched(dds::DataReader*,
@@ -204,7 +411,7 @@ class FastDdsReader final : public RawReader, public dds::DataReaderListener {
       std::lock_guard<std::mutex> lock(mutex_);
       inserted = alive_.insert(id.bytes).second;
     }
-    if (inserted && callbacks_.on_writer_alive) callbacks_.on_writer_alive(id);
+    if (inserted && listener_.on_writer_alive) listener_.on_writer_alive(id);
   }
   void Lost(const rtps::InstanceHandle_t& handle) {
     const WriterId id = ToWriterId(handle);
@@ -213,12 +420,15 @@ class FastDdsReader final : public RawReader, public dds::DataReaderListener {
       std::lock_guard<std::mutex> lock(mutex_);
       erased = alive_.erase(id.bytes) > 0;
     }
-    if (erased && callbacks_.on_writer_lost) callbacks_.on_writer_lost(id);
+    if (erased && listener_.on_writer_lost) listener_.on_writer_lost(id);
   }
 
-  RawReaderCallbacks callbacks_;
+  std::shared_ptr<FastDdsDomain> domain_;
+  std::vector<std::string> partitions_;
+  RawReaderListener listener_;
   dds::Subscriber* subscriber_ = nullptr;
   dds::DataReader* reader_ = nullptr;
+  RawSample sample_;  // reused by every Take (callers never overlap)
   std::atomic<size_t> matched_{0};
   std::mutex mutex_;
   std::set<std::array<uint8_t, 16>> alive_;
@@ -229,6 +439,7 @@ class FastDdsBackend final : public Backend {
   static Result<std::unique_ptr<Backend>> Create(const ParticipantOptions& options) {
     auto* factory = dds::DomainParticipantFactory::get_instance();
     dds::DomainParticipant* participant = nullptr;
+    int32_t participant_id = -1;
     if (!options.vendor_config.empty()) {
       // A lab's own profile (discovery server, TCP/WAN, security) replaces ours.
       if (factory->load_XML_profiles_file(options.vendor_config) != ReturnCode_t::RETCODE_OK) {
@@ -241,67 +452,56 @@ class FastDdsBackend final : public Backend {
                                     "' has no usable participant profile named 'hilumi'");
       }
     } else {
-      participant = factory->create_participant(options.domain_id, ParticipantQos(options));
+      participant_id = ParticipantIds::Acquire(options.domain_id);
+      dds::DomainParticipantQos qos = ParticipantQos(options);
+      qos.wire_protocol().participant_id = participant_id;
+      participant = factory->create_participant(options.domain_id, qos);
       if (participant == nullptr) {
+        ParticipantIds::Release(options.domain_id, participant_id);
         return UnavailableError("fastdds: cannot create a participant on domain " +
                                 std::to_string(options.domain_id));
       }
     }
-    std::unique_ptr<FastDdsBackend> backend(new FastDdsBackend(participant));
-    backend->publisher_ = participant->create_publisher(dds::PUBLISHER_QOS_DEFAULT);
-    backend->subscriber_ = participant->create_subscriber(dds::SUBSCRIBER_QOS_DEFAULT);
-    if (backend->publisher_ == nullptr || backend->subscriber_ == nullptr) {
-      return InternalError("fastdds: cannot create publisher/subscriber");
-    }
-    return std::unique_ptr<Backend>(std::move(backend));
-  }
-
-  ~FastDdsBackend() override {
-    participant_->delete_contained_entities();
-    dds::DomainParticipantFactory::get_instance()->delete_participant(participant_);
+    return std::unique_ptr<Backend>(new FastDdsBackend(
+        std::make_shared<FastDdsDomain>(participant, options.domain_id, participant_id)));
   }
 
   Vendor vendor() const override { return Vendor::kFastDds; }
 
-  Result<std::unique_ptr<RawWriter>> CreateWriter(const TopicSpec& spec) override {
-    HILUMI_ASSIGN_OR_RETURN(dds::Topic * topic, GetTopic(spec));
+  Result<std::unique_ptr<RawWriter>> CreateWriter(const TopicSpec& spec,
+                                                  RawWriterListener listener) override {
+    HILUMI_ASSIGN_OR_RETURN(dds::Topic * topic, domain_->GetTopic(spec));
     const QosSettings s = SettingsFor(spec.qos);
     dds::DataWriterQos qos = dds::DATAWRITER_QOS_DEFAULT;
-    ApplyQos(s, qos.reliability(), qos.durability(), qos.history(), qos.liveliness(),
-             s.writer_depth);
-    qos.endpoint().history_memory_policy = rtps::DYNAMIC_RESERVE_MEMORY_MODE;
-    // Large samples (two camera images) are fragmented and sent from a
-    // background thread so write() never blocks on the socket.
-    qos.publish_mode().kind = dds::ASYNCHRONOUS_PUBLISH_MODE;
-    dds::DataWriter* writer = publisher_->create_datawriter(topic, qos);
-    if (writer == nullptr) {
-      return InternalError("fastdds: cannot create a writer on '" + spec.topic_name + "'");
+    ApplyCommonQos(s, s.writer_depth, qos);
+    if (s.liveliness_lease_ms > 0) {
+      qos.liveliness().kind = dds::AUTOMATIC_LIVELINESS_QOS;
+      qos.liveliness().lease_duration = Millis(s.liveliness_lease_ms);
+      qos.liveliness().announcement_period = Millis(s.liveliness_lease_ms / 4);
     }
-    return std::unique_ptr<RawWriter>(new FastDdsWriter(publisher_, writer));
+    qos.reliable_writer_qos().times.heartbeatPeriod = Millis(s.heartbeat_ms);
+    qos.publish_mode().kind =
+        s.synchronous_publish ? dds::SYNCHRONOUS_PUBLISH_MODE : dds::ASYNCHRONOUS_PUBLISH_MODE;
+    auto writer = std::make_unique<FastDdsWriter>(domain_, spec.partitions, std::move(listener));
+    HILUMI_RETURN_IF_ERROR(writer->Start(topic, qos));
+    return std::unique_ptr<RawWriter>(std::move(writer));
   }
 
   Result<std::unique_ptr<RawReader>> CreateReader(const TopicSpec& spec,
-                                                  RawReaderCallbacks callbacks) override {
-    HILUMI_ASSIGN_OR_RETURN(dds::Topic * topic, GetTopic(spec));
+                                                  RawReaderListener listener) override {
+    HILUMI_ASSIGN_OR_RETURN(dds::Topic * topic, domain_->GetTopic(spec));
     const QosSettings s = SettingsFor(spec.qos);
     dds::DataReaderQos qos = dds::DATAREADER_QOS_DEFAULT;
-    ApplyQos(s, qos.reliability(), qos.durability(), qos.history(), qos.liveliness(),
-             s.reader_depth);
+    ApplyCommonQos(s, s.reader_depth, qos);
     // A reader accepts any offered lease; liveliness loss is reported per writer.
     qos.liveliness().lease_duration = eprosima::fastrtps::c_TimeInfinite;
-    qos.endpoint().history_memory_policy = rtps::DYNAMIC_RESERVE_MEMORY_MODE;
-    auto reader = std::make_unique<FastDdsReader>(std::move(callbacks));
-    dds::DataReader* dr =
-        subscriber_->create_datareader(topic, qos, reader.get(), dds::StatusMask::all());
-    if (dr == nullptr) {
-      return InternalError("fastdds: cannot create a reader on '" + spec.topic_name + "'");
-    }
-    reader->Attach(subscriber_, dr);
+    auto reader = std::make_unique<FastDdsReader>(domain_, spec.partitions, std::move(listener));
+    HILUMI_RETURN_IF_ERROR(reader->Start(topic, qos));
     return std::unique_ptr<RawReader>(std::move(reader));
   }
 
  private:
-  explicit FastDdsBackend(dds::DomainParticipant* participant) : participant_(participant) {}
+  explicit FastDdsBackend(std::shared_ptr<FastDdsDomain> domain) : domain_(std::move(domain)) {}
 
   static dds::DomainParticipantQos ParticipantQos(const ParticipantOptions& o) {
     dds::DomainParticipantQos qos = dds::PARTICIPANT_QOS_DEFAULT;
@@ -310,7 +510,11 @@ class FastDdsBackend final : public Backend {
     auto udp = std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>();
     udp->interfaceWhiteList = o.interfaces;
     udp->maxInitialPeersRange = o.max_participants_per_host;
+    udp->sendBufferSize = o.socket_buffer_bytes;
+    udp->receiveBufferSize = o.socket_buffer_bytes;
     qos.transport().user_transports.push_back(udp);
+    qos.transport().send_socket_buffer_size = o.socket_buffer_bytes;
+    qos.transport().listen_socket_buffer_size = o.socket_buffer_bytes;
     if (o.shared_memory) {
       auto shm = std::make_shared<eprosima::fastdds::rtps::SharedMemTransportDescriptor>();
       shm->segment_size(8 * 1024 * 1024);
@@ -344,36 +548,7 @@ class FastDdsBackend final : public Backend {
     return qos;
   }
 
-  Result<dds::Topic*> GetTopic(const TopicSpec& spec) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    auto it = topics_.find(spec.topic_name);
-    if (it != topics_.end()) {
-      if (it->second->get_type_name() != spec.type_name) {
-        return InvalidArgumentError("fastdds: topic '" + spec.topic_name + "' already has type " +
-                                    it->second->get_type_name() + ", not " + spec.type_name);
-      }
-      return it->second;
-    }
-    if (participant_->find_type(spec.type_name).empty()) {
-      dds::TypeSupport type(new RawType(spec.type_name));
-      if (type.register_type(participant_) != ReturnCode_t::RETCODE_OK) {
-        return InternalError("fastdds: cannot register type " + spec.type_name);
-      }
-    }
-    dds::Topic* topic =
-        participant_->create_topic(spec.topic_name, spec.type_name, dds::TOPIC_QOS_DEFAULT);
-    if (topic == nullptr) {
-      return InternalError("fastdds: cannot create topic '" + spec.topic_name + "'");
-    }
-    topics_.emplace(spec.topic_name, topic);
-    return topic;
-  }
-
-  dds::DomainParticipant* participant_;
-  dds::Publisher* publisher_ = nullptr;
-  dds::Subscriber* subscriber_ = nullptr;
-  std::mutex mutex_;
-  std::map<std::string, dds::Topic*> topics_;
+  std::shared_ptr<FastDdsDomain> domain_;
 };
 
 }  // namespace

@@ -1,21 +1,11 @@
+#include <algorithm>
 #include <cstring>
+#include <functional>
 
 #include "backends.h"
 #include "hilumi/transport/inproc.h"
-#include "hilumi/transport/request_reply.h"
 
 namespace hilumi::transport {
-
-InProcessBus::InProcessBus() : dispatcher_([this] { DispatchLoop(); }) {}
-
-InProcessBus::~InProcessBus() {
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    stopping_ = true;
-  }
-  cv_.notify_all();
-  dispatcher_.join();
-}
 
 WriterId InProcessBus::IdOf(uint64_t writer) {
   WriterId id;
@@ -24,159 +14,231 @@ WriterId InProcessBus::IdOf(uint64_t writer) {
 }
 
 bool InProcessBus::Matches(const TopicSpec& a, const TopicSpec& b) {
-  return a.topic_name == b.topic_name && a.type_name == b.type_name;
-}
-
-void InProcessBus::Enqueue(std::function<void()> task) {
-  queue_.push_back(std::move(task));
-  cv_.notify_all();
-}
-
-void InProcessBus::DispatchLoop() {
-  std::unique_lock<std::mutex> lock(mutex_);
-  while (true) {
-    cv_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
-    if (queue_.empty()) return;  // stopping and drained
-    auto task = std::move(queue_.front());
-    queue_.pop_front();
-    busy_ = true;
-    lock.unlock();
-    task();
-    lock.lock();
-    busy_ = false;
-    cv_.notify_all();
+  if (a.topic_name != b.topic_name || a.type_name != b.type_name) return false;
+  // No partition list means the default partition "", as in DDS.
+  static const std::vector<std::string> kDefault = {""};
+  const auto& pa = a.partitions.empty() ? kDefault : a.partitions;
+  const auto& pb = b.partitions.empty() ? kDefault : b.partitions;
+  for (const std::string& x : pa) {
+    if (std::find(pb.begin(), pb.end(), x) != pb.end()) return true;
   }
+  return false;
 }
 
-void InProcessBus::Drain() {
-  std::unique_lock<std::mutex> lock(mutex_);
-  cv_.wait(lock, [this] { return queue_.empty() && !busy_; });
+size_t InProcessBus::Capacity(const TopicSpec& topic) {
+  const QosSettings s = SettingsFor(topic.qos);
+  if (s.keep_all) return s.max_samples > 0 ? static_cast<size_t>(s.max_samples) : SIZE_MAX;
+  return static_cast<size_t>(std::max(1, s.reader_depth));
 }
 
-void InProcessBus::WithReader(uint64_t id, const std::function<void(ReaderEntry&)>& fn) {
-  std::lock_guard<std::recursive_mutex> delivery(delivery_mutex_);
-  std::shared_ptr<ReaderEntry> reader;
+size_t InProcessBus::MatchedReadersLocked(const TopicSpec& topic) const {
+  size_t n = 0;
+  for (const auto& [id, reader] : readers_) n += Matches(reader.topic, topic);
+  return n;
+}
+
+size_t InProcessBus::MatchedWritersLocked(const TopicSpec& topic) const {
+  size_t n = 0;
+  for (const auto& [id, writer] : writers_) n += Matches(writer.topic, topic);
+  return n;
+}
+
+uint64_t InProcessBus::AddWriter(const TopicSpec& topic, RawWriterListener listener) {
+  std::vector<std::function<void()>> notify;
+  uint64_t id;
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    auto it = readers_.find(id);
-    if (it == readers_.end()) return;
-    reader = it->second;
+    id = next_id_++;
+    writers_.emplace(id, WriterEntry{topic, listener, {}});
+    for (auto& [reader_id, reader] : readers_) {
+      if (!Matches(reader.topic, topic)) continue;
+      if (reader.listener.on_writer_alive) {
+        notify.push_back([fn = reader.listener.on_writer_alive, id] { fn(IdOf(id)); });
+      }
+    }
+    const size_t matched = MatchedReadersLocked(topic);
+    if (matched > 0 && listener.on_matched) {
+      notify.push_back([fn = listener.on_matched, matched] { fn(matched); });
+    }
   }
-  fn(*reader);
-}
-
-uint64_t InProcessBus::AddWriter(const TopicSpec& topic) {
-  std::lock_guard<std::mutex> lock(mutex_);
-  const uint64_t id = next_id_++;
-  writers_.emplace(id, WriterEntry{topic, {}});
-  for (auto& [reader_id, reader] : readers_) {
-    if (!Matches(reader->topic, topic)) continue;
-    Enqueue([this, rid = reader_id, id] {
-      WithReader(rid, [id](ReaderEntry& r) {
-        if (r.callbacks.on_writer_alive) r.callbacks.on_writer_alive(IdOf(id));
-      });
-    });
-  }
+  for (auto& fn : notify) fn();
   return id;
 }
 
 void InProcessBus::RemoveWriter(uint64_t writer) {
-  std::lock_guard<std::mutex> lock(mutex_);
-  auto it = writers_.find(writer);
-  if (it == writers_.end()) return;
-  for (auto& [reader_id, reader] : readers_) {
-    if (!Matches(reader->topic, it->second.topic)) continue;
-    Enqueue([this, rid = reader_id, writer] {
-      WithReader(rid, [writer](ReaderEntry& r) {
-        if (r.callbacks.on_writer_lost) r.callbacks.on_writer_lost(IdOf(writer));
-      });
-    });
+  std::vector<std::function<void()>> notify;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = writers_.find(writer);
+    if (it == writers_.end()) return;
+    for (auto& [reader_id, reader] : readers_) {
+      if (!Matches(reader.topic, it->second.topic)) continue;
+      if (reader.listener.on_writer_lost) {
+        notify.push_back([fn = reader.listener.on_writer_lost, writer] { fn(IdOf(writer)); });
+      }
+    }
+    writers_.erase(it);
   }
-  writers_.erase(it);
+  for (auto& fn : notify) fn();
 }
 
-void InProcessBus::Write(uint64_t writer, std::span<const uint8_t> sample) {
-  std::lock_guard<std::mutex> lock(mutex_);
-  auto it = writers_.find(writer);
-  if (it == writers_.end()) return;
-  auto bytes = std::make_shared<std::vector<uint8_t>>(sample.begin(), sample.end());
-  const QosSettings qos = SettingsFor(it->second.topic.qos);
-  if (qos.transient_local) {
-    it->second.history.push_back(*bytes);
-    while (!qos.keep_all && it->second.history.size() > static_cast<size_t>(qos.writer_depth)) {
-      it->second.history.pop_front();
+Status InProcessBus::Write(uint64_t writer, const OutgoingSample& sample) {
+  auto bytes = std::make_shared<std::vector<uint8_t>>(sample.max_size);
+  const size_t written = sample.write(sample.context, bytes->data(), bytes->size());
+  if (written < 4 || written > bytes->size()) {
+    return InternalError("inproc: a sample did not serialise");
+  }
+  bytes->resize(written);
+  std::vector<std::function<void()>> notify;
+  {
+    std::unique_lock<std::mutex> lock(mutex_);
+    auto it = writers_.find(writer);
+    if (it == writers_.end()) return FailedPreconditionError("inproc: writer was removed");
+    const TopicSpec topic = it->second.topic;
+    const QosSettings qos = SettingsFor(topic.qos);
+    if (qos.keep_all) {
+      // A reliable KEEP_ALL writer waits for room in every matched history.
+      const auto full = [&] {
+        for (const auto& [id, reader] : readers_) {
+          if (Matches(reader.topic, topic) && reader.queue.size() >= Capacity(reader.topic)) {
+            return true;
+          }
+        }
+        return false;
+      };
+      if (!space_.wait_for(lock, std::chrono::milliseconds(qos.max_blocking_ms),
+                           [&] { return !full(); })) {
+        return UnavailableError("inproc: write on '" + topic.topic_name +
+                                "' blocked past max_blocking_ms on a full reader history");
+      }
+      it = writers_.find(writer);
+      if (it == writers_.end()) return FailedPreconditionError("inproc: writer was removed");
+    }
+    if (qos.transient_local) {
+      it->second.history.push_back(bytes);
+      while (!qos.keep_all && it->second.history.size() > static_cast<size_t>(qos.writer_depth)) {
+        it->second.history.pop_front();
+      }
+    }
+    const SampleInfo info{IdOf(writer), UnixNanos(), SteadyNanos()};
+    for (auto& [reader_id, reader] : readers_) {
+      if (!Matches(reader.topic, topic)) continue;
+      reader.queue.push_back(Item{bytes, info});
+      if (reader.queue.size() > Capacity(reader.topic)) reader.queue.pop_front();  // KEEP_LAST
+      if (reader.listener.on_data_available) notify.push_back(reader.listener.on_data_available);
     }
   }
-  const int64_t now = UnixNanos();
-  for (auto& [reader_id, reader] : readers_) {
-    if (!Matches(reader->topic, it->second.topic)) continue;
-    Enqueue([this, rid = reader_id, writer, bytes, now] {
-      WithReader(rid, [&](ReaderEntry& r) {
-        if (r.callbacks.on_data) r.callbacks.on_data(*bytes, SampleInfo{IdOf(writer), now});
-      });
-    });
-  }
+  for (auto& fn : notify) fn();
+  return Status::Ok();
 }
 
-uint64_t InProcessBus::AddReader(const TopicSpec& topic, RawReaderCallbacks callbacks) {
-  std::lock_guard<std::mutex> lock(mutex_);
-  const uint64_t id = next_id_++;
-  readers_.emplace(id, std::make_shared<ReaderEntry>(ReaderEntry{topic, std::move(callbacks)}));
-  const bool replay = SettingsFor(topic.qos).transient_local;
-  for (auto& [writer_id, writer] : writers_) {
-    if (!Matches(writer.topic, topic)) continue;
-    auto history = std::make_shared<std::deque<std::vector<uint8_t>>>();
-    if (replay) *history = writer.history;
-    Enqueue([this, id, wid = writer_id, history] {
-      WithReader(id, [&](ReaderEntry& r) {
-        if (r.callbacks.on_writer_alive) r.callbacks.on_writer_alive(IdOf(wid));
-        for (const auto& sample : *history) {
-          if (r.callbacks.on_data) r.callbacks.on_data(sample, SampleInfo{IdOf(wid), 0});
+uint64_t InProcessBus::AddReader(const TopicSpec& topic, RawReaderListener listener) {
+  std::vector<std::function<void()>> notify;
+  uint64_t id;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    id = next_id_++;
+    ReaderEntry& reader = readers_.emplace(id, ReaderEntry{topic, listener, {}}).first->second;
+    const bool replay = SettingsFor(topic.qos).transient_local;
+    bool any_data = false;
+    for (auto& [writer_id, writer] : writers_) {
+      if (!Matches(writer.topic, topic)) continue;
+      if (listener.on_writer_alive) {
+        notify.push_back([fn = listener.on_writer_alive, wid = writer_id] { fn(IdOf(wid)); });
+      }
+      if (writer.listener.on_matched) {
+        const size_t matched = MatchedReadersLocked(writer.topic);
+        notify.push_back([fn = writer.listener.on_matched, matched] { fn(matched); });
+      }
+      if (replay) {
+        for (const auto& sample : writer.history) {
+          reader.queue.push_back(Item{sample, SampleInfo{IdOf(writer_id), 0, SteadyNanos()}});
+          any_data = true;
         }
-      });
-    });
+      }
+    }
+    while (reader.queue.size() > Capacity(topic)) reader.queue.pop_front();
+    if (any_data && listener.on_data_available) notify.push_back(listener.on_data_available);
   }
+  for (auto& fn : notify) fn();
   return id;
 }
 
 void InProcessBus::RemoveReader(uint64_t reader) {
-  std::lock_guard<std::recursive_mutex> delivery(delivery_mutex_);
-  std::lock_guard<std::mutex> lock(mutex_);
-  readers_.erase(reader);
+  std::vector<std::function<void()>> notify;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = readers_.find(reader);
+    if (it == readers_.end()) return;
+    const TopicSpec topic = it->second.topic;
+    readers_.erase(it);
+    for (auto& [writer_id, writer] : writers_) {
+      if (!Matches(writer.topic, topic) || !writer.listener.on_matched) continue;
+      const size_t matched = MatchedReadersLocked(writer.topic);
+      notify.push_back([fn = writer.listener.on_matched, matched] { fn(matched); });
+    }
+  }
+  space_.notify_all();
+  for (auto& fn : notify) fn();
+}
+
+size_t InProcessBus::Take(uint64_t reader, size_t max_samples, const RawReader::SampleFn& fn) {
+  std::vector<Item> taken;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = readers_.find(reader);
+    if (it == readers_.end()) return 0;
+    auto& queue = it->second.queue;
+    while (!queue.empty() && taken.size() < max_samples) {
+      taken.push_back(std::move(queue.front()));
+      queue.pop_front();
+    }
+  }
+  if (!taken.empty()) space_.notify_all();
+  for (const Item& item : taken) fn(*item.bytes, item.info);
+  return taken.size();
 }
 
 size_t InProcessBus::MatchedReaders(uint64_t writer) const {
   std::lock_guard<std::mutex> lock(mutex_);
   auto it = writers_.find(writer);
-  if (it == writers_.end()) return 0;
-  size_t n = 0;
-  for (const auto& [id, reader] : readers_) n += Matches(reader->topic, it->second.topic);
-  return n;
+  return it == writers_.end() ? 0 : MatchedReadersLocked(it->second.topic);
 }
 
 size_t InProcessBus::MatchedWriters(uint64_t reader) const {
   std::lock_guard<std::mutex> lock(mutex_);
   auto it = readers_.find(reader);
-  if (it == readers_.end()) return 0;
-  size_t n = 0;
-  for (const auto& [id, writer] : writers_) n += Matches(writer.topic, it->second->topic);
-  return n;
+  return it == readers_.end() ? 0 : MatchedWritersLocked(it->second.topic);
+}
+
+bool InProcessBus::WaitUntilTaken(uint64_t writer, std::chrono::milliseconds timeout) {
+  std::unique_lock<std::mutex> lock(mutex_);
+  auto it = writers_.find(writer);
+  if (it == writers_.end()) return true;
+  const TopicSpec topic = it->second.topic;
+  return space_.wait_for(lock, timeout, [&] {
+    for (const auto& [id, reader] : readers_) {
+      if (Matches(reader.topic, topic) && !reader.queue.empty()) return false;
+    }
+    return true;
+  });
 }
 
 namespace {
 
 class InProcessWriter final : public RawWriter {
  public:
-  InProcessWriter(std::shared_ptr<InProcessBus> bus, const TopicSpec& topic)
-      : bus_(std::move(bus)), id_(bus_->AddWriter(topic)) {}
+  InProcessWriter(std::shared_ptr<InProcessBus> bus, const TopicSpec& topic,
+                  RawWriterListener listener)
+      : bus_(std::move(bus)), id_(bus_->AddWriter(topic, std::move(listener))) {}
   ~InProcessWriter() override { bus_->RemoveWriter(id_); }
 
-  Status Write(std::span<const uint8_t> sample) override {
-    bus_->Write(id_, sample);
-    return Status::Ok();
-  }
-  Status WaitForAcknowledgments(std::chrono::milliseconds) override {
-    bus_->Drain();
+  Status Write(const OutgoingSample& sample) override { return bus_->Write(id_, sample); }
+  Status WaitForAcknowledgments(std::chrono::milliseconds timeout) override {
+    if (!bus_->WaitUntilTaken(id_, timeout)) {
+      return DeadlineExceededError("inproc: readers did not take every sample within " +
+                                   std::to_string(timeout.count()) + " ms");
+    }
     return Status::Ok();
   }
   size_t MatchedReaders() const override { return bus_->MatchedReaders(id_); }
@@ -190,10 +252,14 @@ class InProcessWriter final : public RawWriter {
 class InProcessReader final : public RawReader {
  public:
   InProcessReader(std::shared_ptr<InProcessBus> bus, const TopicSpec& topic,
-                  RawReaderCallbacks callbacks)
-      : bus_(std::move(bus)), id_(bus_->AddReader(topic, std::move(callbacks))) {}
+                  RawReaderListener listener)
+      : bus_(std::move(bus)), id_(bus_->AddReader(topic, std::move(listener))) {}
   ~InProcessReader() override { bus_->RemoveReader(id_); }
+  size_t Take(size_t max_samples, const SampleFn& fn) override {
+    return bus_->Take(id_, max_samples, fn);
+  }
   size_t MatchedWriters() const override { return bus_->MatchedWriters(id_); }
+  ReaderLossCounts loss() const override { return {}; }
 
  private:
   std::shared_ptr<InProcessBus> bus_;
@@ -204,12 +270,13 @@ class InProcessBackend final : public Backend {
  public:
   explicit InProcessBackend(std::shared_ptr<InProcessBus> bus) : bus_(std::move(bus)) {}
   Vendor vendor() const override { return Vendor::kInProcess; }
-  Result<std::unique_ptr<RawWriter>> CreateWriter(const TopicSpec& topic) override {
-    return std::unique_ptr<RawWriter>(new InProcessWriter(bus_, topic));
+  Result<std::unique_ptr<RawWriter>> CreateWriter(const TopicSpec& topic,
+                                                  RawWriterListener listener) override {
+    return std::unique_ptr<RawWriter>(new InProcessWriter(bus_, topic, std::move(listener)));
   }
   Result<std::unique_ptr<RawReader>> CreateReader(const TopicSpec& topic,
-                                                  RawReaderCallbacks callbacks) override {
-    return std::unique_ptr<RawReader>(new InProcessReader(bus_, topic, std::move(callbacks)));
+                                                  RawReaderListener listener) override {
+    return std::unique_ptr<RawReader>(new InProcessReader(bus_, topic, std::move(listener)));
   }
 
  private:

@@ -12,7 +12,7 @@ QosSettings SettingsFor(QosProfile profile) {
       break;
     case QosProfile::kRequestReply:
       s.writer_depth = 16;
-      s.reader_depth = 16;
+      s.reader_depth = 256;
       break;
     case QosProfile::kPresence:
       s.transient_local = true;
@@ -32,6 +32,7 @@ QosSettings SettingsFor(QosProfile profile) {
       break;
     case QosProfile::kBulk:
       s.keep_all = true;
+      s.max_samples = 64;
       s.max_blocking_ms = 5000;
       break;
   }

@@ -1,8 +1,10 @@
 // Vendor selection, option validation and the small shared helpers.
 #include <arpa/inet.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 
 #include "backends.h"
 #include "hilumi/transport/backend.h"
@@ -107,8 +109,21 @@ Result<std::unique_ptr<Backend>> CreateBackend(const ParticipantOptions& options
 }
 
 Result<std::unique_ptr<Participant>> Participant::Create(const ParticipantOptions& options) {
-  HILUMI_ASSIGN_OR_RETURN(auto backend, CreateBackend(options));
-  return std::unique_ptr<Participant>(new Participant(options, std::move(backend)));
+  HILUMI_ASSIGN_OR_RETURN(auto core, ParticipantCore::Create(options));
+  return std::unique_ptr<Participant>(new Participant(std::move(core)));
+}
+
+OutgoingSample OutgoingSample::FromBytes(const std::span<const uint8_t>& bytes) {
+  OutgoingSample sample;
+  sample.max_size = bytes.size();
+  sample.context = &bytes;
+  sample.write = [](const void* context, uint8_t* destination, size_t capacity) -> size_t {
+    const auto* source = static_cast<const std::span<const uint8_t>*>(context);
+    if (source->size() > capacity) return 0;
+    std::memcpy(destination, source->data(), source->size());
+    return source->size();
+  };
+  return sample;
 }
 
 Status CheckEncapsulation(std::span<const uint8_t> sample, const char* type_name) {
@@ -133,6 +148,48 @@ int64_t UnixNanos() {
       .count();
 }
 
+int64_t SteadyNanos() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(
+             std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+Status ValidateEndpointId(std::string_view id, std::string_view what) {
+  if (id.empty() || id.size() > 64) {
+    return InvalidArgumentError(std::string(what) + " '" + std::string(id) + "' has " +
+                                std::to_string(id.size()) + " characters, expected 1..64");
+  }
+  for (char c : id) {
+    const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
+                    c == '.' || c == '_' || c == '/' || c == '-';
+    if (!ok) {
+      return InvalidArgumentError(std::string(what) + " '" + std::string(id) + "' contains '" +
+                                  std::string(1, c) +
+                                  "', expected only letters, digits and . _ / - (it becomes a "
+                                  "DDS partition name, where * ? [ ] are wildcards)");
+    }
+  }
+  return Status::Ok();
+}
+
+std::string ServerPartition(std::string_view server_id) {
+  if (server_id.empty()) return "hilumi.any";
+  return "hilumi.server." + std::string(server_id);
+}
+
+std::string ReplyPartition(uint64_t incarnation) {
+  char hex[17];
+  std::snprintf(hex, sizeof(hex), "%016llx", static_cast<unsigned long long>(incarnation));
+  return std::string("hilumi.reply.") + hex;
+}
+
+namespace internal {
+uint64_t NextOwnerId() {
+  static std::atomic<uint64_t> next{1};
+  return next.fetch_add(1);
+}
+}  // namespace internal
+
 Status StatusFromReply(const msg::ReplyHeader& header) {
   const std::string where = "server '" + header.server_id() + "'";
   switch (header.code()) {
@@ -142,8 +199,10 @@ Status StatusFromReply(const msg::ReplyHeader& header) {
       return InvalidArgumentError(where + ": " + header.error());
     case msg::REPLY_WRONG_MODEL:
       return FailedPreconditionError(where + ": " + header.error());
-    case msg::REPLY_OVERLOADED:
-      return UnavailableError(where + " overloaded: " + header.error());
+    case msg::REPLY_RESOURCE_EXHAUSTED:
+      return ResourceExhaustedError(where + " is full: " + header.error());
+    case msg::REPLY_UNAVAILABLE:
+      return UnavailableError(where + " is not serving: " + header.error());
     case msg::REPLY_DEADLINE_EXCEEDED:
       return DeadlineExceededError(where + ": " + header.error());
     case msg::REPLY_INTERNAL:

@@ -81,5 +81,31 @@ TEST(CdrTest, NonPlainCdrEncapsulationIsRejected) {
   EXPECT_NE(s.message().find("XCDR1"), std::string::npos);
 }
 
+TEST(CdrTest, MaxSizeBoundsWhatIsWritten) {
+  const msg::Observation in = MakeObservation();
+  std::vector<uint8_t> buffer(CdrMaxSize(in));
+  const size_t written = WriteCdr(in, buffer.data(), buffer.size());
+  EXPECT_GT(written, 1000u);
+  EXPECT_LE(written, buffer.size());
+  EXPECT_EQ(std::vector<uint8_t>(buffer.begin(), buffer.begin() + written), SerializeCdr(in));
+}
+
+// Alignment padding (here after the 6-byte string "lab-a" + NUL) must be
+// zero whatever the buffer held before.
+TEST(CdrTest, PaddingIsZeroEvenInADirtyBuffer) {
+  const msg::Observation in = MakeObservation();
+  std::vector<uint8_t> dirty(CdrMaxSize(in), 0xee);
+  const size_t written = WriteCdr(in, dirty.data(), dirty.size());
+  dirty.resize(written);
+  EXPECT_EQ(dirty, SerializeCdr(in));
+  EXPECT_EQ(dirty[4 + 4 + 6], 0);  // first pad byte after "lab-a\0"
+}
+
+TEST(CdrTest, TooSmallBufferWritesNothingInsteadOfOverrunning) {
+  const msg::Observation in = MakeObservation();
+  std::vector<uint8_t> buffer(CdrMaxSize(in) / 2);
+  EXPECT_EQ(WriteCdr(in, buffer.data(), buffer.size()), 0u);
+}
+
 }  // namespace
 }  // namespace hilumi::transport

@@ -1,11 +1,11 @@
-// The same behaviours as inproc_test, on the real vendors inside one process.
-// Each test uses its own DDS domain so parallel ctest runs never cross-talk.
+// Vendor-specific behaviour of the two DDS backends (the behaviours every
+// transport shares are in behaviour_test.cc). Domains 100..109.
+#include <dirent.h>
 #include <gtest/gtest.h>
 
 #include <atomic>
-#include <mutex>
-#include <ostream>
 #include <string>
+#include <vector>
 
 #include "hilumi/transport/participant.h"
 #include "hilumi/transport/request_reply.h"
@@ -15,133 +15,116 @@
 namespace hilumi::transport {
 namespace {
 
-using testing::WaitFor;
 using namespace std::chrono_literals;
+using testing::WaitFor;
 
-struct Case {
-  Vendor writer_vendor;
-  Vendor reader_vendor;
-  uint32_t domain;
-};
-
-// Readable parameter in ctest names instead of "12-byte object <...>".
-void PrintTo(const Case& c, std::ostream* os) {
-  *os << VendorName(c.writer_vendor) << "->" << VendorName(c.reader_vendor) << " domain "
-      << c.domain;
+// Threads of this process now.
+size_t ThreadCount() {
+  size_t n = 0;
+  DIR* dir = opendir("/proc/self/task");
+  if (dir == nullptr) return 0;
+  while (dirent* e = readdir(dir)) n += e->d_name[0] != '.';
+  closedir(dir);
+  return n;
 }
 
-std::string CaseName(const ::testing::TestParamInfo<Case>& info) {
-  return std::string(VendorName(info.param.writer_vendor)) + "_to_" +
-         std::string(VendorName(info.param.reader_vendor));
+std::unique_ptr<Participant> Join(Vendor vendor, uint32_t domain, const std::string& name = "t") {
+  ParticipantOptions o;
+  o.vendor = vendor;
+  o.domain_id = domain;
+  o.name = name;
+  auto p = Participant::Create(o);
+  EXPECT_TRUE(p.ok()) << p.status().ToString();
+  return p.ok() ? std::move(p).value() : nullptr;
 }
 
-class DdsBackendTest : public ::testing::TestWithParam<Case> {
- protected:
-  std::unique_ptr<Participant> Join(Vendor vendor, uint32_t domain_offset = 0) {
-    ParticipantOptions o;
-    o.vendor = vendor;
-    o.domain_id = GetParam().domain + domain_offset;
-    auto p = Participant::Create(o);
-    EXPECT_TRUE(p.ok()) << p.status().ToString();
-    return std::move(p).value();
+class VendorTest : public ::testing::TestWithParam<std::pair<Vendor, uint32_t>> {};
+
+// Hundreds of simulated stations in one process share one participant: the
+// number of threads must not grow with the number of endpoints.
+TEST_P(VendorTest, TwoHundredFiftySixRequestersAndSubscribersAddNoThreads) {
+  using PolicyRequester = Requester<msg::PolicyRequest, msg::PolicySamples>;
+  auto p = Join(GetParam().first, GetParam().second);
+  std::vector<std::unique_ptr<PolicyRequester>> requesters;
+  std::vector<std::unique_ptr<Subscriber<msg::Observation>>> subscribers;
+  auto add_one = [&](int i) {
+    auto r = PolicyRequester::Create(
+        *p, {"st-" + std::to_string(i), topics::kPolicyRequest, topics::kPolicySamples});
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    requesters.push_back(std::move(r).value());
+    auto s = p->CreateSubscriber<msg::Observation>(
+        SpecFor<msg::Observation>(topics::kObservation, {"station-" + std::to_string(i)}), {});
+    ASSERT_TRUE(s.ok()) << s.status().ToString();
+    subscribers.push_back(std::move(s).value());
+  };
+  add_one(0);
+  // One request in flight per requester, each with its own deadline timer.
+  std::atomic<int> answered{0};
+  requesters[0]->Send(msg::PolicyRequest(), "nobody", 30s,
+                      [&](Result<msg::PolicySamples>) { ++answered; });
+  const size_t baseline = ThreadCount();
+  for (int i = 1; i < 256; ++i) {
+    add_one(i);
+    requesters.back()->Send(msg::PolicyRequest(), "nobody", 30s,
+                            [&](Result<msg::PolicySamples>) { ++answered; });
   }
-};
-
-TEST_P(DdsBackendTest, LargeObservationArrivesIntact) {
-  auto writer_side = Join(GetParam().writer_vendor);
-  auto reader_side = Join(GetParam().reader_vendor);
-  std::mutex mu;
-  std::vector<msg::Observation> got;
-  auto sub = reader_side->CreateSubscriber<msg::Observation>(
-      {"test/observation", QosProfile::kEvent},
-      {.on_sample = [&](const msg::Observation& o, const SampleInfo&) {
-        std::lock_guard<std::mutex> lock(mu);
-        got.push_back(o);
-      }});
-  ASSERT_TRUE(sub.ok()) << sub.status().ToString();
-  auto pub =
-      writer_side->CreatePublisher<msg::Observation>({"test/observation", QosProfile::kEvent});
-  ASSERT_TRUE(pub.ok()) << pub.status().ToString();
-  ASSERT_TRUE(WaitFor([&] { return (*pub)->MatchedReaders() == 1; }));
-
-  msg::Observation o;
-  o.id().station("st-1");
-  o.wrist().data(std::vector<uint8_t>(60000, 0x5a));
-  o.third().data(std::vector<uint8_t>(60000, 0xa5));
-  ASSERT_TRUE((*pub)->Publish(o).ok());
-  ASSERT_TRUE(WaitFor([&] {
-    std::lock_guard<std::mutex> lock(mu);
-    return !got.empty();
-  }));
-  std::lock_guard<std::mutex> lock(mu);
-  EXPECT_EQ(got[0], o);
+  const size_t after = ThreadCount();
+  RecordProperty("threads_baseline", static_cast<int>(baseline));
+  RecordProperty("threads_after", static_cast<int>(after));
+  EXPECT_LE(after, baseline + 2) << "baseline " << baseline << ", after 256 of each " << after;
+  requesters.clear();  // each pending request is called back once, on this thread
+  EXPECT_EQ(answered.load(), 256);
 }
 
-TEST_P(DdsBackendTest, LateJoinerGetsTransientLocalState) {
-  auto writer_side = Join(GetParam().writer_vendor, 1);
-  auto pub = writer_side->CreatePublisher<msg::RoundState>(topics::kRoundState);
-  ASSERT_TRUE(pub.ok());
-  msg::RoundState r;
-  r.round(7);
-  ASSERT_TRUE((*pub)->Publish(r).ok());
-  auto reader_side = Join(GetParam().reader_vendor, 1);
-  std::atomic<uint32_t> seen{0};
-  auto sub = reader_side->CreateSubscriber<msg::RoundState>(
-      topics::kRoundState,
-      {.on_sample = [&](const msg::RoundState& s, const SampleInfo&) { seen = s.round(); }});
-  ASSERT_TRUE(sub.ok());
-  EXPECT_TRUE(WaitFor([&] { return seen.load() == 7; }));
+INSTANTIATE_TEST_SUITE_P(Vendors, VendorTest,
+                         ::testing::Values(std::make_pair(Vendor::kFastDds, 100u),
+                                           std::make_pair(Vendor::kCycloneDds, 101u)),
+                         [](const ::testing::TestParamInfo<std::pair<Vendor, uint32_t>>& p) {
+                           return std::string(VendorName(p.param.first));
+                         });
+
+// Cyclone fixes the configuration of a domain per process when it opens it;
+// a second participant asking for another one must hear so, not silently get
+// the first one's.
+TEST(CycloneBackendTest, SecondConfigurationOfAnOpenDomainIsRefused) {
+  auto first = Join(Vendor::kCycloneDds, 102);
+  ASSERT_NE(first, nullptr);
+  ParticipantOptions other;
+  other.vendor = Vendor::kCycloneDds;
+  other.domain_id = 102;
+  other.socket_buffer_bytes = 1u << 20;
+  auto second = Participant::Create(other);
+  EXPECT_EQ(second.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(second.status().message().find("already open"), std::string::npos);
+  // The same options share the open domain.
+  EXPECT_NE(Join(Vendor::kCycloneDds, 102), nullptr);
 }
 
-// A server or station that goes away takes its participant with it; that is
-// what readers must notice. (A Fast DDS reader does not notice a Cyclone
-// writer deleted inside a live participant: docs/topics.md, known gaps.)
-TEST_P(DdsBackendTest, WriterOfDeletedParticipantIsReportedLost) {
-  auto writer_side = Join(GetParam().writer_vendor, 2);
-  auto reader_side = Join(GetParam().reader_vendor, 2);
-  std::atomic<int> alive{0}, lost{0};
-  auto sub = reader_side->CreateSubscriber<msg::ServerStatus>(
-      topics::kServerStatus, {.on_writer_alive = [&](const WriterId&) { ++alive; },
-                              .on_writer_lost = [&](const WriterId&) { ++lost; }});
-  ASSERT_TRUE(sub.ok());
-  auto pub = writer_side->CreatePublisher<msg::ServerStatus>(topics::kServerStatus);
-  ASSERT_TRUE(pub.ok());
-  ASSERT_TRUE(WaitFor([&] { return alive.load() == 1; }));
-  pub->reset();
-  writer_side.reset();
-  EXPECT_TRUE(WaitFor([&] { return lost.load() == 1; }, 5s));
+// Raw sertypes are shared by type name only: two topics of two types on one
+// participant each deliver their own type.
+TEST(CycloneBackendTest, TopicsOfDifferentTypesKeepTheirOwnType) {
+  auto p = Join(Vendor::kCycloneDds, 103);
+  std::atomic<int> events{0}, states{0};
+  auto s1 = p->CreateSubscriber<msg::OperatorEvent>(
+      {"test/a", QosProfile::kEvent},
+      {.on_sample = [&](const msg::OperatorEvent&, const SampleInfo&) { ++events; }});
+  auto s2 = p->CreateSubscriber<msg::RoundState>(
+      {"test/b", QosProfile::kEvent},
+      {.on_sample = [&](const msg::RoundState&, const SampleInfo&) { ++states; }});
+  ASSERT_TRUE(s1.ok() && s2.ok());
+  auto p1 = p->CreatePublisher<msg::OperatorEvent>({"test/a", QosProfile::kEvent});
+  auto p2 = p->CreatePublisher<msg::RoundState>({"test/b", QosProfile::kEvent});
+  ASSERT_TRUE(p1.ok() && p2.ok());
+  ASSERT_TRUE(
+      WaitFor([&] { return (*p1)->MatchedReaders() == 1 && (*p2)->MatchedReaders() == 1; }));
+  ASSERT_TRUE((*p1)->Publish(msg::OperatorEvent()).ok());
+  ASSERT_TRUE((*p2)->Publish(msg::RoundState()).ok());
+  ASSERT_TRUE(WaitFor([&] { return events.load() == 1 && states.load() == 1; }));
+  EXPECT_EQ((*s1)->invalid_samples() + (*s2)->invalid_samples(), 0u);
+  // A topic name cannot change its type.
+  auto clash = p->CreatePublisher<msg::RoundState>({"test/a", QosProfile::kEvent});
+  EXPECT_EQ(clash.status().code(), StatusCode::kInvalidArgument);
 }
-
-TEST_P(DdsBackendTest, RequestReplyAcrossParticipants) {
-  auto server_side = Join(GetParam().writer_vendor, 3);
-  auto client_side = Join(GetParam().reader_vendor, 3);
-  using Req = Requester<msg::AdvantageRequest, msg::AdvantageScore>;
-  using Rep = Replier<msg::AdvantageRequest, msg::AdvantageScore>;
-  auto server =
-      Rep::Create(*server_side, {"srv", topics::kAdvantageRequest, topics::kAdvantageScore},
-                  [](const msg::AdvantageRequest& req, Rep::ReplyFn reply) {
-                    msg::AdvantageScore s;
-                    s.advantage(0.01 * req.horizon_k());
-                    (void)reply(s);
-                  });
-  ASSERT_TRUE(server.ok()) << server.status().ToString();
-  auto client =
-      Req::Create(*client_side, {"st-1", topics::kAdvantageRequest, topics::kAdvantageScore});
-  ASSERT_TRUE(client.ok());
-  ASSERT_TRUE((*client)->WaitForRepliers(10s));
-  msg::AdvantageRequest req;
-  req.horizon_k(50);
-  auto reply = (*client)->Call(req, "srv", 5s);
-  ASSERT_TRUE(reply.ok()) << reply.status().ToString();
-  EXPECT_DOUBLE_EQ(reply->advantage(), 0.5);
-}
-
-INSTANTIATE_TEST_SUITE_P(Vendors, DdsBackendTest,
-                         ::testing::Values(Case{Vendor::kFastDds, Vendor::kFastDds, 110},
-                                           Case{Vendor::kCycloneDds, Vendor::kCycloneDds, 115},
-                                           Case{Vendor::kFastDds, Vendor::kCycloneDds, 120},
-                                           Case{Vendor::kCycloneDds, Vendor::kFastDds, 125}),
-                         CaseName);
 
 }  // namespace
 }  // namespace hilumi::transport

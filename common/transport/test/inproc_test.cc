@@ -1,18 +1,23 @@
+// Behaviour that only the in-process fake has to get right by itself (the
+// shared behaviours are in behaviour_test.cc), and option validation.
 #include "hilumi/transport/inproc.h"
 
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <future>
 #include <mutex>
 #include <vector>
 
 #include "hilumi/transport/participant.h"
+#include "hilumi/transport/request_reply.h"
 #include "hilumi/transport/topics.h"
 #include "test_util.h"
 
 namespace hilumi::transport {
 namespace {
 
+using namespace std::chrono_literals;
 using testing::WaitFor;
 
 class InProcessTest : public ::testing::Test {
@@ -34,85 +39,89 @@ msg::OperatorEvent Event(const std::string& text) {
   return e;
 }
 
-TEST_F(InProcessTest, DeliversToMatchingSubscribers) {
-  auto a = Join(), b = Join();
-  std::mutex mu;
-  std::vector<std::string> got;
-  auto sub = b->CreateSubscriber<msg::OperatorEvent>(
-      topics::kOperatorEvent, {.on_sample = [&](const msg::OperatorEvent& e, const SampleInfo&) {
-        std::lock_guard<std::mutex> lock(mu);
-        got.push_back(e.message());
-      }});
-  ASSERT_TRUE(sub.ok());
-  auto pub = a->CreatePublisher<msg::OperatorEvent>(topics::kOperatorEvent);
-  ASSERT_TRUE(pub.ok());
-  EXPECT_EQ((*pub)->MatchedReaders(), 1u);
-  ASSERT_TRUE((*pub)->Publish(Event("one")).ok());
-  ASSERT_TRUE((*pub)->Publish(Event("two")).ok());
-  bus_->Drain();
-  std::lock_guard<std::mutex> lock(mu);
-  EXPECT_EQ(got, (std::vector<std::string>{"one", "two"}));
-}
-
-TEST_F(InProcessTest, DifferentTopicOrTypeDoesNotMatch) {
+TEST_F(InProcessTest, DifferentTopicTypeOrPartitionDoesNotMatch) {
   auto p = Join();
   std::atomic<int> got{0};
-  auto sub = p->CreateSubscriber<msg::OperatorEvent>(
-      {"hilumi/other", QosProfile::kEvent},
-      {.on_sample = [&](const msg::OperatorEvent&, const SampleInfo&) { ++got; }});
-  auto pub = p->CreatePublisher<msg::OperatorEvent>(topics::kOperatorEvent);
+  auto on_sample = [&](const msg::OperatorEvent&, const SampleInfo&) { ++got; };
+  auto other_topic = p->CreateSubscriber<msg::OperatorEvent>({"hilumi/other", QosProfile::kEvent},
+                                                             {.on_sample = on_sample});
+  auto other_partition = p->CreateSubscriber<msg::OperatorEvent>(
+      SpecFor<msg::OperatorEvent>(topics::kOperatorEvent, {"elsewhere"}), {.on_sample = on_sample});
+  ASSERT_TRUE(other_topic.ok() && other_partition.ok());
+  auto pub = p->CreatePublisher<msg::OperatorEvent>(
+      SpecFor<msg::OperatorEvent>(topics::kOperatorEvent, {"here"}));
+  ASSERT_TRUE(pub.ok());
   EXPECT_EQ((*pub)->MatchedReaders(), 0u);
   ASSERT_TRUE((*pub)->Publish(Event("x")).ok());
-  bus_->Drain();
+  std::this_thread::sleep_for(50ms);
   EXPECT_EQ(got.load(), 0);
 }
 
-TEST_F(InProcessTest, TransientLocalReplaysLastSampleToLateJoiner) {
+TEST_F(InProcessTest, SharedPartitionMatchesAmongSeveral) {
   auto p = Join();
-  auto pub = p->CreatePublisher<msg::RoundState>(topics::kRoundState);
-  msg::RoundState r;
-  r.round(3);
-  ASSERT_TRUE((*pub)->Publish(r).ok());
-  std::atomic<uint32_t> seen{0};
-  auto sub = p->CreateSubscriber<msg::RoundState>(
-      topics::kRoundState,
-      {.on_sample = [&](const msg::RoundState& s, const SampleInfo&) { seen = s.round(); }});
-  bus_->Drain();
-  EXPECT_EQ(seen.load(), 3u);
-}
-
-TEST_F(InProcessTest, DestroyedWriterIsReportedLost) {
-  auto p = Join();
-  std::atomic<int> alive{0}, lost{0};
-  auto sub = p->CreateSubscriber<msg::ServerStatus>(
-      topics::kServerStatus, {.on_writer_alive = [&](const WriterId&) { ++alive; },
-                              .on_writer_lost = [&](const WriterId&) { ++lost; }});
-  {
-    auto pub = p->CreatePublisher<msg::ServerStatus>(topics::kServerStatus);
-    bus_->Drain();
-    EXPECT_EQ(alive.load(), 1);
-  }
-  bus_->Drain();
-  EXPECT_EQ(lost.load(), 1);
-}
-
-TEST_F(InProcessTest, UndecodableSampleGoesToOnInvalid) {
-  auto p = Join();
-  std::atomic<int> good{0}, bad{0};
+  std::atomic<int> got{0};
   auto sub = p->CreateSubscriber<msg::OperatorEvent>(
-      topics::kOperatorEvent,
-      {.on_sample = [&](const msg::OperatorEvent&, const SampleInfo&) { ++good; },
-       .on_invalid = [&](const Status&, const SampleInfo&) { ++bad; }});
-  // A foreign writer of the same topic and type name that sends garbage.
-  auto raw = p->backend().CreateWriter(
-      {topics::kOperatorEvent.name, "hilumi::msg::OperatorEvent", topics::kOperatorEvent.qos});
-  ASSERT_TRUE(raw.ok());
-  const std::vector<uint8_t> garbage = {0, 1, 0, 0, 0xff, 0xff, 0xff, 0x7f};
-  ASSERT_TRUE((*raw)->Write(garbage).ok());
-  bus_->Drain();
-  EXPECT_EQ(good.load(), 0);
-  EXPECT_EQ(bad.load(), 1);
-  EXPECT_EQ((*sub)->invalid_samples(), 1u);
+      SpecFor<msg::OperatorEvent>(topics::kOperatorEvent, {"a", "b"}),
+      {.on_sample = [&](const msg::OperatorEvent&, const SampleInfo&) { ++got; }});
+  ASSERT_TRUE(sub.ok());
+  auto pub = p->CreatePublisher<msg::OperatorEvent>(
+      SpecFor<msg::OperatorEvent>(topics::kOperatorEvent, {"b"}));
+  ASSERT_TRUE(pub.ok());
+  EXPECT_EQ((*pub)->MatchedReaders(), 1u);
+  ASSERT_TRUE((*pub)->Publish(Event("x")).ok());
+  EXPECT_TRUE(WaitFor([&] { return got.load() == 1; }));
+}
+
+// A KEEP_LAST reader history that overflows keeps the newest samples.
+TEST_F(InProcessTest, KeepLastHistoryDropsTheOldest) {
+  auto p = Join();
+  std::promise<void> release;
+  std::shared_future<void> gate = release.get_future().share();
+  p->executor().Post([gate] { gate.wait(); });  // nothing is taken meanwhile
+  std::mutex mu;
+  std::vector<uint64_t> frames;
+  auto sub = p->CreateSubscriber<msg::Observation>(
+      topics::kObservation, {.on_sample = [&](const msg::Observation& o, const SampleInfo&) {
+        std::lock_guard<std::mutex> lock(mu);
+        frames.push_back(o.id().frame());
+      }});
+  ASSERT_TRUE(sub.ok());
+  auto pub = p->CreatePublisher<msg::Observation>(topics::kObservation);
+  msg::Observation o;
+  for (uint64_t f = 0; f < 5; ++f) {
+    o.id().frame(f);
+    ASSERT_TRUE((*pub)->Publish(o).ok());
+  }
+  release.set_value();
+  ASSERT_TRUE(WaitFor([&] {
+    std::lock_guard<std::mutex> lock(mu);
+    return !frames.empty();
+  }));
+  std::this_thread::sleep_for(50ms);
+  std::lock_guard<std::mutex> lock(mu);
+  EXPECT_EQ(frames, (std::vector<uint64_t>{4}));  // sensor_stream keeps 1
+}
+
+// A KEEP_ALL (bulk) writer whose reader does not take waits, then fails after
+// max_blocking_ms, as a reliable DDS writer does; it never drops silently.
+TEST_F(InProcessTest, KeepAllWriterBlocksThenFailsOnAFullReader) {
+  auto p = Join();
+  std::promise<void> release;
+  std::shared_future<void> gate = release.get_future().share();
+  p->executor().Post([gate] { gate.wait(); });  // nothing is taken meanwhile
+  auto sub = p->CreateSubscriber<msg::SegmentChunk>(topics::kSegmentChunk, {});
+  ASSERT_TRUE(sub.ok());
+  auto pub = p->CreatePublisher<msg::SegmentChunk>(topics::kSegmentChunk);
+  ASSERT_TRUE(pub.ok());
+  const int capacity = SettingsFor(QosProfile::kBulk).max_samples;
+  for (int i = 0; i < capacity; ++i) ASSERT_TRUE((*pub)->Publish(msg::SegmentChunk()).ok());
+  const auto start = std::chrono::steady_clock::now();
+  Status full = (*pub)->Publish(msg::SegmentChunk());
+  EXPECT_EQ(full.code(), StatusCode::kUnavailable);
+  EXPECT_GE(std::chrono::steady_clock::now() - start,
+            std::chrono::milliseconds(SettingsFor(QosProfile::kBulk).max_blocking_ms));
+  release.set_value();
+  EXPECT_TRUE(WaitFor([&] { return (*sub)->stats().samples == static_cast<uint64_t>(capacity); }));
 }
 
 TEST(ParticipantOptionsTest, RejectsBadOptionsWithClearErrors) {
@@ -128,12 +137,25 @@ TEST(ParticipantOptionsTest, RejectsBadOptionsWithClearErrors) {
   o.peers = {"127.0.0.1"};
   o.vendor = Vendor::kInProcess;
   EXPECT_EQ(Participant::Create(o).status().code(), StatusCode::kInvalidArgument);
+  o.bus = std::make_shared<InProcessBus>();
+  o.executor_threads = 0;
+  EXPECT_NE(Participant::Create(o).status().message().find("executor_threads"), std::string::npos);
 }
 
 TEST(ParseVendorTest, KnowsBothVendors) {
   EXPECT_EQ(*ParseVendor("fastdds"), Vendor::kFastDds);
   EXPECT_EQ(*ParseVendor("cyclonedds"), Vendor::kCycloneDds);
   EXPECT_NE(ParseVendor("opendds").status().message().find("'opendds'"), std::string::npos);
+}
+
+TEST(EndpointIdTest, PartitionWildcardsAndEmptyIdsAreRefused) {
+  EXPECT_TRUE(ValidateEndpointId("lab-a/st_03.x", "id").ok());
+  EXPECT_EQ(ValidateEndpointId("", "id").code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(ValidateEndpointId("srv*", "server id").message().find("'*'"), std::string::npos);
+  EXPECT_EQ(ValidateEndpointId(std::string(65, 'a'), "id").code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(ServerPartition(""), "hilumi.any");
+  EXPECT_EQ(ServerPartition("srv-1"), "hilumi.server.srv-1");
+  EXPECT_EQ(ReplyPartition(0xabc), "hilumi.reply.0000000000000abc");
 }
 
 }  // namespace

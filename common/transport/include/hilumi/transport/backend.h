@@ -4,14 +4,22 @@
 // Cyclone DDS 0.10, or the in-process fake). It moves opaque samples: the
 // complete XCDR1 serialisation of one IDL struct *including* the 4-byte
 // encapsulation header, exactly as it travels in an RTPS DATA submessage. The
-// typed layer (participant.h) serialises once with fastcdr, so both vendors
-// put the same bytes on the wire by construction.
+// typed layer (participant.h) serialises once with fastcdr, straight into the
+// buffer the middleware sends from, so both vendors put the same bytes on the
+// wire by construction and nothing is zero-filled or copied on the way.
 //
-// Ownership: a Backend must outlive every RawWriter/RawReader it created.
-// Threading: CreateWriter/CreateReader may be called from any thread.
-// RawWriter::Write is thread-safe. Reader callbacks run on a middleware
-// thread, one at a time per reader; they must not block for long and must
-// not destroy their own reader.
+// Readers are pull-based: the middleware calls `on_data_available` (on one of
+// its own threads; it must only post work), and the owner later calls Take()
+// from its own thread. Samples wait in the DDS reader history until taken, so
+// that history (its QoS depth) is the one bounded queue of a reader.
+//
+// Ownership: writers and readers hold a reference to the DDS participant, so
+// a Backend object may be destroyed before them; the participant goes when
+// the last of them goes.
+// Threading: every method may be called from any thread. RawWriter::Write is
+// thread-safe. RawReader::Take must not run concurrently for one reader.
+// Listener functions run on middleware threads: they must not block, and must
+// not call back into the reader or writer that invoked them.
 #ifndef HILUMI_TRANSPORT_BACKEND_H_
 #define HILUMI_TRANSPORT_BACKEND_H_
 
@@ -49,8 +57,13 @@ struct ParticipantOptions {
   bool multicast = false;                               // multicast discovery (LANs that allow it)
   uint32_t max_participants_per_host = 32;  // unicast discovery probes this many per peer
   bool shared_memory = false;               // Fast DDS shared-memory transport between local peers
-  std::string vendor_config;                // optional vendor XML file, applied on top
-  std::shared_ptr<InProcessBus> bus;        // required for kInProcess, ignored otherwise
+  // UDP socket send and receive buffer sizes asked of the kernel (it caps them
+  // at net.core.rmem_max / wmem_max; deploy/setup.sh raises those). 4 MiB
+  // holds a burst of fragments of several 300 KB samples: docs/performance.md.
+  uint32_t socket_buffer_bytes = 4u << 20;
+  int executor_threads = 1;           // threads that run this participant's callbacks (1..64)
+  std::string vendor_config;          // optional vendor XML file, applied instead of ours
+  std::shared_ptr<InProcessBus> bus;  // required for kInProcess, ignored otherwise
 };
 
 // Identity of a remote (or local) writer as seen by this participant. Opaque:
@@ -67,52 +80,101 @@ struct WriterIdHash {
 
 struct SampleInfo {
   WriterId writer;
-  int64_t source_timestamp_ns = 0;  // writer's clock, Unix ns
+  int64_t source_timestamp_ns = 0;  // writer's clock, Unix ns (informational across hosts)
+  // When this process received the sample, on its own steady clock
+  // (std::chrono::steady_clock nanoseconds since its epoch).
+  int64_t arrival_steady_ns = 0;
 };
 
 struct TopicSpec {
   std::string topic_name;  // e.g. "hilumi/observation"
   std::string type_name;   // e.g. "hilumi::msg::Observation" (identical in both vendors)
   QosProfile qos = QosProfile::kEvent;
+  // DDS partitions of the endpoint; empty = the default partition "". A
+  // writer reaches only readers that share one of its partitions, and the
+  // middleware sends a sample only to the processes of matched readers:
+  // this is how a request reaches only its server (request_reply.h).
+  std::vector<std::string> partitions;
+};
+
+// A sample not yet laid out: the writer calls `write` once with a buffer of
+// at least `max_size` bytes owned by the middleware; it returns the bytes
+// written (encapsulation header included), or 0 if it could not.
+struct OutgoingSample {
+  size_t max_size = 0;
+  size_t (*write)(const void* context, uint8_t* destination, size_t capacity) = nullptr;
+  const void* context = nullptr;
+
+  // An already serialised sample; `bytes` must outlive the Write() call.
+  static OutgoingSample FromBytes(const std::span<const uint8_t>& bytes);
+};
+
+// Called on middleware threads: post work, do not block.
+struct RawWriterListener {
+  // The number of matched readers changed to `matched`.
+  std::function<void(size_t matched)> on_matched = nullptr;
 };
 
 class RawWriter {
  public:
   virtual ~RawWriter() = default;
-  // Publishes one serialised sample (encapsulation header + XCDR1 body).
-  [[nodiscard]] virtual Status Write(std::span<const uint8_t> sample) = 0;
+  // Publishes one sample. Reliable writers may block up to the profile's
+  // max_blocking_ms when the history is full; the error then says so.
+  [[nodiscard]] virtual Status Write(const OutgoingSample& sample) = 0;
+  [[nodiscard]] Status WriteBytes(std::span<const uint8_t> bytes) {
+    return Write(OutgoingSample::FromBytes(bytes));
+  }
   // Blocks until every matched reliable reader acknowledged all samples.
   [[nodiscard]] virtual Status WaitForAcknowledgments(std::chrono::milliseconds timeout) = 0;
   virtual size_t MatchedReaders() const = 0;
   virtual WriterId id() const = 0;
 };
 
-struct RawReaderCallbacks {
-  // A sample arrived. `sample` is only valid during the call.
-  std::function<void(std::span<const uint8_t> sample, const SampleInfo& info)> on_data = nullptr;
+// Called on middleware threads: post work, do not block.
+struct RawReaderListener {
+  // One or more samples can be taken.
+  std::function<void()> on_data_available = nullptr;
   // A writer matched or regained liveliness.
   std::function<void(const WriterId& writer)> on_writer_alive = nullptr;
   // A writer lost liveliness or unmatched (process died, network cut, shut down).
   std::function<void(const WriterId& writer)> on_writer_lost = nullptr;
 };
 
+// Loss the middleware itself reports (best-effort sequence gaps, samples it
+// rejected for lack of resources).
+struct ReaderLossCounts {
+  uint64_t lost = 0;
+  uint64_t rejected = 0;
+};
+
 class RawReader {
  public:
+  using SampleFn = std::function<void(std::span<const uint8_t> sample, const SampleInfo& info)>;
   virtual ~RawReader() = default;
+  // Takes up to `max_samples` from the reader history, calling `fn` for each
+  // (the bytes are valid only during the call). Returns how many it took.
+  virtual size_t Take(size_t max_samples, const SampleFn& fn) = 0;
   virtual size_t MatchedWriters() const = 0;
+  virtual ReaderLossCounts loss() const = 0;
 };
 
 class Backend {
  public:
   virtual ~Backend() = default;
   virtual Vendor vendor() const = 0;
-  virtual Result<std::unique_ptr<RawWriter>> CreateWriter(const TopicSpec& topic) = 0;
+  virtual Result<std::unique_ptr<RawWriter>> CreateWriter(const TopicSpec& topic,
+                                                          RawWriterListener listener) = 0;
   virtual Result<std::unique_ptr<RawReader>> CreateReader(const TopicSpec& topic,
-                                                          RawReaderCallbacks callbacks) = 0;
+                                                          RawReaderListener listener) = 0;
 };
 
 // Creates a backend for options.vendor, validating the options first.
 Result<std::unique_ptr<Backend>> CreateBackend(const ParticipantOptions& options);
+
+// Steady-clock nanoseconds, the time base of SampleInfo::arrival_steady_ns.
+int64_t SteadyNanos();
+// Wall-clock time in Unix nanoseconds (the time base of every *_ns field).
+int64_t UnixNanos();
 
 }  // namespace hilumi::transport
 

@@ -5,27 +5,34 @@
 //   auto sub = (*participant)->CreateSubscriber<msg::Observation>(topics::kObservation,
 //       {.on_sample = [](const msg::Observation& o, const SampleInfo&) { ... }});
 //
-// Samples are serialised once to XCDR1 with fastcdr (cdr.h) and handed to the
-// vendor backend as bytes; what arrives is decoded the same way. A sample that
-// does not decode is reported through on_invalid (with the reason) and never
-// reaches on_sample.
+// Samples are serialised once to XCDR1 with fastcdr (cdr.h), directly into
+// the buffer the middleware sends; what arrives is decoded the same way. A
+// sample that does not decode is reported through on_invalid (with the
+// reason) and never reaches on_sample.
 //
-// Ownership: the Participant must outlive its Publishers and Subscribers.
-// Threading: Create*/Publish may be called from any thread. Subscriber
-// callbacks run on a middleware thread, never concurrently for one
-// subscriber; keep them short (hand work to your own thread).
+// Ownership: publishers and subscribers keep their participant's DDS
+// entities and executor alive, so they may outlive the Participant object.
+// Threading: Create*/Publish may be called from any thread. Every subscriber
+// callback runs on the participant's executor (executor.h), never on a DDS
+// middleware thread and never inside Publish(); callbacks of one subscriber
+// never overlap. With executor_threads = 1 (the default) no two callbacks of
+// the participant overlap at all. Callbacks should be short: a slow one
+// delays every endpoint of its participant (hand heavy work to your own
+// thread). A subscriber may be destroyed from any thread, including from its
+// own callback; after its destructor returns none of its callbacks runs.
 #ifndef HILUMI_TRANSPORT_PARTICIPANT_H_
 #define HILUMI_TRANSPORT_PARTICIPANT_H_
 
 #include <functional>
 #include <memory>
-#include <mutex>
 #include <string>
+#include <vector>
 
 #include "hilumi/base/status.h"
 #include "hilumi/msg/message_traits.h"
 #include "hilumi/transport/backend.h"
 #include "hilumi/transport/cdr.h"
+#include "hilumi/transport/core.h"
 #include "hilumi/transport/qos.h"
 
 namespace hilumi::transport {
@@ -37,16 +44,20 @@ struct TopicDef {
 };
 
 template <typename T>
+TopicSpec SpecFor(const TopicDef& topic, std::vector<std::string> partitions = {}) {
+  return TopicSpec{topic.name, msg::MessageTraits<T>::kTypeName, topic.qos, std::move(partitions)};
+}
+
+template <typename T>
 class Publisher {
  public:
-  explicit Publisher(std::unique_ptr<RawWriter> writer) : writer_(std::move(writer)) {}
+  Publisher(std::shared_ptr<ParticipantCore> participant, std::unique_ptr<RawWriter> writer)
+      : participant_(std::move(participant)), writer_(std::move(writer)) {}
+  ~Publisher() { writer_.reset(); }  // before the participant reference
   Publisher(const Publisher&) = delete;
   Publisher& operator=(const Publisher&) = delete;
 
-  [[nodiscard]] Status Publish(const T& message) {
-    const std::vector<uint8_t> bytes = SerializeCdr(message);
-    return writer_->Write(bytes);
-  }
+  [[nodiscard]] Status Publish(const T& message) { return writer_->Write(CdrSample(message)); }
   [[nodiscard]] Status WaitForAcknowledgments(std::chrono::milliseconds timeout) {
     return writer_->WaitForAcknowledgments(timeout);
   }
@@ -54,6 +65,7 @@ class Publisher {
   WriterId id() const { return writer_->id(); }
 
  private:
+  std::shared_ptr<ParticipantCore> participant_;
   std::unique_ptr<RawWriter> writer_;
 };
 
@@ -71,59 +83,39 @@ class Subscriber {
  public:
   Subscriber(const Subscriber&) = delete;
   Subscriber& operator=(const Subscriber&) = delete;
-  ~Subscriber() {
-    // Destroy the reader first: no callback may run into a dead state_.
-    reader_.reset();
-  }
+  ~Subscriber() { core_->Close(); }
 
-  size_t MatchedWriters() const { return reader_->MatchedWriters(); }
-
+  size_t MatchedWriters() const { return core_->MatchedWriters(); }
+  ReaderStats stats() const { return core_->stats(); }
   // Number of samples that failed to decode so far.
-  uint64_t invalid_samples() const {
-    std::lock_guard<std::mutex> lock(state_->mutex);
-    return state_->invalid;
-  }
+  uint64_t invalid_samples() const { return core_->stats().invalid; }
 
-  static Result<std::unique_ptr<Subscriber>> Create(Backend& backend, const TopicSpec& spec,
+  static Result<std::unique_ptr<Subscriber>> Create(std::shared_ptr<ParticipantCore> participant,
+                                                    const TopicSpec& spec,
                                                     SubscriberCallbacks<T> callbacks) {
-    auto state = std::make_shared<State>();
-    state->callbacks = std::move(callbacks);
-    RawReaderCallbacks raw;
-    raw.on_data = [state](std::span<const uint8_t> bytes, const SampleInfo& info) {
-      std::lock_guard<std::mutex> lock(state->mutex);
+    ParticipantCore& p = *participant;
+    ReaderCore::Handlers handlers;
+    handlers.on_sample = [cb = callbacks](std::span<const uint8_t> bytes, const SampleInfo& info) {
       T message;
       Status status = DeserializeCdr(bytes, &message);
       if (!status.ok()) {
-        ++state->invalid;
-        if (state->callbacks.on_invalid) state->callbacks.on_invalid(status, info);
-        return;
+        if (cb.on_invalid) cb.on_invalid(status, info);
+        return false;
       }
-      if (state->callbacks.on_sample) state->callbacks.on_sample(message, info);
+      if (cb.on_sample) cb.on_sample(message, info);
+      return true;
     };
-    raw.on_writer_alive = [state](const WriterId& id) {
-      std::lock_guard<std::mutex> lock(state->mutex);
-      if (state->callbacks.on_writer_alive) state->callbacks.on_writer_alive(id);
-    };
-    raw.on_writer_lost = [state](const WriterId& id) {
-      std::lock_guard<std::mutex> lock(state->mutex);
-      if (state->callbacks.on_writer_lost) state->callbacks.on_writer_lost(id);
-    };
-    HILUMI_ASSIGN_OR_RETURN(auto reader, backend.CreateReader(spec, std::move(raw)));
-    return std::unique_ptr<Subscriber>(new Subscriber(std::move(reader), std::move(state)));
+    handlers.on_writer_alive = callbacks.on_writer_alive;
+    handlers.on_writer_lost = callbacks.on_writer_lost;
+    HILUMI_ASSIGN_OR_RETURN(auto core, ReaderCore::Create(p, spec, std::move(handlers)));
+    return std::unique_ptr<Subscriber>(new Subscriber(std::move(participant), std::move(core)));
   }
 
  private:
-  struct State {
-    mutable std::mutex mutex;  // serialises callbacks of this subscriber
-    SubscriberCallbacks<T> callbacks;
-    uint64_t invalid = 0;
-  };
-
-  Subscriber(std::unique_ptr<RawReader> reader, std::shared_ptr<State> state)
-      : state_(std::move(state)), reader_(std::move(reader)) {}
-
-  std::shared_ptr<State> state_;
-  std::unique_ptr<RawReader> reader_;
+  Subscriber(std::shared_ptr<ParticipantCore> participant, std::shared_ptr<ReaderCore> core)
+      : participant_(std::move(participant)), core_(std::move(core)) {}
+  std::shared_ptr<ParticipantCore> participant_;  // declared first: released last
+  std::shared_ptr<ReaderCore> core_;
 };
 
 class Participant {
@@ -135,31 +127,35 @@ class Participant {
 
   template <typename T>
   Result<std::unique_ptr<Publisher<T>>> CreatePublisher(const TopicDef& topic) {
-    HILUMI_ASSIGN_OR_RETURN(auto writer, backend_->CreateWriter(Spec<T>(topic)));
-    return std::make_unique<Publisher<T>>(std::move(writer));
+    return CreatePublisher<T>(SpecFor<T>(topic));
+  }
+  template <typename T>
+  Result<std::unique_ptr<Publisher<T>>> CreatePublisher(const TopicSpec& spec) {
+    HILUMI_ASSIGN_OR_RETURN(auto writer, core_->backend().CreateWriter(spec, {}));
+    return std::make_unique<Publisher<T>>(core_, std::move(writer));
   }
 
   template <typename T>
   Result<std::unique_ptr<Subscriber<T>>> CreateSubscriber(const TopicDef& topic,
                                                           SubscriberCallbacks<T> callbacks) {
-    return Subscriber<T>::Create(*backend_, Spec<T>(topic), std::move(callbacks));
+    return Subscriber<T>::Create(core_, SpecFor<T>(topic), std::move(callbacks));
+  }
+  template <typename T>
+  Result<std::unique_ptr<Subscriber<T>>> CreateSubscriber(const TopicSpec& spec,
+                                                          SubscriberCallbacks<T> callbacks) {
+    return Subscriber<T>::Create(core_, spec, std::move(callbacks));
   }
 
-  Vendor vendor() const { return backend_->vendor(); }
-  const ParticipantOptions& options() const { return options_; }
-  Backend& backend() { return *backend_; }
+  Vendor vendor() const { return core_->backend().vendor(); }
+  const ParticipantOptions& options() const { return core_->options(); }
+  Backend& backend() { return core_->backend(); }
+  Executor& executor() { return core_->executor(); }
+  uint64_t incarnation() const { return core_->incarnation(); }
+  const std::shared_ptr<ParticipantCore>& core() const { return core_; }
 
  private:
-  Participant(ParticipantOptions options, std::unique_ptr<Backend> backend)
-      : options_(std::move(options)), backend_(std::move(backend)) {}
-
-  template <typename T>
-  static TopicSpec Spec(const TopicDef& topic) {
-    return TopicSpec{topic.name, msg::MessageTraits<T>::kTypeName, topic.qos};
-  }
-
-  ParticipantOptions options_;
-  std::unique_ptr<Backend> backend_;
+  explicit Participant(std::shared_ptr<ParticipantCore> core) : core_(std::move(core)) {}
+  std::shared_ptr<ParticipantCore> core_;
 };
 
 }  // namespace hilumi::transport

@@ -17,7 +17,9 @@ enum class QosProfile {
   // worthless; the station spool, not the network, is the record.
   kSensorStream,
   // Requests and their replies (inference, leases, admin): RELIABLE,
-  // VOLATILE, KEEP_LAST 16. Retried at the application level by deadline.
+  // VOLATILE, writer KEEP_LAST 16, reader KEEP_LAST 256 (one reader takes
+  // the requests of every station). Retried at the application level by
+  // deadline; a full server answers RESOURCE_EXHAUSTED instead of queueing.
   kRequestReply,
   // Presence of a process (server, station status): RELIABLE,
   // TRANSIENT_LOCAL, writer KEEP_LAST 1, AUTOMATIC liveliness with a 1 s
@@ -30,7 +32,9 @@ enum class QosProfile {
   // returns, acks): RELIABLE, VOLATILE, KEEP_LAST 64.
   kEvent,
   // Bulk transfer (segment manifests and chunks): RELIABLE, VOLATILE,
-  // KEEP_ALL, so a writer blocks rather than drops when readers lag.
+  // KEEP_ALL with at most 64 samples in a writer's or reader's history on
+  // both vendors, so a writer blocks (bounded) rather than drops when
+  // readers lag, and buffers the same amount whichever vendor it is.
   kBulk,
 };
 
@@ -43,6 +47,12 @@ struct QosSettings {
   int32_t reader_depth = 1;         // KEEP_LAST depth of readers (ignored if keep_all)
   int64_t liveliness_lease_ms = 0;  // AUTOMATIC liveliness lease; 0 = infinite
   int64_t max_blocking_ms = 1000;   // how long a reliable write may block on a full history
+  int32_t max_samples = 0;          // resource limit on every history (0 = none; KEEP_ALL only)
+  int64_t heartbeat_ms = 100;       // reliable writers' heartbeat period (repair latency)
+  // Fast DDS: write() sends on the caller's thread (true) or hands the sample
+  // to a background thread (false). Synchronous measured faster at every
+  // size, see docs/performance.md; Cyclone always sends synchronously.
+  bool synchronous_publish = true;
 };
 
 QosSettings SettingsFor(QosProfile profile);
