@@ -23,6 +23,7 @@ find_package(CLI11 REQUIRED)
 find_package(nlohmann_json REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(Threads REQUIRED)
+find_package(OpenSSL REQUIRED)
 
 if(HILUMI_SANITIZE)
   add_compile_options(-fsanitize=${HILUMI_SANITIZE} -fno-omit-frame-pointer)

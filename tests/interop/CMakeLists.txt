@@ -18,3 +18,9 @@ add_test(NAME interop.third_party_c_reader_reads_fastdds_publisher
          WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
 set_tests_properties(interop.third_party_c_reader_reads_fastdds_publisher PROPERTIES
                      TIMEOUT 120 LABELS interop)
+
+# The factory behind the cross-vendor test sets every field of every IDL struct.
+add_test(NAME interop.sample_factory_sets_every_idl_field
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_factory_covers_idl.py
+                 ${PROJECT_SOURCE_DIR}/idl ${CMAKE_CURRENT_SOURCE_DIR}/sample_factory.h)
+set_tests_properties(interop.sample_factory_sets_every_idl_field PROPERTIES LABELS interop)

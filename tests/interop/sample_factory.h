@@ -153,6 +153,7 @@ class Factory {
     s.metrics_url(Str());
   }
   void Fill(msg::StationStatus& s) {
+    s.station_key(Str());
     s.site(Str());
     s.station(Str());
     s.operator_id(Str());

@@ -103,6 +103,10 @@ void ReaderCore::Drain() {
   if (!closed_.load()) {
     taken = raw_->Take(kBatch, [this](std::span<const uint8_t> sample, const SampleInfo& info) {
       if (closed_.load()) return;
+      if (info.state != InstanceState::kAlive) {
+        if (handlers_.on_instance_gone) handlers_.on_instance_gone(info);
+        return;
+      }
       if (handlers_.on_sample(sample, info)) {
         samples_.fetch_add(1);
         bytes_.fetch_add(sample.size());

@@ -42,6 +42,7 @@ struct RawSerdata {
   uint32_t size;              // bytes of sample
   uint32_t capacity;          // bytes allocated after the header
   int64_t arrival_steady_ns;  // when it was received (0 for local samples)
+  KeyHash key;                // keyed topics: the instance's key hash
   uint8_t* data() { return reinterpret_cast<uint8_t*>(this + 1); }
   const uint8_t* data() const { return reinterpret_cast<const uint8_t*>(this + 1); }
 };
@@ -59,8 +60,38 @@ RawSerdata* NewSerdata(const ddsi_sertype* type, ddsi_serdata_kind kind, size_t 
   d->size = static_cast<uint32_t>(size);
   d->capacity = padded;
   d->arrival_steady_ns = 0;
+  d->key.fill(0);
   return d;
 }
+
+// ---------------------------------------------------------------- sertype --
+
+struct RawSertype {
+  ddsi_sertype c;       // must be first
+  int key_strings = 0;  // leading @key string fields; 0 = keyless
+};
+
+int KeyStringsOf(const ddsi_sertype* type) {
+  return type == nullptr ? 0 : reinterpret_cast<const RawSertype*>(type)->key_strings;
+}
+
+// Sets the serdata's key (and the hash Cyclone's instance tables use) from
+// its bytes. False for a keyed sample whose key does not parse.
+bool SetKeyFromBytes(RawSerdata* d) {
+  const int key_strings = KeyStringsOf(d->c.type);
+  if (key_strings == 0) return true;
+  auto key = KeyHashOfCdr({d->data(), d->size}, key_strings);
+  if (!key.ok()) return false;
+  d->key = *key;
+  std::memcpy(&d->c.hash, d->key.data(), sizeof(d->c.hash));
+  return true;
+}
+
+void SetKey(RawSerdata* d, const KeyHash& key) {
+  d->key = key;
+  std::memcpy(&d->c.hash, d->key.data(), sizeof(d->c.hash));
+}
+
 
 // Zeroes the bytes between the end of the sample and the next multiple of 4.
 void ZeroPad(RawSerdata* d) {
@@ -91,6 +122,10 @@ ddsi_serdata* SerdataFromSer(const ddsi_sertype* type, ddsi_serdata_kind kind,
   }
   ZeroPad(d);
   d->arrival_steady_ns = SteadyNanos();
+  if (!SetKeyFromBytes(d)) {  // a keyed sample with a broken key: Cyclone drops it
+    SerdataFree(&d->c);
+    return nullptr;
+  }
   return &d->c;
 }
 
@@ -106,22 +141,43 @@ ddsi_serdata* SerdataFromSerIov(const ddsi_sertype* type, ddsi_serdata_kind kind
   }
   ZeroPad(d);
   d->arrival_steady_ns = SteadyNanos();
+  if (!SetKeyFromBytes(d)) {
+    SerdataFree(&d->c);
+    return nullptr;
+  }
   return &d->c;
 }
 
-ddsi_serdata* SerdataFromKeyhash(const ddsi_sertype* type, const ddsi_keyhash*) {
-  RawSerdata* d = NewSerdata(type, SDK_KEY, 0, 0);  // keyless: nothing to keep
-  return d == nullptr ? nullptr : &d->c;
+// A dispose/unregister that names its instance by key hash only.
+ddsi_serdata* SerdataFromKeyhash(const ddsi_sertype* type, const ddsi_keyhash* keyhash) {
+  RawSerdata* d = NewSerdata(type, SDK_KEY, 0, 0);
+  if (d == nullptr) return nullptr;
+  KeyHash key;
+  std::memcpy(key.data(), keyhash->value, 16);
+  SetKey(d, key);
+  return &d->c;
 }
 
+// `sample` is a RawBuffer holding a whole serialised sample. A key-only
+// serdata (unregister, dispose) keeps the whole sample too, not just its
+// key fields: Fast DDS 2.9 takes a key-only payload of 16 bytes or less for
+// the key hash itself, so a short key ("srv-a" is 16 bytes with its header)
+// would name the wrong instance, never be acknowledged and be resent
+// forever. A whole sample is never that short, and every reader finds the
+// key in its leading fields.
 ddsi_serdata* SerdataFromSample(const ddsi_sertype* type, ddsi_serdata_kind kind,
                                 const void* sample) {
   const auto* buffer = static_cast<const RawBuffer*>(sample);
-  const size_t size = kind == SDK_DATA ? buffer->size : 0;
+  const std::span<const uint8_t> bytes(buffer->data, buffer->size);
+  const size_t size = kind == SDK_EMPTY ? 0 : bytes.size();
   RawSerdata* d = NewSerdata(type, kind, size, size);
   if (d == nullptr) return nullptr;
-  if (size > 0) std::memcpy(d->data(), buffer->data, size);
+  if (size > 0) std::memcpy(d->data(), bytes.data(), size);
   ZeroPad(d);
+  if (!SetKeyFromBytes(d)) {
+    SerdataFree(&d->c);
+    return nullptr;
+  }
   return &d->c;
 }
 
@@ -148,9 +204,16 @@ bool SerdataToSample(const ddsi_serdata* dcmn, void* sample, void**, void*) {
   return true;
 }
 
+// The instance's key, for Cyclone's table of instances; like a key-only
+// serdata it keeps the whole sample (see SerdataFromSample).
 ddsi_serdata* SerdataToUntyped(const ddsi_serdata* dcmn) {
-  RawSerdata* d = NewSerdata(dcmn->type, SDK_KEY, 0, 0);
+  const auto* from = reinterpret_cast<const RawSerdata*>(dcmn);
+  const size_t size = from->size;
+  RawSerdata* d = NewSerdata(dcmn->type, SDK_KEY, size, size);
   if (d == nullptr) return nullptr;
+  if (size > 0) std::memcpy(d->data(), from->data(), size);
+  ZeroPad(d);
+  SetKey(d, from->key);
   d->c.type = nullptr;
   return &d->c;
 }
@@ -162,16 +225,19 @@ bool SerdataUntypedToSample(const ddsi_sertype*, const ddsi_serdata*, void* samp
   return true;
 }
 
-// Every hilumi topic is keyless: all samples belong to the one instance.
-bool SerdataEqKey(const ddsi_serdata*, const ddsi_serdata*) { return true; }
+// Keyless topics: every key hash is zero, so all samples are one instance.
+bool SerdataEqKey(const ddsi_serdata* a, const ddsi_serdata* b) {
+  return reinterpret_cast<const RawSerdata*>(a)->key == reinterpret_cast<const RawSerdata*>(b)->key;
+}
 
 size_t SerdataPrint(const ddsi_sertype*, const ddsi_serdata* dcmn, char* buf, size_t size) {
   const auto* d = reinterpret_cast<const RawSerdata*>(dcmn);
   return static_cast<size_t>(std::snprintf(buf, size, "cdr(%u bytes)", d->size));
 }
 
-void SerdataGetKeyhash(const ddsi_serdata*, ddsi_keyhash* buf, bool) {
-  std::memset(buf, 0, sizeof(*buf));
+// Already the MD5 form: unbounded string keys are always hashed.
+void SerdataGetKeyhash(const ddsi_serdata* dcmn, ddsi_keyhash* buf, bool) {
+  std::memcpy(buf->value, reinterpret_cast<const RawSerdata*>(dcmn)->key.data(), 16);
 }
 
 const ddsi_serdata_ops kSerdataOps = {
@@ -194,12 +260,6 @@ const ddsi_serdata_ops kSerdataOps = {
     .get_sample_size = nullptr,
     .from_iox_buffer = nullptr,
 #endif
-};
-
-// ---------------------------------------------------------------- sertype --
-
-struct RawSertype {
-  ddsi_sertype c;  // must be first
 };
 
 void SertypeFree(ddsi_sertype* tp) {
@@ -236,11 +296,11 @@ void SertypeFreeSamples(const ddsi_sertype*, void** ptrs, size_t count, dds_free
 
 // Cyclone keeps one sertype per distinct type in a domain and shares it among
 // topics: ddsi_sertype_equal() first compares the type names, ops tables and
-// keyness, and only then asks us. Raw sertypes carry nothing but their name,
-// so two of them are the same type exactly when the names are equal, and the
+// keyness, and only then asks us. Raw sertypes carry their name and key
+// count, so two of them are the same type exactly when both are equal; the
 // name is all the hash needs.
 bool SertypeEqual(const ddsi_sertype* a, const ddsi_sertype* b) {
-  return std::strcmp(a->type_name, b->type_name) == 0;
+  return std::strcmp(a->type_name, b->type_name) == 0 && KeyStringsOf(a) == KeyStringsOf(b);
 }
 uint32_t SertypeHash(const ddsi_sertype* type) {
   uint32_t h = 2166136261u;  // FNV-1a 32
@@ -278,10 +338,11 @@ const ddsi_sertype_ops kSertypeOps = {
     .serialize_into = SertypeSerializeInto,
 };
 
-ddsi_sertype* NewSertype(const std::string& type_name) {
+ddsi_sertype* NewSertype(const std::string& type_name, int key_strings) {
   auto* st = new RawSertype();
+  st->key_strings = key_strings;
   ddsi_sertype_init(&st->c, type_name.c_str(), &kSertypeOps, &kSerdataOps,
-                    /*topickind_no_key=*/true);
+                    /*topickind_no_key=*/key_strings == 0);
   st->c.allowed_data_representation = DDS_DATA_REPRESENTATION_FLAG_XCDR1;
   return &st->c;
 }
@@ -351,7 +412,10 @@ std::string ConfigXml(const ParticipantOptions& o) {
   // that cannot be met would make domain creation fail).
   const std::string bytes = std::to_string(o.socket_buffer_bytes) + "B";
   xml += "<Internal><SocketReceiveBufferSize min=\"default\" max=\"" + bytes +
-         "\"/><SocketSendBufferSize min=\"default\" max=\"" + bytes + "\"/></Internal>";
+         "\"/><SocketSendBufferSize min=\"default\" max=\"" + bytes + "\"/>";
+  // Send the key hash with keyed samples (Cyclone leaves it out by default):
+  // a Fast DDS reader ignored a Cyclone unregister that carried only the key.
+  xml += "<GenerateKeyhash>true</GenerateKeyhash></Internal>";
   xml += "</Domain></CycloneDDS>";
   return xml;
 }
@@ -440,7 +504,7 @@ class CycloneParticipant {
       }
       return it->second;
     }
-    ddsi_sertype* type = NewSertype(spec.type_name);
+    ddsi_sertype* type = NewSertype(spec.type_name, spec.key_strings);
     // On success `type` may be replaced by an equal sertype already known to
     // the domain; either way Cyclone owns it from here.
     const dds_entity_t topic = dds_create_topic_sertype(participant_, spec.topic_name.c_str(),
@@ -470,6 +534,7 @@ class CycloneWriter final : public RawWriter {
                 std::string topic, RawWriterListener listener)
       : participant_(std::move(participant)),
         type_(type),
+        keyed_(KeyStringsOf(type) > 0),
         topic_(std::move(topic)),
         listener_(std::move(listener)) {}
   ~CycloneWriter() override {
@@ -502,11 +567,25 @@ class CycloneWriter final : public RawWriter {
     }
     d->size = static_cast<uint32_t>(written);
     ZeroPad(d);
+    if (keyed_) SetKey(d, sample.key);
     // Readers in this process get this very serdata: now is when they receive it.
     d->arrival_steady_ns = SteadyNanos();
     const dds_return_t rc = dds_writecdr(writer_, &d->c);  // takes the reference
     if (rc != DDS_RETCODE_OK) {
       return UnavailableError("cyclonedds: write on '" + topic_ + "' failed: " + RetcodeText(rc));
+    }
+    return Status::Ok();
+  }
+
+  Status Unregister(const OutgoingSample& sample) override {
+    std::vector<uint8_t> bytes(sample.max_size);
+    const size_t n = sample.write(sample.context, bytes.data(), bytes.size());
+    if (n < 4) return InternalError("cyclonedds: a sample for '" + topic_ + "' did not serialise");
+    RawBuffer buffer{bytes.data(), static_cast<uint32_t>(n)};
+    const dds_return_t rc = dds_unregister_instance(writer_, &buffer);
+    if (rc != DDS_RETCODE_OK) {
+      return FailedPreconditionError("cyclonedds: unregister on '" + topic_ +
+                                     "' failed: " + RetcodeText(rc));
     }
     return Status::Ok();
   }
@@ -537,6 +616,7 @@ class CycloneWriter final : public RawWriter {
 
   std::shared_ptr<CycloneParticipant> participant_;
   const ddsi_sertype* type_;
+  bool keyed_;
   std::string topic_;
   RawWriterListener listener_;
   dds_entity_t writer_ = 0;
@@ -572,11 +652,20 @@ class CycloneReader final : public RawReader {
     dds_sample_info_t info;
     while (taken < max_samples && dds_takecdr(reader_, &d, 1, &info, DDS_ANY_STATE) == 1) {
       ++taken;
-      if (info.valid_data && d->ops == &kSerdataOps) {
+      if (d->ops == &kSerdataOps) {
         const auto* raw = reinterpret_cast<const RawSerdata*>(d);
         SampleInfo meta{ToWriterId(info.publication_handle), info.source_timestamp,
                         raw->arrival_steady_ns != 0 ? raw->arrival_steady_ns : SteadyNanos()};
-        fn({raw->data(), raw->size}, meta);
+        meta.key = raw->key;
+        if (info.valid_data) {
+          fn({raw->data(), raw->size}, meta);
+        } else if (info.instance_state != DDS_IST_ALIVE) {
+          // An instance went away (keyed topics); no sample bytes.
+          meta.state = info.instance_state == DDS_IST_NOT_ALIVE_DISPOSED
+                           ? InstanceState::kDisposed
+                           : InstanceState::kNoWriters;
+          fn({}, meta);
+        }
       }
       ddsi_serdata_unref(d);
       d = nullptr;

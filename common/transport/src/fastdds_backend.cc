@@ -39,25 +39,36 @@ namespace dds = eprosima::fastdds::dds;
 namespace rtps = eprosima::fastrtps::rtps;
 using eprosima::fastrtps::types::ReturnCode_t;
 
+// Fast DDS hands the type both what the application writes and what a reader
+// deserialises (to compute a key), as void*: a tag says which it is.
+enum class SampleTag : uint32_t { kWrite = 0x57524954, kRead = 0x52454144 };
+
+// What DataWriter::write() gets: the sample to lay out.
+struct WriteSample {
+  SampleTag tag = SampleTag::kWrite;
+  const OutgoingSample* sample;
+};
+
 // What a reader's take() deserialises into: the payload bytes, buffer reused.
 struct RawSample {
+  SampleTag tag = SampleTag::kRead;
   std::vector<uint8_t> bytes;
 };
 
-// A TopicDataType whose written "sample" is an OutgoingSample and whose read
+// A TopicDataType whose written "sample" is a WriteSample and whose read
 // sample is a RawSample.
 class RawType final : public dds::TopicDataType {
  public:
-  explicit RawType(const std::string& type_name) {
+  RawType(const std::string& type_name, int key_strings) : key_strings_(key_strings) {
     setName(type_name.c_str());
     m_typeSize = 1024;  // initial payload guess; DYNAMIC memory grows per sample
-    m_isGetKeyDefined = false;
+    m_isGetKeyDefined = key_strings > 0;
     auto_fill_type_object(false);
     auto_fill_type_information(false);
   }
 
   bool serialize(void* data, rtps::SerializedPayload_t* payload) override {
-    const auto* sample = static_cast<const OutgoingSample*>(data);
+    const OutgoingSample* sample = static_cast<const WriteSample*>(data)->sample;
     if (sample->max_size > payload->max_size) return false;
     const size_t written = sample->write(sample->context, payload->data, payload->max_size);
     if (written < 4 || written > payload->max_size) return false;
@@ -73,14 +84,29 @@ class RawType final : public dds::TopicDataType {
   }
 
   std::function<uint32_t()> getSerializedSizeProvider(void* data) override {
-    const auto* sample = static_cast<const OutgoingSample*>(data);
+    const OutgoingSample* sample = static_cast<const WriteSample*>(data)->sample;
     return [sample] { return static_cast<uint32_t>(sample->max_size); };
   }
 
   void* createData() override { return new RawSample(); }
   void deleteData(void* data) override { delete static_cast<RawSample*>(data); }
 
-  bool getKey(void*, rtps::InstanceHandle_t*, bool) override { return false; }
+  bool getKey(void* data, rtps::InstanceHandle_t* handle, bool) override {
+    if (key_strings_ == 0) return false;
+    KeyHash key;
+    if (*static_cast<const SampleTag*>(data) == SampleTag::kWrite) {
+      key = static_cast<const WriteSample*>(data)->sample->key;
+    } else {
+      auto computed = KeyHashOfCdr(static_cast<const RawSample*>(data)->bytes, key_strings_);
+      if (!computed.ok()) return false;
+      key = *computed;
+    }
+    std::memcpy(handle->value, key.data(), 16);
+    return true;
+  }
+
+ private:
+  int key_strings_;
 };
 
 WriterId ToWriterId(const rtps::InstanceHandle_t& handle) {
@@ -94,8 +120,12 @@ eprosima::fastrtps::Duration_t Millis(int64_t ms) {
                                         static_cast<uint32_t>((ms % 1000) * 1000000));
 }
 
+// Instances a keyed reader or writer may hold (stations of a load-test
+// process, servers of a pool); Fast DDS's default is 10.
+constexpr int32_t kMaxInstances = 4096;
+
 template <typename Qos>
-void ApplyCommonQos(const QosSettings& s, int32_t depth, Qos& qos) {
+void ApplyCommonQos(const QosSettings& s, int32_t depth, bool keyed, Qos& qos) {
   qos.reliability().kind =
       s.reliable ? dds::RELIABLE_RELIABILITY_QOS : dds::BEST_EFFORT_RELIABILITY_QOS;
   qos.reliability().max_blocking_time = Millis(s.max_blocking_ms);
@@ -108,8 +138,19 @@ void ApplyCommonQos(const QosSettings& s, int32_t depth, Qos& qos) {
     qos.resource_limits().max_instances = 1;
     qos.resource_limits().max_samples_per_instance = s.max_samples;
     qos.resource_limits().allocated_samples = std::min(s.max_samples, 16);
+  } else if (keyed) {
+    qos.resource_limits().max_instances = kMaxInstances;
+    qos.resource_limits().max_samples_per_instance = depth;
+    qos.resource_limits().max_samples = kMaxInstances * depth;
+    qos.resource_limits().allocated_samples = std::min(64, kMaxInstances * depth);
   }
-  qos.endpoint().history_memory_policy = rtps::DYNAMIC_REUSABLE_MEMORY_MODE;
+  // Keyed topics receive key-only changes (an unregister has no payload);
+  // Fast DDS 2.9 cannot store an empty payload in DYNAMIC_* memory ("Problem
+  // copying CacheChange, received data is: 0 bytes"), drops the change and
+  // never acknowledges it, so the writer resends it forever. Presence
+  // samples are small: preallocate them.
+  qos.endpoint().history_memory_policy = keyed ? rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE
+                                               : rtps::DYNAMIC_REUSABLE_MEMORY_MODE;
 }
 
 dds::PartitionQosPolicy Partitions(const std::vector<std::string>& names) {
@@ -173,7 +214,7 @@ class FastDdsDomain {
       return it->second;
     }
     if (participant_->find_type(spec.type_name).empty()) {
-      dds::TypeSupport type(new RawType(spec.type_name));
+      dds::TypeSupport type(new RawType(spec.type_name, spec.key_strings));
       if (type.register_type(participant_) != ReturnCode_t::RETCODE_OK) {
         return InternalError("fastdds: cannot register type " + spec.type_name);
       }
@@ -277,10 +318,24 @@ class FastDdsWriter final : public RawWriter, public dds::DataWriterListener {
   }
 
   Status Write(const OutgoingSample& sample) override {
-    if (!writer_->write(const_cast<OutgoingSample*>(&sample))) {
+    WriteSample write{SampleTag::kWrite, &sample};
+    if (!writer_->write(&write)) {
       return UnavailableError("fastdds: write on '" + writer_->get_topic()->get_name() +
                               "' failed (history full past max_blocking_time, or a sample of " +
                               std::to_string(sample.max_size) + " bytes that did not serialise)");
+    }
+    return Status::Ok();
+  }
+
+  Status Unregister(const OutgoingSample& sample) override {
+    WriteSample write{SampleTag::kWrite, &sample};
+    rtps::InstanceHandle_t handle;
+    std::memcpy(handle.value, sample.key.data(), 16);
+    const ReturnCode_t rc = writer_->unregister_instance(&write, handle);
+    if (rc != ReturnCode_t::RETCODE_OK) {
+      return FailedPreconditionError("fastdds: unregister on '" + writer_->get_topic()->get_name() +
+                                     "' failed (code " + std::to_string(rc()) +
+                                     "; was the instance ever written?)");
     }
     return Status::Ok();
   }
@@ -350,8 +405,21 @@ class FastDdsReader final : public RawReader, public dds::DataReaderListener {
     while (taken < max_samples &&
            reader_->take_next_sample(&sample_, &info) == ReturnCode_t::RETCODE_OK) {
       ++taken;
-      if (!info.valid_data) continue;
       SampleInfo meta;
+      std::memcpy(meta.key.data(), info.instance_handle.value, 16);
+      if (!info.valid_data) {
+        // An instance went away (keyed topics); no sample bytes.
+        if (info.instance_state == dds::NOT_ALIVE_DISPOSED_INSTANCE_STATE) {
+          meta.state = InstanceState::kDisposed;
+        } else if (info.instance_state == dds::NOT_ALIVE_NO_WRITERS_INSTANCE_STATE) {
+          meta.state = InstanceState::kNoWriters;
+        } else {
+          continue;
+        }
+        meta.arrival_steady_ns = steady_now;
+        fn({}, meta);
+        continue;
+      }
       meta.writer = ToWriterId(info.publication_handle);
       meta.source_timestamp_ns = info.source_timestamp.to_ns();
       // reception_timestamp is this host's wall clock at arrival; move it to
@@ -473,7 +541,7 @@ class FastDdsBackend final : public Backend {
     HILUMI_ASSIGN_OR_RETURN(dds::Topic * topic, domain_->GetTopic(spec));
     const QosSettings s = SettingsFor(spec.qos);
     dds::DataWriterQos qos = dds::DATAWRITER_QOS_DEFAULT;
-    ApplyCommonQos(s, s.writer_depth, qos);
+    ApplyCommonQos(s, s.writer_depth, spec.key_strings > 0, qos);
     if (s.liveliness_lease_ms > 0) {
       qos.liveliness().kind = dds::AUTOMATIC_LIVELINESS_QOS;
       qos.liveliness().lease_duration = Millis(s.liveliness_lease_ms);
@@ -492,7 +560,7 @@ class FastDdsBackend final : public Backend {
     HILUMI_ASSIGN_OR_RETURN(dds::Topic * topic, domain_->GetTopic(spec));
     const QosSettings s = SettingsFor(spec.qos);
     dds::DataReaderQos qos = dds::DATAREADER_QOS_DEFAULT;
-    ApplyCommonQos(s, s.reader_depth, qos);
+    ApplyCommonQos(s, s.reader_depth, spec.key_strings > 0, qos);
     // A reader accepts any offered lease; liveliness loss is reported per writer.
     qos.liveliness().lease_duration = eprosima::fastrtps::c_TimeInfinite;
     auto reader = std::make_unique<FastDdsReader>(domain_, spec.partitions, std::move(listener));

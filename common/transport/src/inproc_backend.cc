@@ -31,6 +31,34 @@ size_t InProcessBus::Capacity(const TopicSpec& topic) {
   return static_cast<size_t>(std::max(1, s.reader_depth));
 }
 
+void InProcessBus::Append(std::deque<Item>& history, Item item, size_t depth) {
+  const KeyHash key = item.info.key;
+  history.push_back(std::move(item));
+  if (depth == 0) return;
+  size_t same = 0;
+  for (const Item& i : history) same += i.info.key == key;
+  for (auto it = history.begin(); same > depth && it != history.end();) {
+    if (it->info.key == key) {
+      it = history.erase(it);
+      --same;
+    } else {
+      ++it;
+    }
+  }
+}
+
+void InProcessBus::DeliverGone(const TopicSpec& topic, uint64_t writer, const KeyHash& key,
+                               InstanceState state, std::vector<std::function<void()>>& notify) {
+  SampleInfo info{IdOf(writer), UnixNanos(), SteadyNanos()};
+  info.state = state;
+  info.key = key;
+  for (auto& [reader_id, reader] : readers_) {
+    if (!Matches(reader.topic, topic)) continue;
+    reader.queue.push_back(Item{nullptr, info});
+    if (reader.listener.on_data_available) notify.push_back(reader.listener.on_data_available);
+  }
+}
+
 size_t InProcessBus::MatchedReadersLocked(const TopicSpec& topic) const {
   size_t n = 0;
   for (const auto& [id, reader] : readers_) n += Matches(reader.topic, topic);
@@ -49,7 +77,7 @@ uint64_t InProcessBus::AddWriter(const TopicSpec& topic, RawWriterListener liste
   {
     std::lock_guard<std::mutex> lock(mutex_);
     id = next_id_++;
-    writers_.emplace(id, WriterEntry{topic, listener, {}});
+    writers_.emplace(id, WriterEntry{topic, listener, {}, {}});
     for (auto& [reader_id, reader] : readers_) {
       if (!Matches(reader.topic, topic)) continue;
       if (reader.listener.on_writer_alive) {
@@ -71,6 +99,9 @@ void InProcessBus::RemoveWriter(uint64_t writer) {
     std::lock_guard<std::mutex> lock(mutex_);
     auto it = writers_.find(writer);
     if (it == writers_.end()) return;
+    for (const KeyHash& key : it->second.instances) {
+      DeliverGone(it->second.topic, writer, key, InstanceState::kNoWriters, notify);
+    }
     for (auto& [reader_id, reader] : readers_) {
       if (!Matches(reader.topic, it->second.topic)) continue;
       if (reader.listener.on_writer_lost) {
@@ -114,19 +145,38 @@ Status InProcessBus::Write(uint64_t writer, const OutgoingSample& sample) {
       it = writers_.find(writer);
       if (it == writers_.end()) return FailedPreconditionError("inproc: writer was removed");
     }
+    SampleInfo info{IdOf(writer), UnixNanos(), SteadyNanos()};
+    info.key = sample.key;
+    if (topic.key_strings > 0) it->second.instances.insert(sample.key);
     if (qos.transient_local) {
-      it->second.history.push_back(bytes);
-      while (!qos.keep_all && it->second.history.size() > static_cast<size_t>(qos.writer_depth)) {
-        it->second.history.pop_front();
-      }
+      Append(it->second.history, Item{bytes, info},
+             qos.keep_all ? 0 : static_cast<size_t>(qos.writer_depth));
     }
-    const SampleInfo info{IdOf(writer), UnixNanos(), SteadyNanos()};
     for (auto& [reader_id, reader] : readers_) {
       if (!Matches(reader.topic, topic)) continue;
-      reader.queue.push_back(Item{bytes, info});
-      if (reader.queue.size() > Capacity(reader.topic)) reader.queue.pop_front();  // KEEP_LAST
+      Append(reader.queue, Item{bytes, info}, qos.keep_all ? 0 : Capacity(reader.topic));
       if (reader.listener.on_data_available) notify.push_back(reader.listener.on_data_available);
     }
+  }
+  for (auto& fn : notify) fn();
+  return Status::Ok();
+}
+
+Status InProcessBus::Unregister(uint64_t writer, const OutgoingSample& sample) {
+  std::vector<std::function<void()>> notify;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = writers_.find(writer);
+    if (it == writers_.end()) return FailedPreconditionError("inproc: writer was removed");
+    if (it->second.instances.erase(sample.key) == 0) {
+      return FailedPreconditionError("inproc: unregister of an instance never written");
+    }
+    auto& history = it->second.history;
+    for (auto h = history.begin(); h != history.end();) {
+      h = h->info.key == sample.key ? history.erase(h) : h + 1;
+    }
+    // Unregistering auto-disposes, as with the DDS default writer QoS.
+    DeliverGone(it->second.topic, writer, sample.key, InstanceState::kDisposed, notify);
   }
   for (auto& fn : notify) fn();
   return Status::Ok();
@@ -151,13 +201,12 @@ uint64_t InProcessBus::AddReader(const TopicSpec& topic, RawReaderListener liste
         notify.push_back([fn = writer.listener.on_matched, matched] { fn(matched); });
       }
       if (replay) {
-        for (const auto& sample : writer.history) {
-          reader.queue.push_back(Item{sample, SampleInfo{IdOf(writer_id), 0, SteadyNanos()}});
+        for (const Item& item : writer.history) {
+          Append(reader.queue, item, Capacity(topic));
           any_data = true;
         }
       }
     }
-    while (reader.queue.size() > Capacity(topic)) reader.queue.pop_front();
     if (any_data && listener.on_data_available) notify.push_back(listener.on_data_available);
   }
   for (auto& fn : notify) fn();
@@ -195,7 +244,13 @@ size_t InProcessBus::Take(uint64_t reader, size_t max_samples, const RawReader::
     }
   }
   if (!taken.empty()) space_.notify_all();
-  for (const Item& item : taken) fn(*item.bytes, item.info);
+  for (const Item& item : taken) {
+    if (item.bytes) {
+      fn(*item.bytes, item.info);
+    } else {
+      fn({}, item.info);  // an instance went away
+    }
+  }
   return taken.size();
 }
 
@@ -234,6 +289,7 @@ class InProcessWriter final : public RawWriter {
   ~InProcessWriter() override { bus_->RemoveWriter(id_); }
 
   Status Write(const OutgoingSample& sample) override { return bus_->Write(id_, sample); }
+  Status Unregister(const OutgoingSample& sample) override { return bus_->Unregister(id_, sample); }
   Status WaitForAcknowledgments(std::chrono::milliseconds timeout) override {
     if (!bus_->WaitUntilTaken(id_, timeout)) {
       return DeadlineExceededError("inproc: readers did not take every sample within " +

@@ -16,9 +16,9 @@ QosSettings SettingsFor(QosProfile profile) {
       break;
     case QosProfile::kPresence:
       s.transient_local = true;
+      // Keyed topics: depths are per instance (per server, per station).
       s.writer_depth = 1;
-      // Unkeyed topic: one reader history holds samples of all writers.
-      s.reader_depth = 64;
+      s.reader_depth = 1;
       s.liveliness_lease_ms = 1000;
       break;
     case QosProfile::kState:

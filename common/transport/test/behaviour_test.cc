@@ -6,8 +6,10 @@
 
 #include <atomic>
 #include <future>
+#include <map>
 #include <mutex>
 #include <ostream>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -29,7 +31,7 @@ using Handle = ReplyHandle<msg::PolicySamples>;
 struct Combo {
   Vendor a;              // writers, servers
   Vendor b;              // readers, clients
-  uint32_t domain_base;  // + the test's own offset (0..19)
+  uint32_t domain_base;  // + the test's own offset (0..24)
 };
 
 void PrintTo(const Combo& c, std::ostream* os) {
@@ -204,7 +206,10 @@ TEST_P(TransportBehaviour, WriterOfDeletedParticipantIsReportedLost) {
 
 // Camera frames at 30 Hz: best effort, two 60 KB images each (fragmented on
 // the wire). Every frame is either received or counted lost from the frame
-// index gaps; on loopback nearly all arrive.
+// index gaps. On an idle loopback nearly all arrive; the test only asks for
+// half, because the reader keeps one frame (KEEP_LAST 1) and a CI machine
+// busy with other tests may not run the executor within 33 ms. Rates are
+// measured by the benchmark, not here.
 TEST_P(TransportBehaviour, LargeBestEffortFramesAt30HzArriveOrAreCountedLost) {
   auto a = SideA(5), b = SideB(5);
   std::mutex mu;
@@ -245,7 +250,7 @@ TEST_P(TransportBehaviour, LargeBestEffortFramesAt30HzArriveOrAreCountedLost) {
   }
   lost += frames.empty() ? kFrames : kFrames - 1 - last;
   EXPECT_EQ(frames.size() + lost, kFrames);
-  EXPECT_GE(frames.size(), kFrames * 9 / 10) << "lost " << lost << " of " << kFrames;
+  EXPECT_GE(frames.size(), kFrames / 2) << "lost " << lost << " of " << kFrames;
   RecordProperty("frames_lost", static_cast<int>(lost));
 }
 
@@ -362,8 +367,32 @@ TEST_P(TransportBehaviour, NoServerMeansExactlyOneDeadlineExceeded) {
   EXPECT_EQ(client->pending(), 0u);
 }
 
+// A request that cannot even be published (here: 64 requests already wait
+// for the unknown server's reader to appear) ends in its own single
+// callback, like every other outcome.
+TEST_P(TransportBehaviour, PublishFailureEndsInExactlyOneCallback) {
+  auto b = SideB(12);
+  auto client = Client(*b, "st");
+  std::mutex mu;
+  std::map<StatusCode, int> codes;
+  std::atomic<int> callbacks{0};
+  for (int i = 0; i < 70; ++i) {
+    client->Send(Request(), "nobody", 300ms, [&](Result<msg::PolicySamples> r) {
+      std::lock_guard<std::mutex> lock(mu);
+      ++codes[r.status().code()];
+      ++callbacks;
+    });
+  }
+  ASSERT_TRUE(WaitFor([&] { return callbacks.load() == 70; }));
+  std::this_thread::sleep_for(100ms);
+  EXPECT_EQ(callbacks.load(), 70);
+  std::lock_guard<std::mutex> lock(mu);
+  EXPECT_EQ(codes[StatusCode::kResourceExhausted], 6);
+  EXPECT_EQ(codes[StatusCode::kDeadlineExceeded], 64);
+}
+
 TEST_P(TransportBehaviour, ReplyErrorCodeBecomesStatus) {
-  auto a = SideA(12), b = SideB(12);
+  auto a = SideA(13), b = SideB(13);
   auto server = EchoServer(*a, "srv", msg::REPLY_RESOURCE_EXHAUSTED);
   auto client = Client(*b, "st");
   ASSERT_TRUE(client->WaitForServer("srv", 10s));
@@ -374,7 +403,7 @@ TEST_P(TransportBehaviour, ReplyErrorCodeBecomesStatus) {
 
 // A full server says so at once instead of letting the request wait.
 TEST_P(TransportBehaviour, FullReplierAnswersResourceExhaustedAtOnce) {
-  auto a = SideA(13), b = SideB(13);
+  auto a = SideA(14), b = SideB(14);
   std::mutex mu;
   std::vector<Handle> held;  // the handler keeps requests unanswered
   auto server = PolicyReplier::Create(*a,
@@ -412,7 +441,7 @@ TEST_P(TransportBehaviour, FullReplierAnswersResourceExhaustedAtOnce) {
 // time, a little after the client's send, so the gate opens 50 ms after the
 // client gave up.)
 TEST_P(TransportBehaviour, RequestPastItsBudgetIsDroppedBeforeTheHandler) {
-  auto a = SideA(14), b = SideB(14);
+  auto a = SideA(15), b = SideB(15);
   std::atomic<int> calls{0};
   auto server = EchoServer(*a, "srv", msg::REPLY_OK, &calls);
   auto client = Client(*b, "st");
@@ -430,7 +459,7 @@ TEST_P(TransportBehaviour, RequestPastItsBudgetIsDroppedBeforeTheHandler) {
 }
 
 TEST_P(TransportBehaviour, DestroyingRequesterFailsPendingRequestsOnce) {
-  auto b = SideB(15);
+  auto b = SideB(16);
   auto client = Client(*b, "st");
   std::atomic<int> callbacks{0};
   std::atomic<int> code{-1};
@@ -444,7 +473,7 @@ TEST_P(TransportBehaviour, DestroyingRequesterFailsPendingRequestsOnce) {
 }
 
 TEST_P(TransportBehaviour, BlockingCallFromACallbackFailsAtOnce) {
-  auto a = SideA(16), b = SideB(16);
+  auto a = SideA(17), b = SideB(17);
   auto server = EchoServer(*a, "srv");
   auto client = Client(*b, "st");
   ASSERT_TRUE(client->WaitForServer("srv", 10s));
@@ -463,7 +492,7 @@ TEST_P(TransportBehaviour, BlockingCallFromACallbackFailsAtOnce) {
 }
 
 TEST_P(TransportBehaviour, CallbackMaySendAgainToAnotherServer) {
-  auto a = SideA(17), b = SideB(17);
+  auto a = SideA(18), b = SideB(18);
   auto backup = EchoServer(*a, "srv-2");
   auto client = Client(*b, "st");
   ASSERT_TRUE(client->WaitForServer("srv-2", 10s));
@@ -483,7 +512,7 @@ TEST_P(TransportBehaviour, CallbackMaySendAgainToAnotherServer) {
 // A handler that keeps a handle and lets it go unanswered: the requester
 // hears INTERNAL at once; a handle kept past its Replier is harmless.
 TEST_P(TransportBehaviour, UnansweredHandleAnswersInternalAndOutlivesItsReplier) {
-  auto a = SideA(18), b = SideB(18);
+  auto a = SideA(19), b = SideB(19);
   std::mutex mu;
   std::vector<Handle> kept;
   auto server = PolicyReplier::Create(*a, {"srv", topics::kPolicyRequest, topics::kPolicySamples},
@@ -518,7 +547,7 @@ TEST_P(TransportBehaviour, UnansweredHandleAnswersInternalAndOutlivesItsReplier)
 // A reply that names our request id but another incarnation (a previous run
 // of this station) is not taken.
 TEST_P(TransportBehaviour, ReplyForAnotherIncarnationIsNotTaken) {
-  auto a = SideA(19), b = SideB(19);
+  auto a = SideA(20), b = SideB(20);
   std::promise<msg::RequestHeader> seen;
   std::mutex mu;
   std::vector<Handle> kept;  // never answered on the right incarnation
@@ -557,12 +586,118 @@ TEST_P(TransportBehaviour, ReplyForAnotherIncarnationIsNotTaken) {
   EXPECT_EQ(code.load(), static_cast<int>(StatusCode::kDeadlineExceeded));
 }
 
+// --- keyed presence --------------------------------------------------------
+
+msg::ServerStatus Status(const std::string& id, int64_t stamp) {
+  msg::ServerStatus s;
+  s.server_id(id);
+  s.stamp_ns(stamp);
+  return s;
+}
+
+// One writer announces three servers (as a load-test process hosting many
+// does); a late joiner gets the latest status of each, and only that.
+TEST_P(TransportBehaviour, LateJoinerGetsTheLatestOfEveryKeyedInstance) {
+  auto a = SideA(21);
+  auto pub = a->CreatePublisher<msg::ServerStatus>(topics::kServerStatus);
+  ASSERT_TRUE(pub.ok());
+  for (const auto& [id, stamp] : std::vector<std::pair<std::string, int64_t>>{
+           {"srv-a", 1}, {"srv-b", 2}, {"srv-a", 3}, {"srv-c", 4}, {"srv-c", 5}, {"srv-c", 6}}) {
+    ASSERT_TRUE((*pub)->Publish(Status(id, stamp)).ok());
+  }
+  auto b = SideB(21);
+  std::mutex mu;
+  std::map<std::string, std::vector<int64_t>> got;
+  auto sub = b->CreateSubscriber<msg::ServerStatus>(
+      topics::kServerStatus, {.on_sample = [&](const msg::ServerStatus& s, const SampleInfo&) {
+        std::lock_guard<std::mutex> lock(mu);
+        got[s.server_id()].push_back(s.stamp_ns());
+      }});
+  ASSERT_TRUE(sub.ok());
+  ASSERT_TRUE(WaitFor([&] {
+    std::lock_guard<std::mutex> lock(mu);
+    return got.size() == 3;
+  }));
+  std::this_thread::sleep_for(200ms);
+  std::lock_guard<std::mutex> lock(mu);
+  EXPECT_EQ(got["srv-a"], std::vector<int64_t>{3});
+  EXPECT_EQ(got["srv-b"], std::vector<int64_t>{2});
+  EXPECT_EQ(got["srv-c"], std::vector<int64_t>{6});
+}
+
+// A station that leaves a live process unregisters its instance; readers
+// hear that this station (and only it) is gone.
+TEST_P(TransportBehaviour, UnregisteredInstanceIsReportedGone) {
+  auto a = SideA(22), b = SideB(22);
+  std::mutex mu;
+  std::vector<std::pair<std::string, InstanceState>> gone;
+  std::atomic<int> samples{0};
+  auto sub = b->CreateSubscriber<msg::ServerStatus>(
+      topics::kServerStatus,
+      {.on_sample = [&](const msg::ServerStatus&, const SampleInfo&) { ++samples; },
+       .on_instance_gone =
+           [&](const msg::ServerStatus& last, InstanceState state) {
+             std::lock_guard<std::mutex> lock(mu);
+             gone.emplace_back(last.server_id(), state);
+           }});
+  ASSERT_TRUE(sub.ok());
+  auto pub = a->CreatePublisher<msg::ServerStatus>(topics::kServerStatus);
+  ASSERT_TRUE(pub.ok());
+  ASSERT_TRUE(
+      WaitFor([&] { return (*pub)->MatchedReaders() == 1 && (*sub)->MatchedWriters() == 1; }));
+  ASSERT_TRUE((*pub)->Publish(Status("srv-a", 1)).ok());
+  ASSERT_TRUE((*pub)->Publish(Status("srv-b", 2)).ok());
+  ASSERT_TRUE(WaitFor([&] { return samples.load() == 2; }));
+  ASSERT_TRUE((*pub)->Unregister(Status("srv-a", 0)).ok());
+  ASSERT_TRUE(WaitFor([&] {
+    std::lock_guard<std::mutex> lock(mu);
+    return !gone.empty();
+  }));
+  std::this_thread::sleep_for(100ms);
+  std::lock_guard<std::mutex> lock(mu);
+  ASSERT_EQ(gone.size(), 1u);
+  EXPECT_EQ(gone[0].first, "srv-a");
+  EXPECT_EQ(gone[0].second, InstanceState::kDisposed);
+}
+
+// Every instance of a writer whose process went away is reported gone.
+TEST_P(TransportBehaviour, InstancesOfALostWriterAreReportedGone) {
+  auto a = SideA(23), b = SideB(23);
+  std::mutex mu;
+  std::set<std::string> gone;
+  std::atomic<int> samples{0};
+  auto sub = b->CreateSubscriber<msg::ServerStatus>(
+      topics::kServerStatus,
+      {.on_sample = [&](const msg::ServerStatus&, const SampleInfo&) { ++samples; },
+       .on_instance_gone =
+           [&](const msg::ServerStatus& last, InstanceState) {
+             std::lock_guard<std::mutex> lock(mu);
+             gone.insert(last.server_id());
+           }});
+  ASSERT_TRUE(sub.ok());
+  auto pub = a->CreatePublisher<msg::ServerStatus>(topics::kServerStatus);
+  ASSERT_TRUE(pub.ok());
+  ASSERT_TRUE(
+      WaitFor([&] { return (*pub)->MatchedReaders() == 1 && (*sub)->MatchedWriters() == 1; }));
+  ASSERT_TRUE((*pub)->Publish(Status("srv-a", 1)).ok());
+  ASSERT_TRUE((*pub)->Publish(Status("srv-b", 2)).ok());
+  ASSERT_TRUE(WaitFor([&] { return samples.load() == 2; }));
+  pub->reset();
+  a.reset();
+  EXPECT_TRUE(WaitFor(
+      [&] {
+        std::lock_guard<std::mutex> lock(mu);
+        return gone.size() == 2;
+      },
+      8s));
+}
+
 INSTANTIATE_TEST_SUITE_P(Transports, TransportBehaviour,
                          ::testing::Values(Combo{Vendor::kInProcess, Vendor::kInProcess, 0},
                                            Combo{Vendor::kFastDds, Vendor::kFastDds, 20},
-                                           Combo{Vendor::kCycloneDds, Vendor::kCycloneDds, 40},
-                                           Combo{Vendor::kFastDds, Vendor::kCycloneDds, 60},
-                                           Combo{Vendor::kCycloneDds, Vendor::kFastDds, 80}),
+                                           Combo{Vendor::kCycloneDds, Vendor::kCycloneDds, 45},
+                                           Combo{Vendor::kFastDds, Vendor::kCycloneDds, 70},
+                                           Combo{Vendor::kCycloneDds, Vendor::kFastDds, 95}),
                          ComboName);
 
 }  // namespace

@@ -1,5 +1,5 @@
 // Vendor-specific behaviour of the two DDS backends (the behaviours every
-// transport shares are in behaviour_test.cc). Domains 100..109.
+// transport shares are in behaviour_test.cc). Domains 130..139.
 #include <dirent.h>
 #include <gtest/gtest.h>
 
@@ -77,8 +77,8 @@ TEST_P(VendorTest, TwoHundredFiftySixRequestersAndSubscribersAddNoThreads) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Vendors, VendorTest,
-                         ::testing::Values(std::make_pair(Vendor::kFastDds, 100u),
-                                           std::make_pair(Vendor::kCycloneDds, 101u)),
+                         ::testing::Values(std::make_pair(Vendor::kFastDds, 130u),
+                                           std::make_pair(Vendor::kCycloneDds, 131u)),
                          [](const ::testing::TestParamInfo<std::pair<Vendor, uint32_t>>& p) {
                            return std::string(VendorName(p.param.first));
                          });
@@ -87,23 +87,23 @@ INSTANTIATE_TEST_SUITE_P(Vendors, VendorTest,
 // a second participant asking for another one must hear so, not silently get
 // the first one's.
 TEST(CycloneBackendTest, SecondConfigurationOfAnOpenDomainIsRefused) {
-  auto first = Join(Vendor::kCycloneDds, 102);
+  auto first = Join(Vendor::kCycloneDds, 132);
   ASSERT_NE(first, nullptr);
   ParticipantOptions other;
   other.vendor = Vendor::kCycloneDds;
-  other.domain_id = 102;
+  other.domain_id = 132;
   other.socket_buffer_bytes = 1u << 20;
   auto second = Participant::Create(other);
   EXPECT_EQ(second.status().code(), StatusCode::kFailedPrecondition);
   EXPECT_NE(second.status().message().find("already open"), std::string::npos);
   // The same options share the open domain.
-  EXPECT_NE(Join(Vendor::kCycloneDds, 102), nullptr);
+  EXPECT_NE(Join(Vendor::kCycloneDds, 132), nullptr);
 }
 
 // Raw sertypes are shared by type name only: two topics of two types on one
 // participant each deliver their own type.
 TEST(CycloneBackendTest, TopicsOfDifferentTypesKeepTheirOwnType) {
-  auto p = Join(Vendor::kCycloneDds, 103);
+  auto p = Join(Vendor::kCycloneDds, 133);
   std::atomic<int> events{0}, states{0};
   auto s1 = p->CreateSubscriber<msg::OperatorEvent>(
       {"test/a", QosProfile::kEvent},

@@ -78,13 +78,32 @@ struct WriterIdHash {
   size_t operator()(const WriterId& id) const;
 };
 
+// The RTPS key hash of an instance of a keyed topic: MD5 of the key fields
+// serialised as big-endian CDR (RTPS 2.3, 9.6.3.8), as both vendors and any
+// code generated from idl/ compute it. All zero for keyless topics.
+using KeyHash = std::array<uint8_t, 16>;
+
+// What became of an instance (keyed topics only).
+enum class InstanceState {
+  kAlive,      // a sample of it (the usual case)
+  kDisposed,   // a writer disposed it
+  kNoWriters,  // no live writer has it any more: unregistered, or its writers were lost
+};
+
 struct SampleInfo {
   WriterId writer;
   int64_t source_timestamp_ns = 0;  // writer's clock, Unix ns (informational across hosts)
   // When this process received the sample, on its own steady clock
   // (std::chrono::steady_clock nanoseconds since its epoch).
   int64_t arrival_steady_ns = 0;
+  InstanceState state = InstanceState::kAlive;  // not kAlive: no sample bytes, only `key`
+  KeyHash key{};                                // instance (keyed topics)
 };
+
+// The key hash of a serialised sample (encapsulation header included) whose
+// first `key_strings` fields are its @key strings. DATA_LOSS if it is too
+// short or malformed.
+Result<KeyHash> KeyHashOfCdr(std::span<const uint8_t> sample, int key_strings);
 
 struct TopicSpec {
   std::string topic_name;  // e.g. "hilumi/observation"
@@ -95,6 +114,9 @@ struct TopicSpec {
   // middleware sends a sample only to the processes of matched readers:
   // this is how a request reaches only its server (request_reply.h).
   std::vector<std::string> partitions;
+  // Keyed topics: the number of leading @key string fields of the type
+  // (msg::MessageTraits<T>::kKeyStrings); 0 = keyless.
+  int key_strings = 0;
 };
 
 // A sample not yet laid out: the writer calls `write` once with a buffer of
@@ -104,6 +126,7 @@ struct OutgoingSample {
   size_t max_size = 0;
   size_t (*write)(const void* context, uint8_t* destination, size_t capacity) = nullptr;
   const void* context = nullptr;
+  KeyHash key{};  // keyed topics: the sample's key hash, computed by the caller
 
   // An already serialised sample; `bytes` must outlive the Write() call.
   static OutgoingSample FromBytes(const std::span<const uint8_t>& bytes);
@@ -124,6 +147,9 @@ class RawWriter {
   [[nodiscard]] Status WriteBytes(std::span<const uint8_t> bytes) {
     return Write(OutgoingSample::FromBytes(bytes));
   }
+  // Keyed topics: this writer no longer publishes the instance of `sample`
+  // (its key is what counts); readers see kNoWriters once no writer has it.
+  [[nodiscard]] virtual Status Unregister(const OutgoingSample& sample) = 0;
   // Blocks until every matched reliable reader acknowledged all samples.
   [[nodiscard]] virtual Status WaitForAcknowledgments(std::chrono::milliseconds timeout) = 0;
   virtual size_t MatchedReaders() const = 0;
@@ -152,7 +178,8 @@ class RawReader {
   using SampleFn = std::function<void(std::span<const uint8_t> sample, const SampleInfo& info)>;
   virtual ~RawReader() = default;
   // Takes up to `max_samples` from the reader history, calling `fn` for each
-  // (the bytes are valid only during the call). Returns how many it took.
+  // (the bytes are valid only during the call; empty when info.state is not
+  // kAlive). Returns how many it took.
   virtual size_t Take(size_t max_samples, const SampleFn& fn) = 0;
   virtual size_t MatchedWriters() const = 0;
   virtual ReaderLossCounts loss() const = 0;

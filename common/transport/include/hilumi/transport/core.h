@@ -111,6 +111,8 @@ class ReaderCore : public std::enable_shared_from_this<ReaderCore> {
     std::function<bool(std::span<const uint8_t> sample, const SampleInfo& info)> on_sample;
     std::function<void(const WriterId& writer)> on_writer_alive;
     std::function<void(const WriterId& writer)> on_writer_lost;
+    // Keyed topics: an instance was disposed or lost its last writer.
+    std::function<void(const SampleInfo& info)> on_instance_gone;
   };
 
   // `participant` must outlive the reader (its owner holds the core).

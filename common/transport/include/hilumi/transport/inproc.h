@@ -26,9 +26,11 @@
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
+#include <set>
 #include <vector>
 
 #include "hilumi/transport/backend.h"
@@ -45,6 +47,7 @@ class InProcessBus {
   uint64_t AddWriter(const TopicSpec& topic, RawWriterListener listener);
   void RemoveWriter(uint64_t writer);
   Status Write(uint64_t writer, const OutgoingSample& sample);
+  Status Unregister(uint64_t writer, const OutgoingSample& sample);
   uint64_t AddReader(const TopicSpec& topic, RawReaderListener listener);
   void RemoveReader(uint64_t reader);
   size_t Take(uint64_t reader, size_t max_samples, const RawReader::SampleFn& fn);
@@ -62,7 +65,8 @@ class InProcessBus {
   struct WriterEntry {
     TopicSpec topic;
     RawWriterListener listener;
-    std::deque<std::shared_ptr<const std::vector<uint8_t>>> history;  // TRANSIENT_LOCAL replay
+    std::deque<Item> history;     // TRANSIENT_LOCAL replay (per instance: writer_depth)
+    std::set<KeyHash> instances;  // keyed topics: instances written and not unregistered
   };
   struct ReaderEntry {
     TopicSpec topic;
@@ -73,7 +77,13 @@ class InProcessBus {
   static bool Matches(const TopicSpec& a, const TopicSpec& b);
   size_t MatchedReadersLocked(const TopicSpec& topic) const;
   size_t MatchedWritersLocked(const TopicSpec& topic) const;
-  static size_t Capacity(const TopicSpec& topic);  // of a reader history
+  static size_t Capacity(const TopicSpec& topic);  // of a reader history (per instance if keyed)
+  // Appends to a history, dropping the oldest sample of the same instance
+  // beyond `depth` (0 = unbounded).
+  static void Append(std::deque<Item>& history, Item item, size_t depth);
+  // Tells the readers matching `topic` that instance `key` is gone.
+  void DeliverGone(const TopicSpec& topic, uint64_t writer, const KeyHash& key, InstanceState state,
+                   std::vector<std::function<void()>>& notify);
 
   mutable std::mutex mutex_;
   std::condition_variable space_;  // a reader history shrank

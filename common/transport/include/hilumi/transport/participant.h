@@ -24,7 +24,9 @@
 #define HILUMI_TRANSPORT_PARTICIPANT_H_
 
 #include <functional>
+#include <map>
 #include <memory>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -45,8 +47,13 @@ struct TopicDef {
 
 template <typename T>
 TopicSpec SpecFor(const TopicDef& topic, std::vector<std::string> partitions = {}) {
-  return TopicSpec{topic.name, msg::MessageTraits<T>::kTypeName, topic.qos, std::move(partitions)};
+  return TopicSpec{topic.name, msg::MessageTraits<T>::kTypeName, topic.qos, std::move(partitions),
+                   msg::MessageTraits<T>::kKeyStrings};
 }
+
+// Keyed types (leading @key string fields): one instance per key value.
+template <typename T>
+inline constexpr bool kIsKeyed = msg::MessageTraits<T>::kKeyStrings > 0;
 
 template <typename T>
 class Publisher {
@@ -57,7 +64,29 @@ class Publisher {
   Publisher(const Publisher&) = delete;
   Publisher& operator=(const Publisher&) = delete;
 
-  [[nodiscard]] Status Publish(const T& message) { return writer_->Write(CdrSample(message)); }
+  [[nodiscard]] Status Publish(const T& message) {
+    if constexpr (kIsKeyed<T>) {
+      // The key hash must be known before the middleware lays the sample
+      // out; keyed topics are small presence samples, so serialise first.
+      const std::vector<uint8_t> bytes = SerializeCdr(message);
+      HILUMI_ASSIGN_OR_RETURN(KeyHash key, KeyHashOfCdr(bytes, msg::MessageTraits<T>::kKeyStrings));
+      OutgoingSample sample = OutgoingSample::FromBytes(bytes);
+      sample.key = key;
+      return writer_->Write(sample);
+    } else {
+      return writer_->Write(CdrSample(message));
+    }
+  }
+
+  // Keyed types: stop publishing the instance of `message` (its key fields
+  // count); readers are told it is gone (disposed).
+  [[nodiscard]] Status Unregister(const T& message) requires kIsKeyed<T> {
+    const std::vector<uint8_t> bytes = SerializeCdr(message);
+    HILUMI_ASSIGN_OR_RETURN(KeyHash key, KeyHashOfCdr(bytes, msg::MessageTraits<T>::kKeyStrings));
+    OutgoingSample sample = OutgoingSample::FromBytes(bytes);
+    sample.key = key;
+    return writer_->Unregister(sample);
+  }
   [[nodiscard]] Status WaitForAcknowledgments(std::chrono::milliseconds timeout) {
     return writer_->WaitForAcknowledgments(timeout);
   }
@@ -76,6 +105,9 @@ struct SubscriberCallbacks {
   std::function<void(const Status& reason, const SampleInfo& info)> on_invalid = nullptr;
   std::function<void(const WriterId& writer)> on_writer_alive = nullptr;
   std::function<void(const WriterId& writer)> on_writer_lost = nullptr;
+  // Keyed types: an instance was disposed or lost its last writer; `last` is
+  // the last sample of it that this subscriber received.
+  std::function<void(const T& last, InstanceState state)> on_instance_gone = nullptr;
 };
 
 template <typename T>
@@ -95,23 +127,99 @@ class Subscriber {
                                                     SubscriberCallbacks<T> callbacks) {
     ParticipantCore& p = *participant;
     ReaderCore::Handlers handlers;
-    handlers.on_sample = [cb = callbacks](std::span<const uint8_t> bytes, const SampleInfo& info) {
+    // Keyed types: the last sample of each live instance and the writers that
+    // wrote it, for on_instance_gone. An instance is gone when DDS says so
+    // (dispose, unregister) or when the last of its writers is lost; both
+    // vendors report writer loss, not both report the instance states that
+    // follow from it. Only this reader's handlers touch the table, and they
+    // never overlap. Bounded like the reader history (4096 instances).
+    auto instances = std::make_shared<InstanceTable>();
+    handlers.on_sample = [cb = callbacks, instances](std::span<const uint8_t> bytes,
+                                                     const SampleInfo& info) {
       T message;
       Status status = DeserializeCdr(bytes, &message);
       if (!status.ok()) {
         if (cb.on_invalid) cb.on_invalid(status, info);
         return false;
       }
+      if constexpr (kIsKeyed<T>) {
+        if (cb.on_instance_gone) instances->Seen(info.key, info.writer, message);
+      }
       if (cb.on_sample) cb.on_sample(message, info);
       return true;
     };
+    if constexpr (kIsKeyed<T>) {
+      handlers.on_instance_gone = [cb = callbacks, instances](const SampleInfo& info) {
+        T last;
+        if (instances->Gone(info.key, &last) && cb.on_instance_gone) {
+          cb.on_instance_gone(last, info.state);
+        }
+      };
+      handlers.on_writer_lost = [cb = callbacks, instances](const WriterId& writer) {
+        if (cb.on_writer_lost) cb.on_writer_lost(writer);
+        for (const T& last : instances->WriterLost(writer)) {
+          if (cb.on_instance_gone) cb.on_instance_gone(last, InstanceState::kNoWriters);
+        }
+      };
+    } else {
+      handlers.on_writer_lost = callbacks.on_writer_lost;
+    }
     handlers.on_writer_alive = callbacks.on_writer_alive;
-    handlers.on_writer_lost = callbacks.on_writer_lost;
     HILUMI_ASSIGN_OR_RETURN(auto core, ReaderCore::Create(p, spec, std::move(handlers)));
     return std::unique_ptr<Subscriber>(new Subscriber(std::move(participant), std::move(core)));
   }
 
  private:
+  // Live instances of a keyed topic, with their last sample and writers.
+  class InstanceTable {
+   public:
+    static constexpr size_t kMaxInstances = 4096;
+    void Seen(const KeyHash& key, const WriterId& writer, const T& sample) {
+      auto it = instances_.find(key);
+      if (it == instances_.end()) {
+        if (instances_.size() >= kMaxInstances) return;
+        it = instances_.emplace(key, Instance{}).first;
+      }
+      it->second.last = sample;
+      it->second.writers.insert(writer.bytes);
+      by_writer_[writer.bytes].insert(key);
+    }
+    // True (and the last sample) if `key` was live here; it is not any more.
+    bool Gone(const KeyHash& key, T* last) {
+      auto it = instances_.find(key);
+      if (it == instances_.end()) return false;
+      *last = std::move(it->second.last);
+      for (const auto& w : it->second.writers) by_writer_[w].erase(key);
+      instances_.erase(it);
+      return true;
+    }
+    // The last samples of the instances that no live writer has any more.
+    std::vector<T> WriterLost(const WriterId& writer) {
+      std::vector<T> gone;
+      auto keys = by_writer_.find(writer.bytes);
+      if (keys == by_writer_.end()) return gone;
+      for (const KeyHash& key : keys->second) {
+        auto it = instances_.find(key);
+        if (it == instances_.end()) continue;
+        it->second.writers.erase(writer.bytes);
+        if (it->second.writers.empty()) {
+          gone.push_back(std::move(it->second.last));
+          instances_.erase(it);
+        }
+      }
+      by_writer_.erase(keys);
+      return gone;
+    }
+
+   private:
+    struct Instance {
+      T last;
+      std::set<std::array<uint8_t, 16>> writers;
+    };
+    std::map<KeyHash, Instance> instances_;
+    std::map<std::array<uint8_t, 16>, std::set<KeyHash>> by_writer_;
+  };
+
   Subscriber(std::shared_ptr<ParticipantCore> participant, std::shared_ptr<ReaderCore> core)
       : participant_(std::move(participant)), core_(std::move(core)) {}
   std::shared_ptr<ParticipantCore> participant_;  // declared first: released last

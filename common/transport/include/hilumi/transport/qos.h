@@ -21,9 +21,10 @@ enum class QosProfile {
   // the requests of every station). Retried at the application level by
   // deadline; a full server answers RESOURCE_EXHAUSTED instead of queueing.
   kRequestReply,
-  // Presence of a process (server, station status): RELIABLE,
-  // TRANSIENT_LOCAL, writer KEEP_LAST 1, AUTOMATIC liveliness with a 1 s
-  // lease so a dead process is noticed within about a second.
+  // Presence of a process (server, station status): keyed per server or
+  // station; RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1 per instance on both
+  // sides, AUTOMATIC liveliness with a 1 s lease so a dead process is
+  // noticed within about a second.
   kPresence,
   // Latest state that late joiners need (round state, model versions):
   // RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 8.
