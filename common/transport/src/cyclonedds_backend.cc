@@ -92,7 +92,6 @@ void SetKey(RawSerdata* d, const KeyHash& key) {
   std::memcpy(&d->c.hash, d->key.data(), sizeof(d->c.hash));
 }
 
-
 // Zeroes the bytes between the end of the sample and the next multiple of 4.
 void ZeroPad(RawSerdata* d) {
   const uint32_t end = AlignUp4(d->size);

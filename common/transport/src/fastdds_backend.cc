@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cstring>
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
@@ -149,8 +150,8 @@ void ApplyCommonQos(const QosSettings& s, int32_t depth, bool keyed, Qos& qos) {
   // copying CacheChange, received data is: 0 bytes"), drops the change and
   // never acknowledges it, so the writer resends it forever. Presence
   // samples are small: preallocate them.
-  qos.endpoint().history_memory_policy = keyed ? rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE
-                                               : rtps::DYNAMIC_REUSABLE_MEMORY_MODE;
+  qos.endpoint().history_memory_policy =
+      keyed ? rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE : rtps::DYNAMIC_REUSABLE_MEMORY_MODE;
 }
 
 dds::PartitionQosPolicy Partitions(const std::vector<std::string>& names) {
@@ -164,30 +165,45 @@ dds::PartitionQosPolicy Partitions(const std::vector<std::string>& names) {
 // participants in one process (tests, load tests) the ports lie beyond what
 // unicast peers probe, and discovery fails. So hilumi picks the number itself:
 // the lowest one free in this process for the domain. (If another process
-// holds that port, Fast DDS moves on to the next free one by itself.)
+// holds that port, Fast DDS moves on to the next free one by itself.) The
+// number is also part of the participant's GUID, so a number given back is
+// not handed out again for a while: peers still remember the GUID of the
+// participant that had it (Cyclone ignores a GUID it saw deleted for 10 s).
 class ParticipantIds {
  public:
+  static constexpr std::chrono::seconds kCooldown{30};
+
   static int32_t Acquire(uint32_t domain) {
     std::lock_guard<std::mutex> lock(mutex());
-    std::set<int32_t>& taken = used()[domain];
+    Domain& d = domains()[domain];
+    const auto now = std::chrono::steady_clock::now();
     int32_t id = 0;
-    while (taken.count(id) > 0) ++id;
-    taken.insert(id);
+    while (d.used.count(id) > 0 || (d.released.count(id) > 0 && now - d.released[id] < kCooldown)) {
+      ++id;
+    }
+    d.used.insert(id);
+    d.released.erase(id);
     return id;
   }
   static void Release(uint32_t domain, int32_t id) {
     std::lock_guard<std::mutex> lock(mutex());
-    used()[domain].erase(id);
+    Domain& d = domains()[domain];
+    d.used.erase(id);
+    d.released[id] = std::chrono::steady_clock::now();
   }
 
  private:
+  struct Domain {
+    std::set<int32_t> used;
+    std::map<int32_t, std::chrono::steady_clock::time_point> released;
+  };
   static std::mutex& mutex() {
     static std::mutex m;
     return m;
   }
-  static std::map<uint32_t, std::set<int32_t>>& used() {
-    static std::map<uint32_t, std::set<int32_t>> u;
-    return u;
+  static std::map<uint32_t, Domain>& domains() {
+    static std::map<uint32_t, Domain> d;
+    return d;
   }
 };
 
