@@ -236,6 +236,7 @@ class Factory {
     m.truncated(rng_() % 2 == 1);
     m.start_ns(I64());
     m.end_ns(I64());
+    m.reply_to(Str());
   }
   void Fill(msg::SegmentChunk& c) {
     c.segment_id(Str());
@@ -254,6 +255,7 @@ class Factory {
     a.frames_counted(U32());
     a.stamp_ns(I64());
     a.epoch(U64());
+    a.chunks_received(U32());
   }
   void Fill(msg::SiteProgress& p) {
     p.site(Str());
