@@ -24,3 +24,15 @@ add_test(NAME interop.sample_factory_sets_every_idl_field
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_factory_covers_idl.py
                  ${PROJECT_SOURCE_DIR}/idl ${CMAKE_CURRENT_SOURCE_DIR}/sample_factory.h)
 set_tests_properties(interop.sample_factory_sets_every_idl_field PROPERTIES LABELS interop)
+
+# Segment transfer between processes of both vendors, each side killed with
+# SIGKILL mid-transfer and restarted (domains 140, 141).
+add_executable(hilumi_segment_peer segment_peer.cc)
+target_link_libraries(hilumi_segment_peer PRIVATE hilumi_transport CLI11::CLI11)
+hilumi_strict_warnings(hilumi_segment_peer)
+add_test(NAME interop.segment_transfer_survives_kill_9_of_either_side
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_segment_kill.sh
+                 $<TARGET_FILE:hilumi_segment_peer> 140
+         WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+set_tests_properties(interop.segment_transfer_survives_kill_9_of_either_side PROPERTIES
+                     TIMEOUT 300 LABELS interop)

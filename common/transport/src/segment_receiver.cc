@@ -14,6 +14,7 @@
 #include <algorithm>
 #include <condition_variable>
 #include <cstdio>
+#include <cstring>
 #include <deque>
 #include <filesystem>
 #include <fstream>
@@ -107,14 +108,29 @@ struct SegmentReceiver::State {
 };
 
 Status SegmentReceiver::State::LoadIndex() {
-  std::ifstream in(options.dir + "/stored.index");
+  const std::string path = options.dir + "/stored.index";
+  auto bytes = ReadFileBytes(path);
+  if (!bytes.ok()) {
+    if (bytes.status().code() == StatusCode::kNotFound) return Status::Ok();
+    return bytes.status().WithContext("segment receiver index");
+  }
+  // A kill during an append leaves a torn last line: cut it off, so the next
+  // append starts a line of its own (that segment was never acknowledged).
+  const size_t whole = bytes->rfind('\n') == std::string::npos ? 0 : bytes->rfind('\n') + 1;
+  if (whole != bytes->size() && ::truncate(path.c_str(), static_cast<off_t>(whole)) != 0) {
+    return DataLossError("segment receiver: cannot cut the torn last line of '" + path +
+                         "': " + std::strerror(errno));
+  }
+  std::istringstream in(bytes->substr(0, whole));
   std::string line;
   while (std::getline(in, line)) {
     std::istringstream fields(line);
     StoredEntry e;
     std::string id;
-    // A torn last line (crash during the append) has no id: skipped.
-    if (fields >> e.sha256 >> e.frames >> id && e.sha256.size() == 64) stored[id] = e;
+    if (!(fields >> e.sha256 >> e.frames >> id) || e.sha256.size() != 64) {
+      return DataLossError("segment receiver: '" + path + "' has a malformed line: '" + line + "'");
+    }
+    stored[id] = e;
   }
   return Status::Ok();
 }
@@ -175,7 +191,15 @@ Partial* SegmentReceiver::State::OpenPartial(const msg::SegmentManifest& m, bool
   p->journal_fd = ::open((base + ".journal").c_str(), flags | O_APPEND, 0644);
   if (p->data_fd < 0 || p->journal_fd < 0) return nullptr;
   if (resume) {
-    // Every journalled index was synced before it was written down.
+    // Every journalled index was synced before it was written down. A kill
+    // during an append may leave a torn last entry: cut it off first, so
+    // later appends stay aligned.
+    struct stat st {};
+    if (::fstat(p->journal_fd, &st) != 0 ||
+        ::ftruncate(p->journal_fd,
+                    st.st_size - st.st_size % static_cast<off_t>(sizeof(uint32_t))) != 0) {
+      return nullptr;
+    }
     uint32_t index;
     while (::read(p->journal_fd, &index, sizeof(index)) == sizeof(index)) {
       if (index < p->durable.size() && !p->durable[index]) {
@@ -362,15 +386,21 @@ void SegmentReceiver::State::Complete(Partial& p) {
     Discard(m.segment_id());
     return;
   }
-  // Recorded before the ack: a crash in between only means the next
-  // manifest of this id is answered from the index.
+  // Recorded, durably, before the ack and before the partial files go. A
+  // crash before the record means the handler runs again for this upload
+  // (it is idempotent); after it, the next manifest is answered from here.
   const std::string line = m.sha256() + " " + std::to_string(*frames) + " " + m.segment_id() + "\n";
-  const int fd = ::open((options.dir + "/stored.index").c_str(),
-                        O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-  if (fd >= 0) {
-    (void)!::write(fd, line.data(), line.size());
-    ::fdatasync(fd);
-    ::close(fd);
+  const std::string index = options.dir + "/stored.index";
+  const int fd = ::open(index.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  const bool written =
+      fd >= 0 && ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size());
+  const Status synced = fd >= 0 && written ? SyncData(fd, index) : Status::Ok();
+  if (fd >= 0) ::close(fd);
+  if (!written || !synced.ok()) {
+    // Not acknowledged: the partial stays complete and the next manifest
+    // tries again. Counted, so a full disk is visible.
+    Count(&Stats::index_errors);
+    return;
   }
   stored[m.segment_id()] = StoredEntry{m.sha256(), *frames};
   Discard(m.segment_id());
@@ -452,7 +482,8 @@ Result<std::unique_ptr<SegmentReceiver>> SegmentReceiver::Create(Participant& pa
     {
       std::lock_guard<std::mutex> lock(s->mutex);
       if (s->manifests.size() >= kMaxQueuedManifests) {
-        s->manifests.pop_front();  // the sender announces again
+        s->manifests.pop_front();  // its sender announces again
+        ++s->stats.manifests_dropped;
       }
       s->manifests.push_back(std::move(m));
     }

@@ -13,6 +13,7 @@
 #include <mutex>
 #include <random>
 #include <set>
+#include <sstream>
 
 #include "hilumi/transport/crc32c.h"
 #include "hilumi/transport/inproc.h"
@@ -72,7 +73,7 @@ class SegmentTransferTest : public ::testing::TestWithParam<Combo> {
     return p.ok() ? std::move(p).value() : nullptr;
   }
 
-  // A receiver that moves each segment into store/ and counts its handling.
+  // A receiver that links each segment into store/ and counts its handling.
   std::unique_ptr<SegmentReceiver> Receiver(Participant& p, uint32_t frames = 42) {
     SegmentReceiver::Options o;
     o.dir = (root_ / "receiver").string();
@@ -81,7 +82,9 @@ class SegmentTransferTest : public ::testing::TestWithParam<Combo> {
           std::lock_guard<std::mutex> lock(mu_);
           ++handled_[m.segment_id()];
           const fs::path to = root_ / "store" / SanitizedName(m.segment_id());
-          fs::rename(path, to);
+          std::error_code ec;
+          fs::create_hard_link(path, to, ec);
+          if (ec) return Result<uint32_t>(InternalError("link: " + ec.message()));
           return Result<uint32_t>(frames);
         });
     EXPECT_TRUE(r.ok()) << r.status().ToString();
@@ -353,6 +356,67 @@ TEST_P(SegmentTransferTest, BadChunksAndManifestsAreCountedAndRejected) {
     EXPECT_EQ(ack.code(), msg::ACK_REJECTED);
     EXPECT_NE(ack.error().find("inconsistent"), std::string::npos) << ack.error();
   }
+}
+
+// A kill during the append of a stored.index line leaves it torn. The next
+// receiver cuts the torn tail, still answers what the whole lines record
+// (without a chunk sent or the handler run again), and records new segments
+// on lines of their own.
+TEST_P(SegmentTransferTest, TornIndexLineIsCutAndLaterRecordsStayWhole) {
+  auto a = Join(GetParam().a, 8, "station"), b = Join(GetParam().b, 8, "coordinator");
+  const std::string file_a = (root_ / "out" / "a").string(),
+                    file_b = (root_ / "out" / "b").string();
+  WriteRandom(file_a, 300000, 21);
+  WriteRandom(file_b, 200000, 22);
+  const std::string index = (root_ / "receiver" / "stored.index").string();
+  {
+    auto receiver = Receiver(*b);
+    auto sender = Sender(*a);
+    auto ack = SendAndWait(*sender, "t/a", file_a);
+    ASSERT_TRUE(ack.ok()) << ack.status().ToString();
+  }
+  std::ofstream(index, std::ios::app) << std::string(64, 'c') << " 7 t/t";  // torn: no newline
+  auto receiver = Receiver(*b);
+  auto sender = Sender(*a);
+  auto again = SendAndWait(*sender, "t/a", file_a);
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_EQ(again->code(), msg::ACK_STORED);
+  EXPECT_EQ(again->frames_counted(), 42u);
+  EXPECT_EQ(sender->stats().chunks_sent, 0u);
+  EXPECT_EQ(Handled("t/a"), 1);
+  auto ack_b = SendAndWait(*sender, "t/b", file_b);
+  ASSERT_TRUE(ack_b.ok()) << ack_b.status().ToString();
+  std::istringstream lines(ReadAll(index));
+  std::vector<std::string> ids;
+  for (std::string line; std::getline(lines, line);) {
+    std::istringstream fields(line);
+    std::string sha, frames, id, extra;
+    fields >> sha >> frames >> id;
+    EXPECT_EQ(sha.size(), 64u) << line;
+    EXPECT_FALSE(fields >> extra) << line;
+    ids.push_back(id);
+  }
+  EXPECT_EQ(ids, (std::vector<std::string>{"t/a", "t/b"}));
+}
+
+TEST(SegmentReceiverTest, MalformedIndexLineIsRefusedAtCreate) {
+  const fs::path dir =
+      fs::temp_directory_path() / ("hilumi-seg-index-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::ofstream(dir / "stored.index") << "not-a-sha 1 x/y\n";
+  ParticipantOptions o;
+  o.vendor = Vendor::kInProcess;
+  o.bus = std::make_shared<InProcessBus>();
+  auto p = Participant::Create(o);
+  ASSERT_TRUE(p.ok());
+  auto r = SegmentReceiver::Create(
+      **p, {.dir = dir.string()},
+      [](const msg::SegmentManifest&, const std::string&) { return Result<uint32_t>(0u); });
+  EXPECT_EQ(r.status().code(), StatusCode::kDataLoss);
+  EXPECT_NE(r.status().message().find("malformed line"), std::string::npos)
+      << r.status().ToString();
+  fs::remove_all(dir);
 }
 
 TEST(SegmentSenderTest, RefusesBadOptionsAndIds) {

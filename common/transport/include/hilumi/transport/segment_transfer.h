@@ -113,11 +113,13 @@ class SegmentReceiver {
   };
 
   struct Stats {
-    uint64_t chunks_stored = 0;     // written and made durable
-    uint64_t chunks_duplicate = 0;  // already held
-    uint64_t chunks_corrupt = 0;    // CRC-32C, offset or size wrong
-    uint64_t chunks_unknown = 0;    // for a segment without a manifest (yet)
-    uint64_t chunks_dropped = 0;    // the disk queue was full
+    uint64_t chunks_stored = 0;      // written and made durable
+    uint64_t chunks_duplicate = 0;   // already held
+    uint64_t chunks_corrupt = 0;     // CRC-32C, offset or size wrong
+    uint64_t chunks_unknown = 0;     // for a segment without a manifest (yet)
+    uint64_t chunks_dropped = 0;     // the disk queue was full, or a write failed
+    uint64_t manifests_dropped = 0;  // the manifest queue was full (senders announce again)
+    uint64_t index_errors = 0;       // stored.index could not be appended (not acked; retried)
     uint64_t segments_stored = 0;
     uint64_t segments_rejected = 0;
     uint64_t acks_sent = 0;
@@ -125,8 +127,13 @@ class SegmentReceiver {
   };
 
   // Called on the worker thread with a complete file whose SHA-256 matched:
-  // take the file (rename it away) and return the frames it counts, or return
-  // an error to reject the segment (the sender hears ACK_REJECTED with it).
+  // keep it (hard-link or copy it; do not move or change it, the receiver
+  // removes it once it has recorded the segment) and return the frames it
+  // counts, or return an error to reject the segment (the sender hears
+  // ACK_REJECTED with it). Must be idempotent: if the receiver is killed
+  // after the handler returned but before its record is durable, the handler
+  // is called again for the same segment id and SHA-256 after the restart,
+  // and must give the same answer without counting the segment twice.
   using OnSegment = std::function<Result<uint32_t>(const msg::SegmentManifest& manifest,
                                                    const std::string& path)>;
 

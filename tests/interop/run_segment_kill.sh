@@ -1,0 +1,97 @@
+#!/usr/bin/env bash
+# Segment transfer survives kill -9 of either side, in separate processes and
+# across vendors. For each direction (Fast DDS -> Cyclone DDS, then Cyclone
+# DDS -> Fast DDS): a sender uploads 6 files; the receiver is killed with
+# SIGKILL once it has stored some chunks and restarted; then the sender is
+# killed the same way and restarted (it sends the same files again). Passes
+# when the restarted sender hears ACK_STORED for every file, every file in the
+# store is byte-identical to its source, the receiver's stored.index and the
+# handler's handled.log name each segment exactly once, and no partial files
+# are left. A transfer that finishes before a kill lands fails the test (the
+# kill would have proved nothing).
+#
+# Usage: run_segment_kill.sh PEER_BINARY DOMAIN   (uses DOMAIN and DOMAIN+1)
+set -u
+peer=$1
+base_domain=$2
+work=$(mktemp -d /tmp/hilumi-segkill.XXXXXX)
+trap 'kill -9 $(jobs -p) 2>/dev/null; rm -rf "$work"' EXIT
+
+fail() {
+  echo "FAIL: $*"
+  for f in "$work"/*.log; do [ -f "$f" ] && { echo "== $f"; tail -n 20 "$f"; }; done
+  exit 1
+}
+
+# Waits until the receiver's latest stats line shows at least $2 chunks
+# stored since it started, for at most 30 s. $1 is its log.
+wait_chunks() {
+  local log=$1 want=$2 n
+  for _ in $(seq 1 1500); do
+    n=$(grep -o 'chunks_stored=[0-9]*' "$log" 2>/dev/null | tail -n 1 | cut -d= -f2)
+    [ -n "$n" ] && [ "$n" -ge "$want" ] && return 0
+    sleep 0.02
+  done
+  return 1
+}
+
+mkdir -p "$work/files"
+sizes=(3000000 5000001 7340032 9000000 12582912 16000000)
+for i in "${!sizes[@]}"; do
+  head -c "${sizes[$i]}" /dev/urandom > "$work/files/seg$i.bin"
+done
+
+run_direction() {
+  local from=$1 to=$2 domain=$3 tag="$1-to-$2"
+  local rdir="$work/$tag/receiver" store="$work/$tag/store" rlog="$work/$tag-receiver.log"
+  local slog="$work/$tag-sender.log"
+  mkdir -p "$work/$tag"
+  echo "== $from -> $to on domain $domain"
+
+  "$peer" receive --dds "$to" --domain "$domain" --dir "$rdir" --store "$store" > "$rlog" 2>&1 &
+  local receiver=$!
+  "$peer" send --dds "$from" --domain "$domain" --files "$work/files" --prefix "$tag/" \
+    > "$slog" 2>&1 &
+  local sender=$!
+
+  wait_chunks "$rlog" 8 || fail "$tag: the receiver stored no chunks in 30 s"
+  kill -0 $sender 2>/dev/null || fail "$tag: the sender finished before the receiver was killed"
+  kill -9 $receiver
+  wait $receiver 2>/dev/null
+  echo "receiver killed after $(grep -o 'chunks_stored=[0-9]*' "$rlog" | tail -n 1)"
+
+  "$peer" receive --dds "$to" --domain "$domain" --dir "$rdir" --store "$store" > "$rlog.2" 2>&1 &
+  receiver=$!
+  wait_chunks "$rlog.2" 8 || fail "$tag: the restarted receiver stored no chunks in 30 s"
+  kill -0 $sender 2>/dev/null || fail "$tag: the sender finished before it was killed"
+  kill -9 $sender
+  wait $sender 2>/dev/null
+  echo "sender killed; it had heard $(grep -c '^stored' "$slog") of 6 acks"
+
+  "$peer" send --dds "$from" --domain "$domain" --files "$work/files" --prefix "$tag/" \
+    --timeout 120 > "$slog.2" 2>&1
+  local rc=$?
+  kill -TERM $receiver
+  wait $receiver 2>/dev/null
+  cat "$slog.2"
+  [ $rc -eq 0 ] || fail "$tag: the restarted sender exited $rc"
+  [ "$(grep -c '^stored' "$slog.2")" -eq 6 ] || fail "$tag: not every file acknowledged"
+
+  for f in "$work"/files/*; do
+    local name="${tag}_$(basename "$f")"
+    cmp -s "$f" "$store/$name" || fail "$tag: $store/$name differs from $f or is missing"
+  done
+  local ids dup
+  ids=$(awk '{print $3}' "$rdir/stored.index" | sort)
+  [ "$(echo "$ids" | wc -l)" -eq 6 ] || fail "$tag: stored.index has $(echo "$ids" | wc -l) lines"
+  dup=$(echo "$ids" | uniq -d)
+  [ -z "$dup" ] || fail "$tag: stored.index names $dup twice"
+  [ "$(sort "$store/handled.log" | uniq | wc -l)" -eq 6 ] &&
+    [ "$(wc -l < "$store/handled.log")" -eq 6 ] || fail "$tag: handled.log is not 6 distinct ids"
+  [ -z "$(ls -A "$rdir/partial")" ] || fail "$tag: partial files left: $(ls "$rdir/partial")"
+  echo "$tag: 6 segments stored once each, bytes identical"
+}
+
+run_direction fastdds cyclonedds "$base_domain"
+run_direction cyclonedds fastdds $((base_domain + 1))
+echo "PASS"
