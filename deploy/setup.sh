@@ -24,6 +24,21 @@ if [ "${HILUMI_SKIP_APT:-0}" != 1 ]; then
   fi
 fi
 
+# DDS sockets ask for 4 MiB buffers (ParticipantOptions::socket_buffer_bytes,
+# docs/performance.md); the kernel silently caps them at these limits, whose
+# default (208 KiB) drops fragments of large samples in bursts.
+want=$((4 * 1024 * 1024))
+for key in net.core.rmem_max net.core.wmem_max; do
+  have=$(sysctl -n "$key" 2>/dev/null || echo 0)
+  if [ "$have" -lt "$want" ]; then
+    if as_root sysctl -q -w "$key=$want" 2>/dev/null; then
+      echo "==> raised $key from $have to $want bytes (until reboot)"
+    else
+      echo "==> warning: $key is $have bytes and cannot be raised here; large DDS samples may be dropped in bursts" >&2
+    fi
+  fi
+done
+
 echo "==> configuring build/ (preset dev)"
 cmake --preset dev >/dev/null
 echo "==> building (this takes a few minutes on 2 cores the first time)"
