@@ -26,7 +26,10 @@ ParticipantCore::~ParticipantCore() {
     std::lock_guard<std::mutex> lock(services_mutex_);
     for (auto& [key, service] : services_) service->Close();  // no new work is posted
   }
-  executor_.reset();  // joins; queued tasks are destroyed unrun
+  // Stop first, then destroy: a task still running (a sweep) may reach the
+  // executor through this core until its thread is joined.
+  executor_->Shutdown();  // joins; queued tasks are destroyed unrun
+  executor_.reset();
   services_.clear();  // nothing can call into them any more
   backend_.reset();
 }

@@ -53,7 +53,9 @@ Executor::Executor(int threads, std::string name) : state_(std::make_shared<Stat
           state->cv.wait(lock);
           continue;
         } else {
-          state->cv.wait_until(lock, state->timers.begin()->first.first);
+          // A copy: Cancel() may erase that timer (and its key) while we wait.
+          const Clock::time_point until = state->timers.begin()->first.first;
+          state->cv.wait_until(lock, until);
           continue;
         }
         lock.unlock();
@@ -67,9 +69,12 @@ Executor::Executor(int threads, std::string name) : state_(std::make_shared<Stat
   }
 }
 
-Executor::~Executor() {
+Executor::~Executor() { Shutdown(); }
+
+void Executor::Shutdown() {
   {
     std::lock_guard<std::mutex> lock(state_->mutex);
+    if (state_->stopping) return;
     state_->stopping = true;
   }
   state_->cv.notify_all();
@@ -83,23 +88,20 @@ Executor::~Executor() {
 }
 
 void Executor::Post(Task task) {
-  {
-    std::lock_guard<std::mutex> lock(state_->mutex);
-    state_->tasks.push_back(std::move(task));
-  }
+  // Notified under the lock: once it is released the task may run, and the
+  // task may destroy this executor (allowed), so nothing here may touch
+  // `this` after that.
+  std::lock_guard<std::mutex> lock(state_->mutex);
+  state_->tasks.push_back(std::move(task));
   state_->cv.notify_one();
 }
 
 Executor::TimerId Executor::ScheduleAt(Clock::time_point when, Task task) {
-  bool earliest;
-  TimerId id;
-  {
-    std::lock_guard<std::mutex> lock(state_->mutex);
-    id = state_->next_timer++;
-    earliest = state_->timers.empty() || when < state_->timers.begin()->first.first;
-    state_->timers.emplace(std::make_pair(when, id), std::move(task));
-    state_->timer_deadlines.emplace(id, when);
-  }
+  std::lock_guard<std::mutex> lock(state_->mutex);  // held while notifying, as in Post()
+  const TimerId id = state_->next_timer++;
+  const bool earliest = state_->timers.empty() || when < state_->timers.begin()->first.first;
+  state_->timers.emplace(std::make_pair(when, id), std::move(task));
+  state_->timer_deadlines.emplace(id, when);
   // Threads already wait until an earlier deadline; only a new earliest one
   // needs to wake somebody.
   if (earliest) state_->cv.notify_one();

@@ -43,6 +43,13 @@ class Executor {
   Executor(const Executor&) = delete;
   Executor& operator=(const Executor&) = delete;
 
+  // Stops the threads (joining all but the calling one, if it is one of
+  // them) and drops every task and timer not yet started. Idempotent; the
+  // destructor calls it. After it, Post() and ScheduleAt() queue tasks that
+  // never run. For owners whose tasks may still reach the executor through
+  // them while it stops (ParticipantCore): the object stays valid meanwhile.
+  void Shutdown();
+
   // Runs `task` soon on an executor thread.
   void Post(Task task);
 
