@@ -6,3 +6,24 @@ hilumi_strict_warnings(hilumi_math_bench)
 add_executable(hilumi_sim_bench sim_bench.cc)
 target_link_libraries(hilumi_sim_bench PRIVATE hilumi_sim hilumi_models benchmark::benchmark)
 hilumi_strict_warnings(hilumi_sim_bench)
+
+# Transport benchmarks (docs/performance.md): hilumi's request/reply and
+# pub/sub against raw DDS programs built from idl/ alone. Separate processes,
+# so not Google Benchmark and not in ctest: tests/bench/run_transport_bench.sh
+# runs them.
+add_executable(hilumi_transport_bench transport/transport_bench.cc)
+target_link_libraries(hilumi_transport_bench PRIVATE hilumi_transport CLI11::CLI11)
+hilumi_strict_warnings(hilumi_transport_bench)
+
+# The raw baselines: only idl/-generated code and the vendor's API.
+add_executable(hilumi_raw_fastdds_bench transport/raw_fastdds_bench.cc)
+target_link_libraries(hilumi_raw_fastdds_bench PRIVATE hilumi_msg_fastdds_types fastrtps
+                      CLI11::CLI11 Threads::Threads)
+hilumi_strict_warnings(hilumi_raw_fastdds_bench)
+add_executable(hilumi_raw_cyclone_bench transport/raw_cyclone_bench.cc)
+target_link_libraries(hilumi_raw_cyclone_bench PRIVATE hilumi_msg_cyclone_c CLI11::CLI11
+                      Threads::Threads)
+hilumi_strict_warnings(hilumi_raw_cyclone_bench)
+# Vendor headers trip -Wshadow/-Wextra; they are not ours to fix.
+set_source_files_properties(transport/raw_fastdds_bench.cc transport/raw_cyclone_bench.cc
+  PROPERTIES COMPILE_OPTIONS "-Wno-shadow;-Wno-unused-parameter;-Wno-missing-field-initializers")

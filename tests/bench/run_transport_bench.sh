@@ -1,0 +1,215 @@
+#!/usr/bin/env bash
+# The whole transport comparison of docs/performance.md, on loopback, one
+# process per role, each run on its own DDS domain (170..232, cycling):
+#   1. raw DDS configurations of each vendor, back-to-back, both payloads:
+#      the best one per vendor and payload becomes the baseline;
+#   2. round trips, hilumi against that baseline, for fastdds, cyclonedds and
+#      both mixed pairs, both payloads, 30 Hz and back-to-back (interleaved:
+#      raw, then hilumi, for every cell);
+#   3. what-ifs (publish mode at 30 Hz, socket buffers, shared memory, vendor
+#      defaults between the vendors);
+#   4. throughput, one publisher -> one subscriber of ~40 KB observations,
+#      sensor and bulk profiles, hilumi against raw of the same QoS.
+# Then prints the markdown tables (transport_tables.py).
+#
+# Usage: tests/bench/run_transport_bench.sh [BUILD_DIR]   (default: build)
+# Environment: N30 (round trips at 30 Hz, 300), NMAX (back-to-back, 2000),
+#   NCFG (back-to-back what-ifs, 1000), TPUT_S (seconds per throughput run,
+#   10), OUT (directory for results.csv and logs; a new /tmp one by default),
+#   QUICK=1 (a smoke run: a few round trips, 2 s throughput runs).
+# Needs: the benchmark programs built (HILUMI_BUILD_BENCHMARKS=ON), python3.
+set -u
+here=$(cd "$(dirname "$0")" && pwd)
+build=${1:-build}
+bin=$build/tests/bench
+for p in hilumi_transport_bench hilumi_raw_fastdds_bench hilumi_raw_cyclone_bench; do
+  [ -x "$bin/$p" ] || { echo "missing $bin/$p: build with HILUMI_BUILD_BENCHMARKS=ON" >&2; exit 2; }
+done
+N30=${N30:-300}
+NMAX=${NMAX:-2000}
+NCFG=${NCFG:-1000}
+TPUT_S=${TPUT_S:-10}
+if [ "${QUICK:-0}" = 1 ]; then N30=30; NMAX=100; NCFG=100; TPUT_S=2; fi
+OUT=${OUT:-$(mktemp -d /tmp/hilumi-transport-bench.XXXXXX)}
+mkdir -p "$OUT"
+results=$OUT/results.csv
+: > "$results"
+: > "$OUT/commands.log"
+
+HIL="$bin/hilumi_transport_bench"
+RF="$bin/hilumi_raw_fastdds_bench"
+RC="$bin/hilumi_raw_cyclone_bench"
+MiB4=4194304
+
+# Raw configurations (flags of both processes of a run).
+declare -A FAST=(
+  [builtin-osbuf]="--publish-mode sync --transport builtin --sockbuf 0"
+  [sync-udp-osbuf]="--publish-mode sync --transport udp --sockbuf 0"
+  [sync-udp-4MiB]="--publish-mode sync --transport udp --sockbuf $MiB4"
+  [sync-shm-osbuf]="--publish-mode sync --transport shm --sockbuf 0"
+  [sync-shm-4MiB]="--publish-mode sync --transport shm --sockbuf $MiB4"
+  [sync-shm8MiB-4MiB]="--publish-mode sync --transport shm --shm-segment 8388608 --sockbuf $MiB4"
+  [async-udp-4MiB]="--publish-mode async --transport udp --sockbuf $MiB4"
+  [async-shm-4MiB]="--publish-mode async --transport shm --sockbuf $MiB4"
+)
+FAST_ORDER="builtin-osbuf sync-udp-osbuf sync-udp-4MiB sync-shm-osbuf sync-shm-4MiB sync-shm8MiB-4MiB async-udp-4MiB async-shm-4MiB"
+declare -A CYC=(
+  [default]=""
+  [maxmsg64k]="--maxmsg 65500"
+  [buf4MiB]="--sockbuf $MiB4"
+  [maxmsg64k-buf4MiB]="--maxmsg 65500 --sockbuf $MiB4"
+)
+CYC_ORDER="default maxmsg64k buf4MiB maxmsg64k-buf4MiB"
+
+domain=170
+run_id=0
+next_domain() {
+  domain=$((domain + 1))
+  [ $domain -gt 232 ] && domain=171
+  run_id=$((run_id + 1))
+}
+
+# rtt SECTION "REPLIER CMD" "REQUESTER CMD": one round-trip run.
+rtt() {
+  local section=$1 rep=$2 req=$3
+  next_domain
+  echo "[$section #$run_id d$domain] $rep --role replier  ||  $req --role requester" >> "$OUT/commands.log"
+  $rep --role replier --domain $domain --lifetime 300 >> "$OUT/replier.log" 2>&1 &
+  local rp=$!
+  echo "== run $run_id: $req" >> "$OUT/requester.log"
+  local line
+  line=$(timeout 200 $req --role requester --domain $domain 2>> "$OUT/requester.log" | grep '^rtt,')
+  kill -TERM $rp 2> /dev/null
+  wait $rp 2> /dev/null
+  if [ -n "$line" ]; then
+    echo "$section,$run_id,$line" >> "$results"
+    echo "  $line" >&2
+  else
+    echo "  run $run_id FAILED (see $OUT/requester.log)" >&2
+  fi
+}
+
+# tput SECTION "SUBSCRIBER CMD" "PUBLISHER CMD": one throughput run.
+tput() {
+  local section=$1 sub=$2 pub=$3
+  next_domain
+  echo "[$section #$run_id d$domain] $sub --role sub  ||  $pub --role pub" >> "$OUT/commands.log"
+  $sub --role sub --domain $domain --lifetime $((TPUT_S + 60)) > "$OUT/sub.out" 2>> "$OUT/sub.log" &
+  local sp=$!
+  sleep 0.5
+  local pline
+  pline=$(timeout $((TPUT_S + 60)) $pub --role pub --domain $domain --duration "$TPUT_S" \
+            2>> "$OUT/pub.log" | grep '^pub,')
+  wait $sp
+  local sline
+  sline=$(grep '^tput,' "$OUT/sub.out")
+  [ -n "$pline" ] && echo "$section,$run_id,$pline" >> "$results"
+  [ -n "$sline" ] && echo "$section,$run_id,$sline" >> "$results"
+  echo "  $pline" >&2
+  echo "  $sline" >&2
+}
+
+cmd_for() {  # cmd_for VENDOR-OF-RAW CONFIG: the raw program with its flags
+  if [ "$1" = fastdds ]; then echo "$RF ${FAST[$2]}"; else echo "$RC ${CYC[$2]}"; fi
+}
+
+echo "hilumi transport benchmark: $(git -C "$here" rev-parse --short HEAD 2> /dev/null)" \
+     "$(date -u +%FT%TZ) nproc=$(nproc)" \
+     "cpu='$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //')'" \
+     "rmem_max=$(cat /proc/sys/net/core/rmem_max) wmem_max=$(cat /proc/sys/net/core/wmem_max)" \
+     "N30=$N30 NMAX=$NMAX NCFG=$NCFG TPUT_S=$TPUT_S out=$OUT" | tee "$OUT/header.txt" >&2
+start=$(date +%s)
+
+# --- 1. raw configurations, back-to-back --------------------------------------
+echo "# 1. raw configurations" >&2
+for payload in jpeg20k raw224; do
+  for c in $FAST_ORDER; do
+    rtt rawcfg "$RF ${FAST[$c]}" \
+        "$RF ${FAST[$c]} --config $c --peer-dds fastdds --payload $payload --rate max --count $NCFG --max-seconds 15"
+  done
+  for c in $CYC_ORDER; do
+    rtt rawcfg "$RC ${CYC[$c]}" \
+        "$RC ${CYC[$c]} --config $c --peer-dds cyclonedds --payload $payload --rate max --count $NCFG --max-seconds 15"
+  done
+done
+declare -A BEST
+for payload in jpeg20k raw224; do
+  for v in fastdds cyclonedds; do
+    b=$(python3 "$here/transport_tables.py" best "$results" $v $payload)
+    if [ -z "$b" ]; then
+      b=$([ $v = fastdds ] && echo sync-udp-4MiB || echo maxmsg64k-buf4MiB)
+      echo "no clean raw $v run for $payload; using $b" >&2
+    fi
+    BEST[$v.$payload]=$b
+    echo "best raw $v for $payload: $b" | tee -a "$OUT/header.txt" >&2
+  done
+done
+
+# --- 2. round trips: hilumi against the best raw ---------------------------------
+echo "# 2. round trips" >&2
+for payload in jpeg20k raw224; do
+  for rate in 30 max; do
+    if [ $rate = 30 ]; then n=$N30; limit=$((N30 / 30 + 20)); else n=$NMAX; limit=30; fi
+    for p in "fastdds fastdds" "cyclonedds cyclonedds" "fastdds cyclonedds" "cyclonedds fastdds"; do
+      set -- $p
+      qc=${BEST[$1.$payload]}
+      pc=${BEST[$2.$payload]}
+      common="--payload $payload --rate $rate --count $n --max-seconds $limit"
+      rtt main "$(cmd_for $2 $pc)" "$(cmd_for $1 $qc) --config $qc|$pc --peer-dds $2 $common"
+      rtt main "$HIL --dds $2" "$HIL --dds $1 --peer-dds $2 --config defaults $common"
+    done
+  done
+done
+
+# --- 3. what-ifs ------------------------------------------------------------------
+echo "# 3. what-ifs" >&2
+# Publish mode where the issue saw it matter: 30 Hz, 40 KB requests.
+for c in sync-udp-4MiB async-udp-4MiB sync-shm-4MiB async-shm-4MiB; do
+  rtt whatif "$RF ${FAST[$c]}" \
+      "$RF ${FAST[$c]} --config $c --peer-dds fastdds --payload jpeg20k --rate 30 --count $N30 --max-seconds $((N30 / 30 + 20))"
+done
+# Between the vendors with each vendor's defaults (no tuned buffers), and tuned.
+for payload in jpeg20k raw224; do
+  common="--payload $payload --rate max --count $NCFG --max-seconds 15"
+  rtt whatif "$RF ${FAST[sync-udp-osbuf]}" "$RC --config default|sync-udp-osbuf --peer-dds fastdds $common"
+  rtt whatif "$RC" "$RF ${FAST[sync-udp-osbuf]} --config sync-udp-osbuf|default --peer-dds cyclonedds $common"
+  rtt whatif "$RF ${FAST[sync-udp-4MiB]}" "$RC --config default|sync-udp-4MiB --peer-dds fastdds $common"
+  rtt whatif "$RF ${FAST[sync-udp-4MiB]}" \
+      "$RC ${CYC[maxmsg64k-buf4MiB]} --config maxmsg64k-buf4MiB|sync-udp-4MiB --peer-dds fastdds $common"
+done
+# hilumi with other ParticipantOptions.
+cyc_default_xml=$OUT/cyclone-default.xml
+$RC --print-config > "$cyc_default_xml"
+cyc_maxmsg_xml=$OUT/cyclone-maxmsg64k-osbuf.xml
+$RC --print-config --maxmsg 65500 > "$cyc_maxmsg_xml"
+for payload in jpeg20k raw224; do
+  common="--payload $payload --rate max --count $NCFG --max-seconds 15"
+  rtt whatif "$HIL --dds fastdds --shm" "$HIL --dds fastdds --shm --peer-dds fastdds --config shm $common"
+  rtt whatif "$HIL --dds fastdds --sockbuf 0" "$HIL --dds fastdds --sockbuf 0 --peer-dds fastdds --config osbuf $common"
+  rtt whatif "$HIL --dds cyclonedds --vendor-config $cyc_default_xml" \
+      "$HIL --dds cyclonedds --vendor-config $cyc_default_xml --peer-dds cyclonedds --config cyclone-defaults $common"
+  rtt whatif "$HIL --dds cyclonedds --vendor-config $cyc_maxmsg_xml" \
+      "$HIL --dds cyclonedds --vendor-config $cyc_maxmsg_xml --peer-dds cyclonedds --config maxmsg64k-osbuf $common"
+  rtt whatif "$HIL --dds fastdds --sockbuf 0" "$HIL --dds cyclonedds --peer-dds fastdds --config fastdds-replier-osbuf $common"
+done
+
+# --- 4. throughput ----------------------------------------------------------------
+echo "# 4. throughput" >&2
+for profile in sensor bulk; do
+  for v in fastdds cyclonedds; do
+    if [ $v = fastdds ]; then cfgs="sync-udp-4MiB sync-shm-4MiB"; else cfgs="default maxmsg64k-buf4MiB"; fi
+    for c in $cfgs; do
+      raw=$(cmd_for $v $c)
+      tput tputcfg "$raw --profile $profile --peer-dds $v --config $c" "$raw --profile $profile --config $c"
+    done
+    tput tput "$HIL --dds $v --profile $profile --peer-dds $v --config defaults" \
+        "$HIL --dds $v --profile $profile --config defaults"
+  done
+done
+# Fast DDS bulk with a history that never fills (what the failed writes depend on).
+tput whatif "$RF ${FAST[sync-udp-4MiB]} --profile bulk --bulk-max-samples 5000 --peer-dds fastdds --config max_samples5000" \
+    "$RF ${FAST[sync-udp-4MiB]} --profile bulk --bulk-max-samples 5000 --config max_samples5000"
+
+echo "finished in $(( $(date +%s) - start )) s; results in $results" | tee -a "$OUT/header.txt" >&2
+cat "$OUT/header.txt"
+python3 "$here/transport_tables.py" tables "$results"
