@@ -13,10 +13,11 @@
 # Then prints the markdown tables (transport_tables.py).
 #
 # Usage: tests/bench/run_transport_bench.sh [BUILD_DIR]   (default: build)
-# Environment: N30 (round trips at 30 Hz, 300), NMAX (back-to-back, 2000),
-#   NCFG (back-to-back what-ifs, 1000), TPUT_S (seconds per throughput run,
-#   10), OUT (directory for results.csv and logs; a new /tmp one by default),
-#   QUICK=1 (a smoke run: a few round trips, 2 s throughput runs).
+# Environment: N30 (round trips at 30 Hz, 300), NMAX (back-to-back, 5000),
+#   NCFG (back-to-back what-ifs, 3000), TPUT_S (seconds per throughput run,
+#   10), TPUT_WHATIF_S (seconds per throughput what-if, 5), OUT (directory
+#   for results.csv and logs; a new /tmp one by default), QUICK=1 (a smoke
+#   run: a few round trips, 2 s throughput runs).
 # Needs: the benchmark programs built (HILUMI_BUILD_BENCHMARKS=ON), python3.
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
@@ -26,10 +27,11 @@ for p in hilumi_transport_bench hilumi_raw_fastdds_bench hilumi_raw_cyclone_benc
   [ -x "$bin/$p" ] || { echo "missing $bin/$p: build with HILUMI_BUILD_BENCHMARKS=ON" >&2; exit 2; }
 done
 N30=${N30:-300}
-NMAX=${NMAX:-2000}
-NCFG=${NCFG:-1000}
+NMAX=${NMAX:-5000}
+NCFG=${NCFG:-3000}
 TPUT_S=${TPUT_S:-10}
-if [ "${QUICK:-0}" = 1 ]; then N30=30; NMAX=100; NCFG=100; TPUT_S=2; fi
+TPUT_WHATIF_S=${TPUT_WHATIF_S:-5}
+if [ "${QUICK:-0}" = 1 ]; then N30=30; NMAX=100; NCFG=100; TPUT_S=2; TPUT_WHATIF_S=1; fi
 OUT=${OUT:-$(mktemp -d /tmp/hilumi-transport-bench.XXXXXX)}
 mkdir -p "$OUT"
 results=$OUT/results.csv
@@ -52,7 +54,10 @@ declare -A FAST=(
   [async-udp-4MiB]="--publish-mode async --transport udp --sockbuf $MiB4"
   [async-shm-4MiB]="--publish-mode async --transport shm --sockbuf $MiB4"
 )
-FAST_ORDER="builtin-osbuf sync-udp-osbuf sync-udp-4MiB sync-shm-osbuf sync-shm-4MiB sync-shm8MiB-4MiB async-udp-4MiB async-shm-4MiB"
+FAST_ORDER="builtin-osbuf sync-udp-osbuf sync-udp-4MiB sync-shm-osbuf sync-shm-4MiB sync-shm8MiB-4MiB async-udp-4MiB"
+# Between the vendors shared memory plays no part: the Fast DDS side's
+# candidates are its UDP configurations, each vendor's defaults included.
+MIXED="sync-udp-osbuf/default sync-udp-4MiB/default sync-udp-4MiB/maxmsg64k sync-udp-4MiB/maxmsg64k-buf4MiB"
 declare -A CYC=(
   [default]=""
   [maxmsg64k]="--maxmsg 65500"
@@ -89,16 +94,16 @@ rtt() {
   fi
 }
 
-# tput SECTION "SUBSCRIBER CMD" "PUBLISHER CMD": one throughput run.
+# tput SECTION "SUBSCRIBER CMD" "PUBLISHER CMD" [SECONDS]: one throughput run.
 tput() {
-  local section=$1 sub=$2 pub=$3
+  local section=$1 sub=$2 pub=$3 secs=${4:-$TPUT_S}
   next_domain
   echo "[$section #$run_id d$domain] $sub --role sub  ||  $pub --role pub" >> "$OUT/commands.log"
-  $sub --role sub --domain $domain --lifetime $((TPUT_S + 60)) > "$OUT/sub.out" 2>> "$OUT/sub.log" &
+  $sub --role sub --domain $domain --lifetime $((secs + 60)) > "$OUT/sub.out" 2>> "$OUT/sub.log" &
   local sp=$!
   sleep 0.5
   local pline
-  pline=$(timeout $((TPUT_S + 60)) $pub --role pub --domain $domain --duration "$TPUT_S" \
+  pline=$(timeout $((secs + 60)) $pub --role pub --domain $domain --duration "$secs" \
             2>> "$OUT/pub.log" | grep '^pub,')
   wait $sp
   local sline
@@ -125,23 +130,36 @@ echo "# 1. raw configurations" >&2
 for payload in jpeg20k raw224; do
   for c in $FAST_ORDER; do
     rtt rawcfg "$RF ${FAST[$c]}" \
-        "$RF ${FAST[$c]} --config $c --peer-dds fastdds --payload $payload --rate max --count $NCFG --max-seconds 15"
+        "$RF ${FAST[$c]} --config $c --peer-dds fastdds --payload $payload --rate max --count $NCFG --max-seconds 10"
   done
   for c in $CYC_ORDER; do
     rtt rawcfg "$RC ${CYC[$c]}" \
-        "$RC ${CYC[$c]} --config $c --peer-dds cyclonedds --payload $payload --rate max --count $NCFG --max-seconds 15"
+        "$RC ${CYC[$c]} --config $c --peer-dds cyclonedds --payload $payload --rate max --count $NCFG --max-seconds 10"
+  done
+  for m in $MIXED; do
+    f=${m%/*}
+    c=${m#*/}
+    rtt rawcfg "$RC ${CYC[$c]}" \
+        "$RF ${FAST[$f]} --config $f|$c --peer-dds cyclonedds --payload $payload --rate max --count $NCFG --max-seconds 10"
+    rtt rawcfg "$RF ${FAST[$f]}" \
+        "$RC ${CYC[$c]} --config $c|$f --peer-dds fastdds --payload $payload --rate max --count $NCFG --max-seconds 10"
   done
 done
+# BEST[requester.replier.payload] = "requester config|replier config"
 declare -A BEST
 for payload in jpeg20k raw224; do
-  for v in fastdds cyclonedds; do
-    b=$(python3 "$here/transport_tables.py" best "$results" $v $payload)
+  for p in "fastdds fastdds" "cyclonedds cyclonedds" "fastdds cyclonedds" "cyclonedds fastdds"; do
+    set -- $p
+    b=$(python3 "$here/transport_tables.py" best "$results" $1 $2 $payload)
     if [ -z "$b" ]; then
-      b=$([ $v = fastdds ] && echo sync-udp-4MiB || echo maxmsg64k-buf4MiB)
-      echo "no clean raw $v run for $payload; using $b" >&2
+      q=$([ $1 = fastdds ] && echo sync-udp-4MiB || echo maxmsg64k-buf4MiB)
+      r=$([ $2 = fastdds ] && echo sync-udp-4MiB || echo maxmsg64k-buf4MiB)
+      b="$q|$r"
+      echo "no clean raw run for $1 -> $2, $payload; using $b" >&2
     fi
-    BEST[$v.$payload]=$b
-    echo "best raw $v for $payload: $b" | tee -a "$OUT/header.txt" >&2
+    [ "${b#*|}" = "$b" ] && b="$b|$b"
+    BEST[$1.$2.$payload]=$b
+    echo "best raw $1 -> $2 for $payload: $b" | tee -a "$OUT/header.txt" >&2
   done
 done
 
@@ -152,8 +170,9 @@ for payload in jpeg20k raw224; do
     if [ $rate = 30 ]; then n=$N30; limit=$((N30 / 30 + 20)); else n=$NMAX; limit=30; fi
     for p in "fastdds fastdds" "cyclonedds cyclonedds" "fastdds cyclonedds" "cyclonedds fastdds"; do
       set -- $p
-      qc=${BEST[$1.$payload]}
-      pc=${BEST[$2.$payload]}
+      b=${BEST[$1.$2.$payload]}
+      qc=${b%|*}
+      pc=${b#*|}
       common="--payload $payload --rate $rate --count $n --max-seconds $limit"
       rtt main "$(cmd_for $2 $pc)" "$(cmd_for $1 $qc) --config $qc|$pc --peer-dds $2 $common"
       rtt main "$HIL --dds $2" "$HIL --dds $1 --peer-dds $2 --config defaults $common"
@@ -164,18 +183,9 @@ done
 # --- 3. what-ifs ------------------------------------------------------------------
 echo "# 3. what-ifs" >&2
 # Publish mode where the issue saw it matter: 30 Hz, 40 KB requests.
-for c in sync-udp-4MiB async-udp-4MiB sync-shm-4MiB async-shm-4MiB; do
+for c in sync-udp-4MiB async-udp-4MiB sync-shm-4MiB; do
   rtt whatif "$RF ${FAST[$c]}" \
       "$RF ${FAST[$c]} --config $c --peer-dds fastdds --payload jpeg20k --rate 30 --count $N30 --max-seconds $((N30 / 30 + 20))"
-done
-# Between the vendors with each vendor's defaults (no tuned buffers), and tuned.
-for payload in jpeg20k raw224; do
-  common="--payload $payload --rate max --count $NCFG --max-seconds 15"
-  rtt whatif "$RF ${FAST[sync-udp-osbuf]}" "$RC --config default|sync-udp-osbuf --peer-dds fastdds $common"
-  rtt whatif "$RC" "$RF ${FAST[sync-udp-osbuf]} --config sync-udp-osbuf|default --peer-dds cyclonedds $common"
-  rtt whatif "$RF ${FAST[sync-udp-4MiB]}" "$RC --config default|sync-udp-4MiB --peer-dds fastdds $common"
-  rtt whatif "$RF ${FAST[sync-udp-4MiB]}" \
-      "$RC ${CYC[maxmsg64k-buf4MiB]} --config maxmsg64k-buf4MiB|sync-udp-4MiB --peer-dds fastdds $common"
 done
 # hilumi with other ParticipantOptions.
 cyc_default_xml=$OUT/cyclone-default.xml
@@ -183,7 +193,7 @@ $RC --print-config > "$cyc_default_xml"
 cyc_maxmsg_xml=$OUT/cyclone-maxmsg64k-osbuf.xml
 $RC --print-config --maxmsg 65500 > "$cyc_maxmsg_xml"
 for payload in jpeg20k raw224; do
-  common="--payload $payload --rate max --count $NCFG --max-seconds 15"
+  common="--payload $payload --rate max --count $NCFG --max-seconds 10"
   rtt whatif "$HIL --dds fastdds --shm" "$HIL --dds fastdds --shm --peer-dds fastdds --config shm $common"
   rtt whatif "$HIL --dds fastdds --sockbuf 0" "$HIL --dds fastdds --sockbuf 0 --peer-dds fastdds --config osbuf $common"
   rtt whatif "$HIL --dds cyclonedds --vendor-config $cyc_default_xml" \
@@ -206,9 +216,30 @@ for profile in sensor bulk; do
         "$HIL --dds $v --profile $profile --config defaults"
   done
 done
+# What-ifs at TPUT_WHATIF_S seconds each.
+F4="${FAST[sync-udp-4MiB]}"
+C4="${CYC[maxmsg64k-buf4MiB]}"
+w=$TPUT_WHATIF_S
+# A raw Fast DDS reader taking on a thread of its own (hilumi's shape: the
+# listener only wakes a thread) with hilumi's reader depth 1, and with 8.
+for d in 1 8; do
+  tput whatif "$RF $F4 --take-thread --reader-depth $d --profile sensor --peer-dds fastdds --config take-thread-depth$d" \
+      "$RF $F4 --profile sensor --config take-thread-depth$d" $w
+done
+# The sensor stream at a rate a subscriber can keep up with (2000 samples/s).
+for v in fastdds cyclonedds; do
+  if [ $v = fastdds ]; then raw="$RF $F4"; else raw="$RC $C4"; fi
+  tput whatif "$raw --profile sensor --peer-dds $v --config 2000Hz" "$raw --profile sensor --pub-rate 2000 --config 2000Hz" $w
+  tput whatif "$HIL --dds $v --profile sensor --peer-dds $v --config 2000Hz" \
+      "$HIL --dds $v --profile sensor --pub-rate 2000 --config 2000Hz" $w
+done
+tput whatif "$RF $F4 --take-thread --profile sensor --peer-dds fastdds --config 2000Hz-take-thread-depth1" \
+    "$RF $F4 --profile sensor --pub-rate 2000 --config 2000Hz-take-thread-depth1" $w
+tput whatif "$RF $F4 --take-thread --reader-depth 8 --profile sensor --peer-dds fastdds --config 2000Hz-take-thread-depth8" \
+    "$RF $F4 --profile sensor --pub-rate 2000 --config 2000Hz-take-thread-depth8" $w
 # Fast DDS bulk with a history that never fills (what the failed writes depend on).
-tput whatif "$RF ${FAST[sync-udp-4MiB]} --profile bulk --bulk-max-samples 5000 --peer-dds fastdds --config max_samples5000" \
-    "$RF ${FAST[sync-udp-4MiB]} --profile bulk --bulk-max-samples 5000 --config max_samples5000"
+tput whatif "$RF $F4 --profile bulk --bulk-max-samples 5000 --peer-dds fastdds --config max_samples5000" \
+    "$RF $F4 --profile bulk --bulk-max-samples 5000 --config max_samples5000" $w
 
 echo "finished in $(( $(date +%s) - start )) s; results in $results" | tee -a "$OUT/header.txt" >&2
 cat "$OUT/header.txt"

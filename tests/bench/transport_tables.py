@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """Tables for run_transport_bench.sh from the CSV lines its programs print.
 
-  transport_tables.py best RESULTS VENDOR PAYLOAD   name of the best raw config
+  transport_tables.py best RESULTS REQ REP PAYLOAD  name of the best raw config
   transport_tables.py tables RESULTS                markdown tables on stdout
 
 RESULTS has one line per run: "<section>,<run>,<line the program printed>"
 (bench_util.h has the field lists). The best raw configuration of a vendor
-for a payload is the one with the lowest p50 + p99 in the back-to-back
-what-if runs, among those with no timeout, error or trip over 50 ms.
+pair for a payload is the one with the lowest p50 + p99 in the back-to-back
+raw runs, among those with no timeout, error or trip over 50 ms.
 """
 import csv
 import sys
@@ -15,7 +15,7 @@ from collections import defaultdict
 
 RTT = ["kind", "impl", "requester", "replier", "config", "payload", "rate", "requested", "ok",
        "timeouts", "errors", "p50_us", "p90_us", "p99_us", "max_us", "mean_us", "over_50ms",
-       "seconds"]
+       "seconds", "first_tries", "first_reply_ms"]
 TPUT = ["kind", "impl", "publisher", "subscriber", "config", "profile", "received", "gaps",
         "out_of_order", "mw_lost", "seconds", "samples_per_s", "mb_per_s"]
 PUB = ["kind", "impl", "publisher", "config", "profile", "written", "write_errors", "seconds",
@@ -51,11 +51,11 @@ def clean(row):
             and int(row["ok"]) == int(row["requested"]) and int(row["ok"]) > 0)
 
 
-def best(rows, vendor, payload):
-    """The raw config (requester side label) with the lowest p50 + p99."""
+def best(rows, requester, replier, payload):
+    """The raw config label with the lowest p50 + p99."""
     cands = [r for r in rows if r["section"] == "rawcfg" and r["kind"] == "rtt"
-             and r["requester"] == vendor and r["payload"] == payload and r["rate"] == "max"
-             and clean(r)]
+             and r["requester"] == requester and r["replier"] == replier
+             and r["payload"] == payload and r["rate"] == "max" and clean(r)]
     if not cands:
         return ""
     return min(cands, key=lambda r: num(r, "p50_us") + num(r, "p99_us"))["config"]
@@ -92,6 +92,10 @@ def faults(row):
     return ", ".join(out) if out else "none"
 
 
+def first(row):
+    return f"{num(row, 'first_reply_ms'):.0f} ({row['first_tries']})"
+
+
 def rtt_table(rows, title):
     print(f"\n### {title}\n")
     print("| requester -> replier | config | payload | rate | n | p50 us | p99 us | max us | faults |")
@@ -108,8 +112,8 @@ def main_table(rows):
            if r["impl"] == "raw"}
     print("\n### Round trip: hilumi against the best raw configuration (ratio = hilumi / raw)\n")
     print("| requester -> replier | payload | rate | raw p50 | raw p99 | hilumi p50 | hilumi p99 "
-          "| ratio p50 | ratio p99 | faults (hilumi; raw) | goal |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "| ratio p50 | ratio p99 | faults (hilumi; raw) | goal | first reply ms (tries), hilumi; raw |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in runs:
         if r["impl"] != "hilumi":
             continue
@@ -121,7 +125,7 @@ def main_table(rows):
         print(f"| {pair(r)} | {r['payload']} | {r['rate']} | {fmt_us(num(b, 'p50_us'))} | "
               f"{fmt_us(num(b, 'p99_us'))} | {fmt_us(num(r, 'p50_us'))} | {fmt_us(num(r, 'p99_us'))} | "
               f"{fmt_ratio(r50)} | {fmt_ratio(r99)} | {faults(r)}; {faults(b)} | "
-              f"{'met' if ok else '**not met**'} |")
+              f"{'met' if ok else '**not met**'} | {first(r)}; {first(b)} |")
     print("\nRaw configurations used (requester|replier):\n")
     seen = set()
     for r in runs:
@@ -171,15 +175,16 @@ def tput_tables(rows):
 def tables(rows):
     main_table(rows)
     rtt_table([r for r in rows if r["section"] == "rawcfg" and r["kind"] == "rtt"],
-              "Raw DDS configurations (what-ifs; the best per vendor and payload is the baseline)")
+              "Raw DDS configurations, back-to-back (the best per vendor pair and payload is the "
+              "baseline)")
     rtt_table([r for r in rows if r["section"] == "whatif" and r["kind"] == "rtt"],
               "Other what-ifs (raw and hilumi)")
     tput_tables(rows)
 
 
 def run(argv):
-    if len(argv) == 5 and argv[1] == "best":
-        print(best(load(argv[2]), argv[3], argv[4]))
+    if len(argv) == 6 and argv[1] == "best":
+        print(best(load(argv[2]), argv[3], argv[4], argv[5]))
     elif len(argv) == 3 and argv[1] == "tables":
         tables(load(argv[2]))
     else:

@@ -95,6 +95,8 @@ struct RoundTripResult {
   int requested = 0;
   int ok = 0, timeouts = 0, errors = 0;
   int over_50ms = 0;  // successful trips slower than 50 ms: what a stall looks like
+  int first_tries = 0;       // requests sent until the first reply came (250 ms each)
+  double first_reply_ms = 0;  // from the first of them to that reply
   double seconds = 0;
   std::vector<int64_t> rtt_ns;  // successful trips, in order
   std::string first_error;
@@ -110,15 +112,18 @@ RoundTripResult RoundTripLoop(const RoundTripOptions& o, Once&& once) {
   // Discovery and the first sample of a fresh volatile writer may be lost
   // (the remote reader has not discovered it yet): retry briefly until the
   // first reply, then warm up.
-  const auto first_end = Clock::now() + std::chrono::duration<double>(o.first_reply_s);
+  const auto first_start = Clock::now();
+  const auto first_end = first_start + std::chrono::duration<double>(o.first_reply_s);
   bool got_first = false;
   while (Clock::now() < first_end) {
+    ++r.first_tries;
     Trip t = once(++sequence, std::chrono::milliseconds(250));
     if (t.outcome == Outcome::kOk) {
       got_first = true;
       break;
     }
   }
+  r.first_reply_ms = std::chrono::duration<double, std::milli>(Clock::now() - first_start).count();
   if (!got_first) {
     r.first_error = "no reply within " + std::to_string(o.first_reply_s) + " s";
     return r;
@@ -171,7 +176,7 @@ inline double PercentileUs(std::vector<int64_t> v, double q) {
 
 inline const char* RoundTripCsvHeader() {
   return "kind,impl,requester,replier,config,payload,rate,requested,ok,timeouts,errors,"
-         "p50_us,p90_us,p99_us,max_us,mean_us,over_50ms,seconds";
+         "p50_us,p90_us,p99_us,max_us,mean_us,over_50ms,seconds,first_tries,first_reply_ms";
 }
 
 // One CSV line on stdout (the header too if HILUMI_BENCH_HEADER is set).
@@ -187,11 +192,12 @@ inline void PrintRoundTripCsv(const std::string& impl, const std::string& reques
                        : static_cast<double>(*std::max_element(r.rtt_ns.begin(), r.rtt_ns.end())) /
                              1000.0;
   const std::string rate = o.rate_hz > 0 ? std::to_string(static_cast<int>(o.rate_hz)) : "max";
-  std::printf("rtt,%s,%s,%s,%s,%s,%s,%d,%d,%d,%d,%.1f,%.1f,%.1f,%.1f,%.1f,%d,%.2f\n", impl.c_str(),
+  std::printf("rtt,%s,%s,%s,%s,%s,%s,%d,%d,%d,%d,%.1f,%.1f,%.1f,%.1f,%.1f,%d,%.2f,%d,%.1f\n",
+              impl.c_str(),
               requester.c_str(), replier.c_str(), config.c_str(), o.payload.c_str(), rate.c_str(),
               r.requested, r.ok, r.timeouts, r.errors, PercentileUs(r.rtt_ns, 0.50),
               PercentileUs(r.rtt_ns, 0.90), PercentileUs(r.rtt_ns, 0.99), max_us, mean,
-              r.over_50ms, r.seconds);
+              r.over_50ms, r.seconds, r.first_tries, r.first_reply_ms);
   std::fflush(stdout);
   if (!r.first_error.empty()) std::fprintf(stderr, "round trips: %s\n", r.first_error.c_str());
 }

@@ -34,6 +34,7 @@ struct Flags {
   uint32_t domain = 170;
   int64_t sockbuf = 0, maxmsg = 0, whc_high = 0;
   double max_seconds = 60, duration = 10, lifetime = 600, pub_rate = 0;
+  int reader_depth = 0;  // sensor profile: reader KEEP_LAST depth (0 = hilumi's, 1)
   bool print_config = false;
 };
 
@@ -327,7 +328,12 @@ int RunRequester(const Flags& f) {
 
 // ----------------------------------------------------------- throughput --
 
-Profile ThroughputProfile(const Flags& f) { return f.profile == "bulk" ? Bulk() : Sensor(); }
+Profile ThroughputProfile(const Flags& f) {
+  if (f.profile == "bulk") return Bulk();
+  Profile p = Sensor();
+  if (f.reader_depth > 0) p.reader_depth = f.reader_depth;
+  return p;
+}
 
 int RunPublisher(const Flags& f) {
   Node node(f);
@@ -406,6 +412,7 @@ int main(int argc, char** argv) {
   app.add_option("--pub-rate", f.pub_rate, "publisher: samples per second (0 = back-to-back)");
   app.add_option("--lifetime", f.lifetime, "replier/subscriber: exit after this long at most");
   app.add_option("--config", f.config, "a label for the CSV");
+  app.add_option("--reader-depth", f.reader_depth, "sensor: reader KEEP_LAST depth (0 = 1, as hilumi)");
   app.add_option("--sockbuf", f.sockbuf, "socket buffer bytes (0 = Cyclone default)");
   app.add_option("--maxmsg", f.maxmsg, "MaxMessageSize bytes (0 = Cyclone default)");
   app.add_option("--whc-high", f.whc_high, "WhcHigh bytes (0 = Cyclone default)");

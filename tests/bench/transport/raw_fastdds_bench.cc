@@ -59,6 +59,8 @@ struct Flags {
   uint32_t domain = 170;
   int64_t sockbuf = 4 << 20, shm_segment = 0;
   double max_seconds = 60, duration = 10, lifetime = 600, pub_rate = 0;
+  int reader_depth = 0;  // sensor profile: reader KEEP_LAST depth (0 = hilumi's, 1)
+  bool take_thread = false;
 };
 
 eprosima::fastrtps::Duration_t Millis(int64_t ms) {
@@ -314,7 +316,11 @@ int RunRequester(const Flags& f) {
 // ----------------------------------------------------------- throughput --
 
 Profile ThroughputProfile(const Flags& f) {
-  if (f.profile != "bulk") return Sensor();
+  if (f.profile != "bulk") {
+    Profile p = Sensor();
+    if (f.reader_depth > 0) p.reader_depth = f.reader_depth;
+    return p;
+  }
   Profile p = Bulk();
   p.max_samples = f.bulk_max_samples;
   g_extra_samples = f.bulk_extra;
@@ -338,30 +344,77 @@ int RunPublisher(const Flags& f) {
   return 0;
 }
 
+// Takes in the listener (on Fast DDS's receive thread), or, with
+// --take-thread, only signals a thread of its own that takes: the shape of
+// hilumi's reader pump (a thread hop per wake-up), without hilumi.
 class Counter : public dds::DataReaderListener {
  public:
+  explicit Counter(bool take_thread) : take_thread_(take_thread) {}
+  ~Counter() override { Stop(); }
   void on_data_available(dds::DataReader* reader) override {
-    dds::SampleInfo info;
-    while (reader->take_next_sample(&sample_, &info) == ReturnCode_t::RETCODE_OK) {
-      if (!info.valid_data) continue;
-      counter.Record(sample_.id().frame(), sample_.wrist().data().size() + sample_.third().data().size());
+    if (!take_thread_) {
+      TakeAll(reader);
+      return;
     }
+    std::lock_guard<std::mutex> lock(mutex_);
+    reader_ = reader;
+    pending_ = true;
+    cv_.notify_one();
+  }
+  void Start() {
+    if (!take_thread_) return;
+    worker_ = std::thread([this] {
+      std::unique_lock<std::mutex> lock(mutex_);
+      while (!stop_) {
+        cv_.wait(lock, [this] { return pending_ || stop_; });
+        if (stop_) break;
+        pending_ = false;
+        dds::DataReader* reader = reader_;
+        lock.unlock();
+        TakeAll(reader);
+        lock.lock();
+      }
+    });
+  }
+  void Stop() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+      cv_.notify_one();
+    }
+    if (worker_.joinable()) worker_.join();
   }
   ThroughputCounter counter;
 
  private:
+  void TakeAll(dds::DataReader* reader) {
+    dds::SampleInfo info;
+    while (reader->take_next_sample(&sample_, &info) == ReturnCode_t::RETCODE_OK) {
+      if (!info.valid_data) continue;
+      counter.Record(sample_.id().frame(),
+                     sample_.wrist().data().size() + sample_.third().data().size());
+    }
+  }
+  const bool take_thread_;
   msg::Observation sample_;
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  dds::DataReader* reader_ = nullptr;
+  bool pending_ = false, stop_ = false;
+  std::thread worker_;
 };
 
 int RunSubscriber(const Flags& f) {
   Node node(f);
-  Counter counter;
+  Counter counter(f.take_thread);
+  counter.Start();
   dds::DataReader* reader =
       node.Reader(node.Topic<msg::ObservationPubSubType>("hilumi/bench_observation"),
                   ThroughputProfile(f), &counter);
   std::fprintf(stderr, "raw fastdds subscriber ready (domain %u)\n", f.domain);
   const auto s = WaitForStreamEnd(counter.counter, 2.0, f.lifetime);
   reader->set_listener(nullptr);
+  counter.Stop();
   dds::SampleLostStatus lost;
   reader->get_sample_lost_status(lost);
   PrintThroughputCsv("raw", f.peer_dds, "fastdds", f.config, f.profile, s,
@@ -393,6 +446,7 @@ int main(int argc, char** argv) {
   app.add_option("--pub-rate", f.pub_rate, "publisher: samples per second (0 = back-to-back)");
   app.add_option("--lifetime", f.lifetime, "replier/subscriber: exit after this long at most");
   app.add_option("--config", f.config, "a label for the CSV");
+  app.add_option("--reader-depth", f.reader_depth, "sensor: reader KEEP_LAST depth (0 = 1, as hilumi)");
   app.add_option("--publish-mode", f.publish_mode, "sync | async")
       ->check(CLI::IsMember({"sync", "async"}));
   app.add_option("--transport", f.transport, "udp | shm | builtin")
@@ -401,6 +455,7 @@ int main(int argc, char** argv) {
   app.add_option("--heartbeat-ms", f.heartbeat_ms, "reliable writer heartbeat period");
   app.add_option("--bulk-max-samples", f.bulk_max_samples, "bulk: resource_limits.max_samples");
   app.add_option("--bulk-extra", f.bulk_extra, "bulk: resource_limits.extra_samples (-1 = default)");
+  app.add_flag("--take-thread", f.take_thread, "sub: take on a thread of its own, not in the listener");
   app.add_option("--shm-segment", f.shm_segment, "shared-memory segment bytes (0 = default)");
   CLI11_PARSE(app, argc, argv);
   hilumi::bench::InstallStopHandlers();
