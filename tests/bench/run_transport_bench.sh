@@ -122,7 +122,8 @@ echo "hilumi transport benchmark: $(git -C "$here" rev-parse --short HEAD 2> /de
      "$(date -u +%FT%TZ) nproc=$(nproc)" \
      "cpu='$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //')'" \
      "rmem_max=$(cat /proc/sys/net/core/rmem_max) wmem_max=$(cat /proc/sys/net/core/wmem_max)" \
-     "N30=$N30 NMAX=$NMAX NCFG=$NCFG TPUT_S=$TPUT_S out=$OUT" | tee "$OUT/header.txt" >&2
+     "N30=$N30 NMAX=$NMAX NCFG=$NCFG TPUT_S=$TPUT_S load=$(cut -d' ' -f1-3 /proc/loadavg) out=$OUT" \
+     | tee "$OUT/header.txt" >&2
 start=$(date +%s)
 
 # --- 1. raw configurations, back-to-back --------------------------------------
@@ -187,6 +188,12 @@ for c in sync-udp-4MiB async-udp-4MiB sync-shm-4MiB; do
   rtt whatif "$RF ${FAST[$c]}" \
       "$RF ${FAST[$c]} --config $c --peer-dds fastdds --payload jpeg20k --rate 30 --count $N30 --max-seconds $((N30 / 30 + 20))"
 done
+# The stall between the vendors (Cyclone writer -> Fast DDS reader with the
+# OS's socket buffers) against the Cyclone writer's heartbeat interval.
+for hb in 100 20; do
+  rtt whatif "$RF ${FAST[sync-udp-osbuf]}" \
+      "$RC --heartbeat-ms $hb --config default-hb${hb}ms|sync-udp-osbuf --peer-dds fastdds --payload raw224 --rate max --count $NCFG --max-seconds 10"
+done
 # hilumi with other ParticipantOptions.
 cyc_default_xml=$OUT/cyclone-default.xml
 $RC --print-config > "$cyc_default_xml"
@@ -241,6 +248,6 @@ tput whatif "$RF $F4 --take-thread --reader-depth 8 --profile sensor --peer-dds 
 tput whatif "$RF $F4 --profile bulk --bulk-max-samples 5000 --peer-dds fastdds --config max_samples5000" \
     "$RF $F4 --profile bulk --bulk-max-samples 5000 --config max_samples5000" $w
 
-echo "finished in $(( $(date +%s) - start )) s; results in $results" | tee -a "$OUT/header.txt" >&2
+echo "finished in $(( $(date +%s) - start )) s; load average at the end: $(cut -d' ' -f1-3 /proc/loadavg); results in $results" | tee -a "$OUT/header.txt" >&2
 cat "$OUT/header.txt"
 python3 "$here/transport_tables.py" tables "$results"

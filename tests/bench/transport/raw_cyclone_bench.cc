@@ -10,6 +10,7 @@
 //   --sockbuf BYTES   SocketReceive/SendBufferSize max (0 = Cyclone's default)
 //   --maxmsg BYTES    General/MaxMessageSize (0 = Cyclone's default, 14720 B)
 //   --whc-high BYTES  Internal/Watermarks/WhcHigh (0 = default)
+//   --heartbeat-ms MS Internal/HeartbeatInterval (0 = default, 100 ms)
 //   --print-config    print the XML and exit (to hand the same configuration
 //                     to hilumi_transport_bench --vendor-config)
 //
@@ -32,7 +33,7 @@ struct Flags {
   std::string config = "default";
   int count = 2000, warmup = 20, timeout_ms = 2000;
   uint32_t domain = 170;
-  int64_t sockbuf = 0, maxmsg = 0, whc_high = 0;
+  int64_t sockbuf = 0, maxmsg = 0, whc_high = 0, heartbeat_ms = 0;
   double max_seconds = 60, duration = 10, lifetime = 600, pub_rate = 0;
   int reader_depth = 0;  // sensor profile: reader KEEP_LAST depth (0 = hilumi's, 1)
   bool print_config = false;
@@ -48,8 +49,11 @@ std::string ConfigXml(const Flags& f) {
       "</General><Discovery><ParticipantIndex>auto</ParticipantIndex>"
       "<MaxAutoParticipantIndex>31</MaxAutoParticipantIndex><Peers><Peer "
       "address=\"127.0.0.1\"/></Peers><LeaseDuration>3s</LeaseDuration></Discovery>";
-  if (f.sockbuf > 0 || f.whc_high > 0) {
+  if (f.sockbuf > 0 || f.whc_high > 0 || f.heartbeat_ms > 0) {
     xml += "<Internal>";
+    if (f.heartbeat_ms > 0) {
+      xml += "<HeartbeatInterval>" + std::to_string(f.heartbeat_ms) + "ms</HeartbeatInterval>";
+    }
     if (f.sockbuf > 0) {
       const std::string b = std::to_string(f.sockbuf) + "B";
       xml += "<SocketReceiveBufferSize min=\"default\" max=\"" + b +
@@ -416,6 +420,7 @@ int main(int argc, char** argv) {
   app.add_option("--sockbuf", f.sockbuf, "socket buffer bytes (0 = Cyclone default)");
   app.add_option("--maxmsg", f.maxmsg, "MaxMessageSize bytes (0 = Cyclone default)");
   app.add_option("--whc-high", f.whc_high, "WhcHigh bytes (0 = Cyclone default)");
+  app.add_option("--heartbeat-ms", f.heartbeat_ms, "HeartbeatInterval ms (0 = Cyclone default)");
   app.add_flag("--print-config", f.print_config, "print the Cyclone XML and exit");
   CLI11_PARSE(app, argc, argv);
   if (f.print_config) {

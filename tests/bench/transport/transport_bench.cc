@@ -123,10 +123,14 @@ int RunRequester(const Flags& f) {
   o.max_seconds = f.max_seconds;
   o.timeout_ms = f.timeout_ms;
   std::string first_error;
+  int64_t copy_ns = 0, copies = 0;
   auto once = [&](uint64_t sequence, std::chrono::milliseconds timeout) {
     // Call() takes the request by value: the copy is made here, outside the
     // timed part (a station moves a fresh observation in instead).
+    const int64_t c0 = NowNs();
     msg::PolicyRequest copy = request;
+    copy_ns += NowNs() - c0;
+    ++copies;
     copy.observation().id().frame(sequence);
     const int64_t t0 = NowNs();
     Result<msg::PolicySamples> reply = (*requester)->Call(std::move(copy), kServerId, timeout);
@@ -145,8 +149,9 @@ int RunRequester(const Flags& f) {
   RoundTripResult r = RoundTripLoop(o, once);
   PrintRoundTripCsv("hilumi", f.dds, f.peer_dds, f.config, o, r);
   const auto rs = (*requester)->router_stats();
-  std::fprintf(stderr, "requester %s: late %llu stale %llu%s%s\n", f.dds.c_str(),
-               (unsigned long long)rs.late, (unsigned long long)rs.stale,
+  std::fprintf(stderr, "requester %s: late %llu stale %llu, request copy %.1f us (untimed)%s%s\n",
+               f.dds.c_str(), (unsigned long long)rs.late, (unsigned long long)rs.stale,
+               copies > 0 ? static_cast<double>(copy_ns) / static_cast<double>(copies) / 1e3 : 0.0,
                first_error.empty() ? "" : " first error: ", first_error.c_str());
   return r.ok > 0 ? 0 : 1;
 }
