@@ -5,7 +5,8 @@
 #      the best one per vendor and payload becomes the baseline;
 #   2. round trips, hilumi against that baseline, for fastdds, cyclonedds and
 #      both mixed pairs, both payloads, 30 Hz and back-to-back (interleaved:
-#      raw, then hilumi, for every cell);
+#      raw, then hilumi, for every cell; back-to-back cells REPS times, and the
+#      tables show medians over the repeats);
 #   3. what-ifs (publish mode at 30 Hz, socket buffers, shared memory, vendor
 #      defaults between the vendors);
 #   4. throughput, one publisher -> one subscriber of ~40 KB observations,
@@ -13,7 +14,8 @@
 # Then prints the markdown tables (transport_tables.py).
 #
 # Usage: tests/bench/run_transport_bench.sh [BUILD_DIR]   (default: build)
-# Environment: N30 (round trips at 30 Hz, 300), NMAX (back-to-back, 5000),
+# Environment: N30 (round trips at 30 Hz, 300), NMAX (back-to-back, 3000),
+#   REPS (repeats of each back-to-back cell, 3),
 #   NCFG (back-to-back what-ifs, 3000), TPUT_S (seconds per throughput run,
 #   10), TPUT_WHATIF_S (seconds per throughput what-if, 5), OUT (directory
 #   for results.csv and logs; a new /tmp one by default), QUICK=1 (a smoke
@@ -27,11 +29,12 @@ for p in hilumi_transport_bench hilumi_raw_fastdds_bench hilumi_raw_cyclone_benc
   [ -x "$bin/$p" ] || { echo "missing $bin/$p: build with HILUMI_BUILD_BENCHMARKS=ON" >&2; exit 2; }
 done
 N30=${N30:-300}
-NMAX=${NMAX:-5000}
+NMAX=${NMAX:-3000}
+REPS=${REPS:-3}
 NCFG=${NCFG:-3000}
 TPUT_S=${TPUT_S:-10}
 TPUT_WHATIF_S=${TPUT_WHATIF_S:-5}
-if [ "${QUICK:-0}" = 1 ]; then N30=30; NMAX=100; NCFG=100; TPUT_S=2; TPUT_WHATIF_S=1; fi
+if [ "${QUICK:-0}" = 1 ]; then N30=30; NMAX=100; REPS=2; NCFG=100; TPUT_S=2; TPUT_WHATIF_S=1; fi
 OUT=${OUT:-$(mktemp -d /tmp/hilumi-transport-bench.XXXXXX)}
 mkdir -p "$OUT"
 results=$OUT/results.csv
@@ -122,7 +125,7 @@ echo "hilumi transport benchmark: $(git -C "$here" rev-parse --short HEAD 2> /de
      "$(date -u +%FT%TZ) nproc=$(nproc)" \
      "cpu='$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //')'" \
      "rmem_max=$(cat /proc/sys/net/core/rmem_max) wmem_max=$(cat /proc/sys/net/core/wmem_max)" \
-     "N30=$N30 NMAX=$NMAX NCFG=$NCFG TPUT_S=$TPUT_S load=$(cut -d' ' -f1-3 /proc/loadavg) out=$OUT" \
+     "N30=$N30 NMAX=$NMAX REPS=$REPS NCFG=$NCFG TPUT_S=$TPUT_S load=$(cut -d' ' -f1-3 /proc/loadavg) out=$OUT" \
      | tee "$OUT/header.txt" >&2
 start=$(date +%s)
 
@@ -168,15 +171,17 @@ done
 echo "# 2. round trips" >&2
 for payload in jpeg20k raw224; do
   for rate in 30 max; do
-    if [ $rate = 30 ]; then n=$N30; limit=$((N30 / 30 + 20)); else n=$NMAX; limit=30; fi
+    if [ $rate = 30 ]; then n=$N30; limit=$((N30 / 30 + 20)); reps=1; else n=$NMAX; limit=30; reps=$REPS; fi
     for p in "fastdds fastdds" "cyclonedds cyclonedds" "fastdds cyclonedds" "cyclonedds fastdds"; do
       set -- $p
       b=${BEST[$1.$2.$payload]}
       qc=${b%|*}
       pc=${b#*|}
       common="--payload $payload --rate $rate --count $n --max-seconds $limit"
-      rtt main "$(cmd_for $2 $pc)" "$(cmd_for $1 $qc) --config $qc|$pc --peer-dds $2 $common"
-      rtt main "$HIL --dds $2" "$HIL --dds $1 --peer-dds $2 --config defaults $common"
+      for rep in $(seq $reps); do
+        rtt main "$(cmd_for $2 $pc)" "$(cmd_for $1 $qc) --config $qc|$pc --peer-dds $2 $common"
+        rtt main "$HIL --dds $2" "$HIL --dds $1 --peer-dds $2 --config defaults $common"
+      done
     done
   done
 done

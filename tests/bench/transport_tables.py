@@ -10,6 +10,7 @@ pair for a payload is the one with the lowest p50 + p99 in the back-to-back
 raw runs, among those with no timeout, error or trip over 50 ms.
 """
 import csv
+import statistics
 import sys
 from collections import defaultdict
 
@@ -106,24 +107,52 @@ def rtt_table(rows, title):
               f"{fmt_us(num(r, 'max_us'))} | {faults(r)} |")
 
 
+def median(values):
+    values = sorted(v for v in values if v == v)
+    return statistics.median(values) if values else float("nan")
+
+
+def merged(runs):
+    """One row standing for repeats of a cell: medians of p50 and p99, faults summed."""
+    out = dict(runs[0])
+    for key in ("p50_us", "p99_us", "max_us", "first_reply_ms"):
+        out[key] = str(median(num(r, key) for r in runs))
+    out["max_us"] = str(max(num(r, "max_us") for r in runs))
+    for key in ("requested", "ok", "timeouts", "errors", "over_50ms"):
+        out[key] = str(sum(int(r[key]) for r in runs))
+    out["first_tries"] = str(max(int(r["first_tries"]) for r in runs))
+    out["p99_runs"] = "/".join(fmt_us(num(r, "p99_us")) for r in runs)
+    out["reps"] = len(runs)
+    return out
+
+
 def main_table(rows):
     runs = [r for r in rows if r["section"] == "main" and r["kind"] == "rtt"]
-    raw = {(r["requester"], r["replier"], r["payload"], r["rate"]): r for r in runs
-           if r["impl"] == "raw"}
-    print("\n### Round trip: hilumi against the best raw configuration (ratio = hilumi / raw)\n")
-    print("| requester -> replier | payload | rate | raw p50 | raw p99 | hilumi p50 | hilumi p99 "
-          "| ratio p50 | ratio p99 | faults (hilumi; raw) | goal | first reply ms (tries), hilumi; raw |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    cells = defaultdict(list)
+    order = []
     for r in runs:
-        if r["impl"] != "hilumi":
+        key = (r["requester"], r["replier"], r["payload"], r["rate"], r["impl"])
+        if key not in cells:
+            order.append(key)
+        cells[key].append(r)
+    print("\n### Round trip: hilumi against the best raw configuration (ratio = hilumi / raw)\n")
+    print("Medians over the repeats of a cell (n = round trips per run x runs); the p99 "
+          "columns list every run's p99.\n")
+    print("| requester -> replier | payload | rate | n | raw p50 | raw p99 | hilumi p50 | hilumi p99 "
+          "| ratio p50 | ratio p99 | faults (hilumi; raw) | goal | first reply ms (tries), hilumi; raw |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for key in order:
+        if key[4] != "hilumi":
             continue
-        b = raw.get((r["requester"], r["replier"], r["payload"], r["rate"]))
-        if b is None:
+        raw_key = key[:4] + ("raw",)
+        if raw_key not in cells:
             continue
+        r, b = merged(cells[key]), merged(cells[raw_key])
         r50, r99 = ratio(num(r, "p50_us"), num(b, "p50_us")), ratio(num(r, "p99_us"), num(b, "p99_us"))
         ok = clean(r) and r50 <= 2.0 and r99 <= 2.0
-        print(f"| {pair(r)} | {r['payload']} | {r['rate']} | {fmt_us(num(b, 'p50_us'))} | "
-              f"{fmt_us(num(b, 'p99_us'))} | {fmt_us(num(r, 'p50_us'))} | {fmt_us(num(r, 'p99_us'))} | "
+        n = f"{int(r['ok']) // r['reps']} x {r['reps']}"
+        print(f"| {pair(r)} | {r['payload']} | {r['rate']} | {n} | {fmt_us(num(b, 'p50_us'))} | "
+              f"{b['p99_runs']} | {fmt_us(num(r, 'p50_us'))} | {r['p99_runs']} | "
               f"{fmt_ratio(r50)} | {fmt_ratio(r99)} | {faults(r)}; {faults(b)} | "
               f"{'met' if ok else '**not met**'} | {first(r)}; {first(b)} |")
     print("\nRaw configurations used (requester|replier):\n")
