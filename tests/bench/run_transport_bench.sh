@@ -1,6 +1,10 @@
 #!/usr/bin/env bash
-# The whole transport comparison of docs/performance.md, on loopback, one
-# process per role, each run on its own DDS domain (170..232, cycling):
+# The whole transport comparison of docs/performance.md, on loopback only
+# (127.0.0.1 and Fast DDS shared memory), one process per role, each run on
+# the next DDS domain of 220..232, cycling. Other users of this machine keep
+# off those: the ctest suite uses 0..133 and 170..219, the multi-process
+# interop tests 134..169. A domain is used again only after every process of
+# its previous run has exited (each run waits for, or kills, its processes).
 #   1. raw DDS configurations of each vendor, back-to-back, both payloads:
 #      the best one per vendor and payload becomes the baseline;
 #   2. round trips, hilumi against that baseline, for fastdds, cyclonedds and
@@ -48,7 +52,6 @@ MiB4=4194304
 
 # Raw configurations (flags of both processes of a run).
 declare -A FAST=(
-  [builtin-osbuf]="--publish-mode sync --transport builtin --sockbuf 0"
   [sync-udp-osbuf]="--publish-mode sync --transport udp --sockbuf 0"
   [sync-udp-4MiB]="--publish-mode sync --transport udp --sockbuf $MiB4"
   [sync-shm-osbuf]="--publish-mode sync --transport shm --sockbuf 0"
@@ -57,7 +60,7 @@ declare -A FAST=(
   [async-udp-4MiB]="--publish-mode async --transport udp --sockbuf $MiB4"
   [async-shm-4MiB]="--publish-mode async --transport shm --sockbuf $MiB4"
 )
-FAST_ORDER="builtin-osbuf sync-udp-osbuf sync-udp-4MiB sync-shm-osbuf sync-shm-4MiB sync-shm8MiB-4MiB async-udp-4MiB"
+FAST_ORDER="sync-udp-osbuf sync-udp-4MiB sync-shm-osbuf sync-shm-4MiB sync-shm8MiB-4MiB async-udp-4MiB"
 # Between the vendors shared memory plays no part: the Fast DDS side's
 # candidates are its UDP configurations, each vendor's defaults included.
 MIXED="sync-udp-osbuf/default sync-udp-4MiB/default sync-udp-4MiB/maxmsg64k sync-udp-4MiB/maxmsg64k-buf4MiB"
@@ -69,12 +72,37 @@ declare -A CYC=(
 )
 CYC_ORDER="default maxmsg64k buf4MiB maxmsg64k-buf4MiB"
 
-domain=170
+DOMAIN_FIRST=220
+DOMAIN_LAST=232
+domain=$((DOMAIN_LAST))
 run_id=0
 next_domain() {
   domain=$((domain + 1))
-  [ $domain -gt 232 ] && domain=171
+  [ $domain -gt $DOMAIN_LAST ] && domain=$DOMAIN_FIRST
   run_id=$((run_id + 1))
+}
+
+# reap PID SECONDS: wait up to SECONDS for a background process to exit,
+# then SIGTERM it, and SIGKILL it 5 s later: no process outlives its run (and
+# so its domain).
+waitfor() {
+  local pid=$1 secs=$2 i=0
+  while kill -0 "$pid" 2> /dev/null && [ $i -lt $((secs * 10)) ]; do
+    sleep 0.1
+    i=$((i + 1))
+  done
+  ! kill -0 "$pid" 2> /dev/null
+}
+reap() {
+  local pid=$1 secs=$2
+  if ! waitfor "$pid" "$secs"; then
+    kill -TERM "$pid" 2> /dev/null
+    if ! waitfor "$pid" 5; then
+      echo "  pid $pid did not exit on SIGTERM: killed" >&2
+      kill -KILL "$pid" 2> /dev/null
+    fi
+  fi
+  wait "$pid" 2> /dev/null
 }
 
 # rtt SECTION "REPLIER CMD" "REQUESTER CMD": one round-trip run.
@@ -86,9 +114,9 @@ rtt() {
   local rp=$!
   echo "== run $run_id: $req" >> "$OUT/requester.log"
   local line
-  line=$(timeout 200 $req --role requester --domain $domain 2>> "$OUT/requester.log" | grep '^rtt,')
+  line=$(timeout -k 5 200 $req --role requester --domain $domain 2>> "$OUT/requester.log" | grep '^rtt,')
   kill -TERM $rp 2> /dev/null
-  wait $rp 2> /dev/null
+  reap $rp 5
   if [ -n "$line" ]; then
     echo "$section,$run_id,$line" >> "$results"
     echo "  $line" >&2
@@ -106,9 +134,9 @@ tput() {
   local sp=$!
   sleep 0.5
   local pline
-  pline=$(timeout $((secs + 60)) $pub --role pub --domain $domain --duration "$secs" \
+  pline=$(timeout -k 5 $((secs + 60)) $pub --role pub --domain $domain --duration "$secs" \
             2>> "$OUT/pub.log" | grep '^pub,')
-  wait $sp
+  reap $sp 15  # it ends by itself 2 s after the last sample
   local sline
   sline=$(grep '^tput,' "$OUT/sub.out")
   [ -n "$pline" ] && echo "$section,$run_id,$pline" >> "$results"

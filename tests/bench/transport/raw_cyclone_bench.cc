@@ -32,7 +32,7 @@ struct Flags {
   std::string role, peer_dds, payload = "jpeg20k", rate = "max", profile = "sensor";
   std::string config = "default";
   int count = 2000, warmup = 20, timeout_ms = 2000;
-  uint32_t domain = 170;
+  uint32_t domain = 220;  // the benchmarks keep to domains 220..232
   int64_t sockbuf = 0, maxmsg = 0, whc_high = 0, heartbeat_ms = 0;
   double max_seconds = 60, duration = 10, lifetime = 600, pub_rate = 0;
   int reader_depth = 0;  // sensor profile: reader KEEP_LAST depth (0 = hilumi's, 1)

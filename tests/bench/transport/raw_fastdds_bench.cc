@@ -8,9 +8,9 @@
 //
 // The transport knobs are what the baselines and what-ifs vary:
 //   --publish-mode sync|async   DataWriter publish mode
-//   --transport udp|shm|builtin UDPv4 on loopback only | UDPv4 + shared memory
-//                               | Fast DDS's built-in transports (UDPv4 on every
-//                               interface + shared memory)
+//   --transport udp|shm         UDPv4 on loopback only | that + shared memory
+//                               (never Fast DDS's built-in set: it binds every
+//                               interface and discovers by multicast)
 //   --sockbuf BYTES             UDP socket send/receive buffers (0 = OS default)
 //   --heartbeat-ms MS           reliable writers' heartbeat period
 //   --shm-segment BYTES         shared-memory segment size (0 = Fast DDS default, 512 KiB)
@@ -56,7 +56,7 @@ struct Flags {
   std::string config = "default", publish_mode = "sync", transport = "udp";
   int count = 2000, warmup = 20, timeout_ms = 2000, heartbeat_ms = 100;
   int bulk_max_samples = 64, bulk_extra = -1;  // -1 = Fast DDS's default extra_samples
-  uint32_t domain = 170;
+  uint32_t domain = 220;
   int64_t sockbuf = 4 << 20, shm_segment = 0;
   double max_seconds = 60, duration = 10, lifetime = 600, pub_rate = 0;
   int reader_depth = 0;  // sensor profile: reader KEEP_LAST depth (0 = hilumi's, 1)
@@ -74,25 +74,21 @@ dds::DomainParticipantQos ParticipantQos(const Flags& f) {
   dds::DomainParticipantQos qos = dds::PARTICIPANT_QOS_DEFAULT;
   qos.name("raw-fastdds-" + f.role);
   const uint32_t sockbuf = static_cast<uint32_t>(f.sockbuf);
-  if (f.transport == "builtin") {
-    qos.transport().use_builtin_transports = true;
-  } else {
-    qos.transport().use_builtin_transports = false;
-    auto udp = std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>();
-    udp->interfaceWhiteList = {"127.0.0.1"};
-    udp->sendBufferSize = sockbuf;
-    udp->receiveBufferSize = sockbuf;
-    qos.transport().user_transports.push_back(udp);
-    if (f.transport == "shm") {
-      auto shm = std::make_shared<eprosima::fastdds::rtps::SharedMemTransportDescriptor>();
-      if (f.shm_segment > 0) shm->segment_size(static_cast<uint32_t>(f.shm_segment));
-      qos.transport().user_transports.push_back(shm);
-    }
-    rtps::Locator_t any;
-    eprosima::fastrtps::rtps::IPLocator::setIPv4(any, "127.0.0.1");
-    any.port = 0;
-    qos.wire_protocol().builtin.metatrafficUnicastLocatorList.push_back(any);
+  qos.transport().use_builtin_transports = false;
+  auto udp = std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>();
+  udp->interfaceWhiteList = {"127.0.0.1"};
+  udp->sendBufferSize = sockbuf;
+  udp->receiveBufferSize = sockbuf;
+  qos.transport().user_transports.push_back(udp);
+  if (f.transport == "shm") {
+    auto shm = std::make_shared<eprosima::fastdds::rtps::SharedMemTransportDescriptor>();
+    if (f.shm_segment > 0) shm->segment_size(static_cast<uint32_t>(f.shm_segment));
+    qos.transport().user_transports.push_back(shm);
   }
+  rtps::Locator_t any;
+  eprosima::fastrtps::rtps::IPLocator::setIPv4(any, "127.0.0.1");
+  any.port = 0;
+  qos.wire_protocol().builtin.metatrafficUnicastLocatorList.push_back(any);
   qos.transport().send_socket_buffer_size = sockbuf;
   qos.transport().listen_socket_buffer_size = sockbuf;
   for (uint32_t index = 0; index < 32; ++index) {
@@ -449,8 +445,8 @@ int main(int argc, char** argv) {
   app.add_option("--reader-depth", f.reader_depth, "sensor: reader KEEP_LAST depth (0 = 1, as hilumi)");
   app.add_option("--publish-mode", f.publish_mode, "sync | async")
       ->check(CLI::IsMember({"sync", "async"}));
-  app.add_option("--transport", f.transport, "udp | shm | builtin")
-      ->check(CLI::IsMember({"udp", "shm", "builtin"}));
+  app.add_option("--transport", f.transport, "udp | shm (both on 127.0.0.1 only)")
+      ->check(CLI::IsMember({"udp", "shm"}));
   app.add_option("--sockbuf", f.sockbuf, "UDP socket buffer bytes (0 = OS default)");
   app.add_option("--heartbeat-ms", f.heartbeat_ms, "reliable writer heartbeat period");
   app.add_option("--bulk-max-samples", f.bulk_max_samples, "bulk: resource_limits.max_samples");

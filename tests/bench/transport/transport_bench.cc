@@ -2,10 +2,10 @@
 // per process (docs/performance.md; tests/bench/run_transport_bench.sh runs
 // the whole comparison).
 //
-//   round trip:  --role replier   --dds cyclonedds --domain 171 &
-//                --role requester --dds fastdds    --domain 171 --payload raw224 --rate max
-//   throughput:  --role sub --dds fastdds --profile bulk --domain 172 &
-//                --role pub --dds fastdds --profile bulk --domain 172 --duration 10
+//   round trip:  --role replier   --dds cyclonedds --domain 221 &
+//                --role requester --dds fastdds    --domain 221 --payload raw224 --rate max
+//   throughput:  --role sub --dds fastdds --profile bulk --domain 222 &
+//                --role pub --dds fastdds --profile bulk --domain 222 --duration 10
 //
 // The requester uses Requester<PolicyRequest, PolicySamples>::Call() from
 // main() and prints one CSV line (bench_util.h); the replier answers every
@@ -34,7 +34,7 @@ struct Flags {
   std::string role, dds = "fastdds", peer_dds, payload = "jpeg20k", rate = "max";
   std::string profile = "sensor", config = "default", vendor_config;
   int count = 2000, warmup = 20, timeout_ms = 2000, executor_threads = 1;
-  uint32_t domain = 170;
+  uint32_t domain = 220;  // the benchmarks keep to domains 220..232
   int64_t sockbuf = -1;  // -1 = hilumi's default (ParticipantOptions)
   bool shm = false;
   double max_seconds = 60, duration = 10, lifetime = 600, pub_rate = 0;
