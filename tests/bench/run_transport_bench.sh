@@ -14,7 +14,8 @@
 #   3. what-ifs (publish mode at 30 Hz, socket buffers, shared memory, vendor
 #      defaults between the vendors);
 #   4. throughput, one publisher -> one subscriber of ~40 KB observations,
-#      sensor and bulk profiles, hilumi against raw of the same QoS.
+#      sensor and bulk profiles, hilumi against raw of the same QoS, for each
+#      vendor and both mixed pairs.
 # Then prints the markdown tables (transport_tables.py).
 #
 # Usage: tests/bench/run_transport_bench.sh [BUILD_DIR]   (default: build)
@@ -254,6 +255,26 @@ for profile in sensor bulk; do
     done
     tput tput "$HIL --dds $v --profile $profile --peer-dds $v --config defaults" \
         "$HIL --dds $v --profile $profile --config defaults"
+  done
+done
+# Between the vendors: raw Fast DDS <-> raw Cyclone with each Cyclone
+# configuration's socket buffers and message size, then hilumi <-> hilumi.
+for profile in sensor bulk; do
+  for p in "fastdds cyclonedds" "cyclonedds fastdds"; do
+    set -- $p
+    for c in default maxmsg64k-buf4MiB; do
+      if [ $1 = fastdds ]; then
+        pub_raw="$RF ${FAST[sync-udp-4MiB]}"
+        sub_raw="$RC ${CYC[$c]}"
+      else
+        pub_raw="$RC ${CYC[$c]}"
+        sub_raw="$RF ${FAST[sync-udp-4MiB]}"
+      fi
+      tput tputcfg "$sub_raw --profile $profile --peer-dds $1 --config sync-udp-4MiB|$c" \
+          "$pub_raw --profile $profile --config sync-udp-4MiB|$c"
+    done
+    tput tput "$HIL --dds $2 --profile $profile --peer-dds $1 --config defaults" \
+        "$HIL --dds $1 --profile $profile --config defaults"
   done
 done
 # What-ifs at TPUT_WHATIF_S seconds each.

@@ -182,13 +182,13 @@ def tput_tables(rows):
               f"{s['config']} | {s['profile']} | {pw} | {pe} | {pm} | {s['samples_per_s']} | "
               f"{s['mb_per_s']} | {gaps} | {loss:.1f} |")
     print("\n### Throughput: hilumi against the best raw run of the same QoS\n")
-    print("| vendor | profile | best raw config | raw received/s | hilumi received/s | ratio | "
+    print("| pub -> sub | profile | best raw config | raw received/s | hilumi received/s | ratio | "
           "hilumi gaps | goal (>= 0.8x) |")
     print("|---|---|---|---|---|---|---|---|")
     by = defaultdict(list)
     for s, p in runs:
-        by[(s["subscriber"], s["profile"])].append((s, p))
-    for (vendor, profile), items in by.items():
+        by[(s["publisher"], s["subscriber"], s["profile"])].append((s, p))
+    for (publisher, subscriber, profile), items in by.items():
         raws = [s for s, _ in items if s["impl"] == "raw"]
         hil = [s for s, _ in items if s["impl"] == "hilumi"]
         if not raws or not hil:
@@ -196,7 +196,7 @@ def tput_tables(rows):
         b = max(raws, key=lambda s: num(s, "samples_per_s"))
         h = hil[0]
         x = ratio(num(h, "samples_per_s"), num(b, "samples_per_s"))
-        print(f"| {SHORT[vendor]} | {profile} | {b['config']} | {b['samples_per_s']} | "
+        print(f"| {SHORT[publisher]} -> {SHORT[subscriber]} | {profile} | {b['config']} | {b['samples_per_s']} | "
               f"{h['samples_per_s']} | {fmt_ratio(x)} | {h['gaps']} | "
               f"{'met' if x >= 0.8 else '**not met**'} |")
 
