@@ -35,8 +35,8 @@ inline int64_t NowNs() {
 // Bytes of one image for --payload: two of them go in each request (and in
 // each throughput sample).
 inline size_t ImageBytes(const std::string& payload) {
-  if (payload == "jpeg20k") return 20000;          // a 224x224 JPEG at usual quality
-  if (payload == "raw224") return 224 * 224 * 3;   // 150528: an uncompressed 224x224 RGB frame
+  if (payload == "jpeg20k") return 20000;         // a 224x224 JPEG at usual quality
+  if (payload == "raw224") return 224 * 224 * 3;  // 150528: an uncompressed 224x224 RGB frame
   std::fprintf(stderr, "--payload must be jpeg20k or raw224, got '%s'\n", payload.c_str());
   std::exit(2);
 }
@@ -78,7 +78,8 @@ enum class Outcome { kOk, kTimeout, kError };
 
 struct Trip {
   Outcome outcome = Outcome::kOk;
-  int64_t rtt_ns = 0;  // from just before the request is handed to the middleware to the reply decoded
+  int64_t rtt_ns =
+      0;  // from just before the request is handed to the middleware to the reply decoded
 };
 
 struct RoundTripOptions {
@@ -94,8 +95,8 @@ struct RoundTripOptions {
 struct RoundTripResult {
   int requested = 0;
   int ok = 0, timeouts = 0, errors = 0;
-  int over_50ms = 0;  // successful trips slower than 50 ms: what a stall looks like
-  int first_tries = 0;       // requests sent until the first reply came (250 ms each)
+  int over_50ms = 0;          // successful trips slower than 50 ms: what a stall looks like
+  int first_tries = 0;        // requests sent until the first reply came (250 ms each)
   double first_reply_ms = 0;  // from the first of them to that reply
   double seconds = 0;
   std::vector<int64_t> rtt_ns;  // successful trips, in order
@@ -128,7 +129,8 @@ RoundTripResult RoundTripLoop(const RoundTripOptions& o, Once&& once) {
     r.first_error = "no reply within " + std::to_string(o.first_reply_s) + " s";
     return r;
   }
-  for (int i = 0; i < o.warmup; ++i) (void)once(++sequence, std::chrono::milliseconds(o.timeout_ms));
+  for (int i = 0; i < o.warmup; ++i)
+    (void)once(++sequence, std::chrono::milliseconds(o.timeout_ms));
 
   r.requested = o.count;
   r.rtt_ns.reserve(o.count);
@@ -188,16 +190,15 @@ inline void PrintRoundTripCsv(const std::string& impl, const std::string& reques
   for (int64_t x : r.rtt_ns) mean += static_cast<double>(x);
   mean = r.rtt_ns.empty() ? -1 : mean / static_cast<double>(r.rtt_ns.size()) / 1000.0;
   const double max_us =
-      r.rtt_ns.empty() ? -1
-                       : static_cast<double>(*std::max_element(r.rtt_ns.begin(), r.rtt_ns.end())) /
-                             1000.0;
+      r.rtt_ns.empty()
+          ? -1
+          : static_cast<double>(*std::max_element(r.rtt_ns.begin(), r.rtt_ns.end())) / 1000.0;
   const std::string rate = o.rate_hz > 0 ? std::to_string(static_cast<int>(o.rate_hz)) : "max";
   std::printf("rtt,%s,%s,%s,%s,%s,%s,%d,%d,%d,%d,%.1f,%.1f,%.1f,%.1f,%.1f,%d,%.2f,%d,%.1f\n",
-              impl.c_str(),
-              requester.c_str(), replier.c_str(), config.c_str(), o.payload.c_str(), rate.c_str(),
-              r.requested, r.ok, r.timeouts, r.errors, PercentileUs(r.rtt_ns, 0.50),
-              PercentileUs(r.rtt_ns, 0.90), PercentileUs(r.rtt_ns, 0.99), max_us, mean,
-              r.over_50ms, r.seconds, r.first_tries, r.first_reply_ms);
+              impl.c_str(), requester.c_str(), replier.c_str(), config.c_str(), o.payload.c_str(),
+              rate.c_str(), r.requested, r.ok, r.timeouts, r.errors, PercentileUs(r.rtt_ns, 0.50),
+              PercentileUs(r.rtt_ns, 0.90), PercentileUs(r.rtt_ns, 0.99), max_us, mean, r.over_50ms,
+              r.seconds, r.first_tries, r.first_reply_ms);
   std::fflush(stdout);
   if (!r.first_error.empty()) std::fprintf(stderr, "round trips: %s\n", r.first_error.c_str());
 }
@@ -256,8 +257,8 @@ class ThroughputCounter {
 
 // Waits until samples have come and then stopped for `idle_s`, or a signal,
 // or `lifetime_s`; returns the final counts.
-inline ThroughputCounter::Snapshot WaitForStreamEnd(const ThroughputCounter& counter,
-                                                    double idle_s, double lifetime_s) {
+inline ThroughputCounter::Snapshot WaitForStreamEnd(const ThroughputCounter& counter, double idle_s,
+                                                    double lifetime_s) {
   const auto end = Clock::now() + std::chrono::duration<double>(lifetime_s);
   while (!StopFlag().load() && Clock::now() < end) {
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
@@ -315,7 +316,8 @@ PublishResult PublishLoop(double duration_s, double rate_hz, Write&& write) {
     const auto t0 = Clock::now();
     if (t0 >= end) break;
     const bool ok = write(frame);
-    const int64_t took = std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now() - t0).count();
+    const int64_t took =
+        std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now() - t0).count();
     r.max_write_ns = std::max(r.max_write_ns, took);
     if (ok) {
       ++r.written;

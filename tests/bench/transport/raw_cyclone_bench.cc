@@ -192,9 +192,8 @@ void FillObservation(hilumi_msg_Observation* o, ObservationBuffers* b, size_t im
 
 int RunReplier(const Flags& f) {
   Node node(f);
-  const dds_entity_t reply_writer =
-      node.Writer(node.Topic(&hilumi_msg_PolicySamples_desc, "hilumi/policy_samples"),
-                  RequestReply());
+  const dds_entity_t reply_writer = node.Writer(
+      node.Topic(&hilumi_msg_PolicySamples_desc, "hilumi/policy_samples"), RequestReply());
   const dds_entity_t reader = node.Reader(
       node.Topic(&hilumi_msg_PolicyRequest_desc, "hilumi/policy_request"), RequestReply());
   const dds_entity_t ws = node.WaitsetFor(reader);
@@ -416,7 +415,8 @@ int main(int argc, char** argv) {
   app.add_option("--pub-rate", f.pub_rate, "publisher: samples per second (0 = back-to-back)");
   app.add_option("--lifetime", f.lifetime, "replier/subscriber: exit after this long at most");
   app.add_option("--config", f.config, "a label for the CSV");
-  app.add_option("--reader-depth", f.reader_depth, "sensor: reader KEEP_LAST depth (0 = 1, as hilumi)");
+  app.add_option("--reader-depth", f.reader_depth,
+                 "sensor: reader KEEP_LAST depth (0 = 1, as hilumi)");
   app.add_option("--sockbuf", f.sockbuf, "socket buffer bytes (0 = Cyclone default)");
   app.add_option("--maxmsg", f.maxmsg, "MaxMessageSize bytes (0 = Cyclone default)");
   app.add_option("--whc-high", f.whc_high, "WhcHigh bytes (0 = Cyclone default)");

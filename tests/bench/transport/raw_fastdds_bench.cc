@@ -221,8 +221,8 @@ class Responder : public dds::DataReaderListener {
 
 int RunReplier(const Flags& f) {
   Node node(f);
-  dds::DataWriter* writer =
-      node.Writer(node.Topic<msg::PolicySamplesPubSubType>("hilumi/policy_samples"), RequestReply());
+  dds::DataWriter* writer = node.Writer(
+      node.Topic<msg::PolicySamplesPubSubType>("hilumi/policy_samples"), RequestReply());
   Responder responder(writer);
   dds::DataReader* reader =
       node.Reader(node.Topic<msg::PolicyRequestPubSubType>("hilumi/policy_request"), RequestReply(),
@@ -277,8 +277,8 @@ int RunRequester(const Flags& f) {
   ReplyWaiter waiter;
   dds::DataReader* reader = node.Reader(
       node.Topic<msg::PolicySamplesPubSubType>("hilumi/policy_samples"), RequestReply(), &waiter);
-  dds::DataWriter* writer =
-      node.Writer(node.Topic<msg::PolicyRequestPubSubType>("hilumi/policy_request"), RequestReply());
+  dds::DataWriter* writer = node.Writer(
+      node.Topic<msg::PolicyRequestPubSubType>("hilumi/policy_request"), RequestReply());
   if (!WaitMatched(writer, 20)) std::fprintf(stderr, "raw fastdds requester: no replier matched\n");
   msg::PolicyRequest request = MakePolicyRequest(ImageBytes(f.payload));
   RoundTripOptions o;
@@ -442,7 +442,8 @@ int main(int argc, char** argv) {
   app.add_option("--pub-rate", f.pub_rate, "publisher: samples per second (0 = back-to-back)");
   app.add_option("--lifetime", f.lifetime, "replier/subscriber: exit after this long at most");
   app.add_option("--config", f.config, "a label for the CSV");
-  app.add_option("--reader-depth", f.reader_depth, "sensor: reader KEEP_LAST depth (0 = 1, as hilumi)");
+  app.add_option("--reader-depth", f.reader_depth,
+                 "sensor: reader KEEP_LAST depth (0 = 1, as hilumi)");
   app.add_option("--publish-mode", f.publish_mode, "sync | async")
       ->check(CLI::IsMember({"sync", "async"}));
   app.add_option("--transport", f.transport, "udp | shm (both on 127.0.0.1 only)")
@@ -450,8 +451,10 @@ int main(int argc, char** argv) {
   app.add_option("--sockbuf", f.sockbuf, "UDP socket buffer bytes (0 = OS default)");
   app.add_option("--heartbeat-ms", f.heartbeat_ms, "reliable writer heartbeat period");
   app.add_option("--bulk-max-samples", f.bulk_max_samples, "bulk: resource_limits.max_samples");
-  app.add_option("--bulk-extra", f.bulk_extra, "bulk: resource_limits.extra_samples (-1 = default)");
-  app.add_flag("--take-thread", f.take_thread, "sub: take on a thread of its own, not in the listener");
+  app.add_option("--bulk-extra", f.bulk_extra,
+                 "bulk: resource_limits.extra_samples (-1 = default)");
+  app.add_flag("--take-thread", f.take_thread,
+               "sub: take on a thread of its own, not in the listener");
   app.add_option("--shm-segment", f.shm_segment, "shared-memory segment bytes (0 = default)");
   CLI11_PARSE(app, argc, argv);
   hilumi::bench::InstallStopHandlers();

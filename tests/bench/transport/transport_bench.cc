@@ -35,7 +35,7 @@ struct Flags {
   std::string profile = "sensor", config = "default", vendor_config;
   int count = 2000, warmup = 20, timeout_ms = 2000, executor_threads = 1;
   uint32_t domain = 220;  // the benchmarks keep to domains 220..232
-  int64_t sockbuf = -1;  // -1 = hilumi's default (ParticipantOptions)
+  int64_t sockbuf = -1;   // -1 = hilumi's default (ParticipantOptions)
   bool shm = false;
   double max_seconds = 60, duration = 10, lifetime = 600, pub_rate = 0;
 };
@@ -98,8 +98,8 @@ int RunReplier(const Flags& f) {
                f.dds.c_str(), (unsigned long long)s.accepted, (unsigned long long)s.replies,
                (unsigned long long)s.expired, (unsigned long long)s.rejected_full,
                (unsigned long long)s.invalid, (unsigned long long)s.late_suppressed,
-               (unsigned long long)send_errors.load(), first_error.empty() ? "" : " first: ",
-               first_error.c_str());
+               (unsigned long long)send_errors.load(),
+               first_error.empty() ? "" : " first: ", first_error.c_str());
   return 0;
 }
 
@@ -179,7 +179,8 @@ int RunPublisher(const Flags& f) {
   });
   if (f.profile == "bulk") (void)(*pub)->WaitForAcknowledgments(std::chrono::seconds(10));
   PrintPublisherCsv("hilumi", f.dds, f.config, f.profile, r);
-  if (!first_error.empty()) std::fprintf(stderr, "publisher: first error: %s\n", first_error.c_str());
+  if (!first_error.empty())
+    std::fprintf(stderr, "publisher: first error: %s\n", first_error.c_str());
   std::this_thread::sleep_for(std::chrono::milliseconds(500));
   return 0;
 }
@@ -232,8 +233,10 @@ int main(int argc, char** argv) {
   app.add_option("--lifetime", f.lifetime, "replier/subscriber: exit after this long at most");
   app.add_option("--config", f.config, "a label for the CSV (what-if name)");
   app.add_flag("--shm", f.shm, "ParticipantOptions::shared_memory = true (Fast DDS)");
-  app.add_option("--sockbuf", f.sockbuf, "ParticipantOptions::socket_buffer_bytes (0 = OS default)");
-  app.add_option("--vendor-config", f.vendor_config, "ParticipantOptions::vendor_config (XML file)");
+  app.add_option("--sockbuf", f.sockbuf,
+                 "ParticipantOptions::socket_buffer_bytes (0 = OS default)");
+  app.add_option("--vendor-config", f.vendor_config,
+                 "ParticipantOptions::vendor_config (XML file)");
   app.add_option("--executor-threads", f.executor_threads, "ParticipantOptions::executor_threads");
   CLI11_PARSE(app, argc, argv);
   if (f.rate != "max" && !(std::stod(f.rate) > 0)) {
