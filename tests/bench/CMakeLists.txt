@@ -27,3 +27,13 @@ hilumi_strict_warnings(hilumi_raw_cyclone_bench)
 # Vendor headers trip -Wshadow/-Wextra; they are not ours to fix.
 set_source_files_properties(transport/raw_fastdds_bench.cc transport/raw_cyclone_bench.cc
   PROPERTIES COMPILE_OPTIONS "-Wno-shadow;-Wno-unused-parameter;-Wno-missing-field-initializers")
+
+# A smoke test of the three programs, not a performance test (label
+# bench-smoke): a few round trips per vendor pair and a short stream, checking
+# that replies arrive and the CSV lines parse. Domains 213..219 (the ctest
+# suite's range; run_transport_bench.sh keeps to 220..232).
+if(HILUMI_BUILD_TESTS)
+  add_test(NAME bench.transport_programs_smoke
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/transport_smoke.sh ${CMAKE_CURRENT_BINARY_DIR} 213)
+  set_tests_properties(bench.transport_programs_smoke PROPERTIES TIMEOUT 120 LABELS bench-smoke)
+endif()
