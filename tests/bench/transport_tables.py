@@ -76,6 +76,11 @@ def fmt_ratio(x):
     return "-" if x != x else f"{x:.2f}x"
 
 
+def cell(text):
+    """A config label in a markdown table cell: its '|' would split the cell."""
+    return text.replace("|", "\\|")
+
+
 def pair(row):
     return f"{SHORT[row['requester']]} -> {SHORT[row['replier']]}"
 
@@ -102,7 +107,7 @@ def rtt_table(rows, title):
     print("| requester -> replier | config | payload | rate | n | p50 us | p99 us | max us | faults |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {pair(r)} | {r['impl']} {r['config']} | {r['payload']} | {r['rate']} | {r['ok']} "
+        print(f"| {pair(r)} | {r['impl']} {cell(r['config'])} | {r['payload']} | {r['rate']} | {r['ok']} "
               f"| {fmt_us(num(r, 'p50_us'))} | {fmt_us(num(r, 'p99_us'))} | "
               f"{fmt_us(num(r, 'max_us'))} | {faults(r)} |")
 
@@ -179,7 +184,7 @@ def tput_tables(rows):
         pe = p["write_errors"] if p else "-"
         pm = p["max_write_ms"] if p else "-"
         print(f"| {SHORT[p['publisher']] if p else '?'} -> {SHORT[s['subscriber']]} | {s['impl']} "
-              f"{s['config']} | {s['profile']} | {pw} | {pe} | {pm} | {s['samples_per_s']} | "
+              f"{cell(s['config'])} | {s['profile']} | {pw} | {pe} | {pm} | {s['samples_per_s']} | "
               f"{s['mb_per_s']} | {gaps} | {loss:.1f} |")
     print("\n### Throughput: hilumi against the best raw run of the same QoS\n")
     print("| pub -> sub | profile | best raw config | raw received/s | hilumi received/s | ratio | "
@@ -196,7 +201,7 @@ def tput_tables(rows):
         b = max(raws, key=lambda s: num(s, "samples_per_s"))
         h = hil[0]
         x = ratio(num(h, "samples_per_s"), num(b, "samples_per_s"))
-        print(f"| {SHORT[publisher]} -> {SHORT[subscriber]} | {profile} | {b['config']} | {b['samples_per_s']} | "
+        print(f"| {SHORT[publisher]} -> {SHORT[subscriber]} | {profile} | {cell(b['config'])} | {b['samples_per_s']} | "
               f"{h['samples_per_s']} | {fmt_ratio(x)} | {h['gaps']} | "
               f"{'met' if x >= 0.8 else '**not met**'} |")
 
