@@ -16,57 +16,29 @@ RF=$bin/hilumi_raw_fastdds_bench
 RC=$bin/hilumi_raw_cyclone_bench
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-failed=0
-passed=0
 
-# check NAME LINE FIELDS: LINE is a CSV line of FIELDS fields whose numeric
-# fields parse; prints why not.
-check_csv() {
-  python3 - "$@" << 'EOF'
-import sys
-name, line, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
-f = line.split(",")
-if len(f) != n:
-    sys.exit(f"{name}: {len(f)} fields, expected {n}: {line!r}")
-if f[0] == "rtt":
-    nums = [float(x) for x in f[7:]]  # requested .. first_reply_ms
-    requested, ok, timeouts, errors = (int(float(x)) for x in f[7:11])
-    if ok != requested or timeouts or errors:
-        sys.exit(f"{name}: {ok}/{requested} replies, {timeouts} timeouts, {errors} errors")
-    if not 0 < float(f[11]) <= float(f[14]):
-        sys.exit(f"{name}: p50 {f[11]} us not in (0, max {f[14]}]")
-elif f[0] == "tput":
-    nums = [float(x) for x in f[6:]]
-    if int(f[6]) <= 0:
-        sys.exit(f"{name}: no sample received")
-elif f[0] == "pub":
-    nums = [float(x) for x in f[5:]]
-EOF
+# Every program's line goes to $work/lines as "NAME<TAB>FIELDS<TAB>LINE<TAB>LOG",
+# and one python3 checks them all at the end (each line has FIELDS fields,
+# numeric ones parse, every request was answered, samples arrived).
+lines=$work/lines
+: > "$lines"
+record() {  # record NAME FIELDS LINE LOGFILE
+  printf '%s\t%s\t%s\t%s\n' "$1" "$2" "$3" "$(tail -n 3 "$4" 2> /dev/null | tr '\n\t' '  ')" >> "$lines"
 }
 
-result() {  # result NAME OK? WHY
-  if [ "$2" = 0 ]; then
-    echo "ok   $1"
-    passed=$((passed + 1))
-  else
-    echo "FAIL $1: $3"
-    failed=$((failed + 1))
-  fi
-}
-
+pids=""
 # rtt NAME "REPLIER CMD" "REQUESTER CMD"
 rtt() {
   domain=$((domain + 1))
-  $2 --role replier --domain $domain --lifetime 30 > /dev/null 2> "$work/replier.log" &
+  $2 --role replier --domain $domain --lifetime 30 > /dev/null 2> "$work/replier$domain.log" &
   local rp=$!
   local line
   line=$(timeout -k 2 25 $3 --role requester --domain $domain --rate max --count 5 --warmup 2 \
-           --max-seconds 10 2> "$work/requester.log" | grep '^rtt,')
+           --max-seconds 10 2> "$work/requester$domain.log" | grep '^rtt,')
+  # The replier exits in the background; the next run is on another domain.
   kill -TERM $rp 2> /dev/null
-  wait $rp 2> /dev/null
-  local why
-  why=$(check_csv "$1" "$line" 20 2>&1)
-  result "$1" $? "$why $(tail -n 3 "$work/requester.log" | tr '\n' ' ')"
+  pids="$pids $rp"
+  record "$1" 20 "$line" "$work/requester$domain.log"
 }
 
 rtt "hilumi fastdds -> fastdds" "$HIL --dds fastdds" "$HIL --dds fastdds --peer-dds fastdds"
@@ -85,17 +57,47 @@ sp=$!
 sleep 0.3
 pline=$(timeout -k 2 25 $HIL --role pub --dds fastdds --profile bulk --domain $domain \
           --duration 0.5 2> "$work/pub.log" | grep '^pub,')
-waited=0
-while kill -0 $sp 2> /dev/null && [ $waited -lt 100 ]; do
-  sleep 0.1
-  waited=$((waited + 1))
-done
+# The publisher waited for every acknowledgment before it exited: the
+# subscriber has all there is, and prints its line on SIGTERM.
 kill -TERM $sp 2> /dev/null
 wait $sp 2> /dev/null
-why=$(check_csv "bulk publisher" "$pline" 11 2>&1)
-result "hilumi fastdds bulk publisher line" $? "$why $(tail -n 3 "$work/pub.log" | tr '\n' ' ')"
-why=$(check_csv "bulk subscriber" "$(grep '^tput,' "$work/sub.out")" 13 2>&1)
-result "raw cyclonedds bulk subscriber line" $? "$why $(tail -n 3 "$work/sub.log" | tr '\n' ' ')"
+record "hilumi fastdds bulk publisher line" 11 "$pline" "$work/pub.log"
+record "raw cyclonedds bulk subscriber line" 13 "$(grep '^tput,' "$work/sub.out")" "$work/sub.log"
+for p in $pids; do wait "$p" 2> /dev/null; done
 
-echo "$passed passed, $failed failed"
-[ $failed = 0 ]
+python3 - "$lines" << 'EOF2'
+import sys
+passed = failed = 0
+for entry in open(sys.argv[1]).read().splitlines():
+    name, n, line, log = entry.split("\t")
+    why = ""
+    f = line.split(",")
+    try:
+        if len(f) != int(n):
+            why = f"{len(f)} fields, expected {n}: {line!r}"
+        elif f[0] == "rtt":
+            [float(x) for x in f[7:]]  # requested .. first_reply_ms
+            requested, ok, timeouts, errors = (int(x) for x in f[7:11])
+            if ok != requested or timeouts or errors:
+                why = f"{ok}/{requested} replies, {timeouts} timeouts, {errors} errors"
+            elif not 0 < float(f[11]) <= float(f[14]):
+                why = f"p50 {f[11]} us not in (0, max {f[14]}]"
+        elif f[0] == "tput":
+            [float(x) for x in f[6:]]
+            if int(f[6]) <= 0:
+                why = "no sample received"
+        elif f[0] == "pub":
+            [float(x) for x in f[5:]]
+        else:
+            why = f"not a result line: {line!r}"
+    except ValueError as e:
+        why = f"does not parse ({e}): {line!r}"
+    if why:
+        print(f"FAIL {name}: {why} [log: {log.strip()}]")
+        failed += 1
+    else:
+        print(f"ok   {name}")
+        passed += 1
+print(f"{passed} passed, {failed} failed")
+sys.exit(1 if failed else 0)
+EOF2
