@@ -41,15 +41,17 @@ if(HILUMI_BUILD_TESTS)
   include(GoogleTest)
 endif()
 
-# Adds a GoogleTest executable from sources and registers its tests with ctest,
-# labelled `unit` and with the executable's name (so `ctest -L hilumi_math_test`
-# runs one library's tests, as the sanitizer runs in .ci/run do).
+# Adds a GoogleTest executable from sources and registers its tests with ctest
+# under the one label `unit:<executable>`. ctest's -L takes a regular
+# expression, so `-L unit` selects every unit test and `-L unit:hilumi_math_test`
+# one library's (as the sanitizer runs in .ci/run do). (gtest_discover_tests
+# cannot give a test two labels: it splits the list into property names.)
 function(hilumi_add_gtest name)
   cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gtest_main)
   hilumi_strict_warnings(${name})
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS "unit;${name}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS "unit:${name}")
 endfunction()
 
 include(cmake/HilumiIdl.cmake)
