@@ -38,12 +38,14 @@ done
 rm -f "$work/copy"
 disk_med=$(printf '%s\n' "${disk[@]}" | median)
 
-printf '\n| sender -> receiver | MB/s (median) | runs | x disk copy |\n|---|---|---|---|\n'
-printf '| disk copy (dd conv=fdatasync) | %s | %s | 1.00 |\n' "$disk_med" "${disk[*]}"
+printf '\n| sender -> receiver | MB/s (median) | runs | x disk copy | chunks resent, failed writes (all runs) |\n|---|---|---|---|---|\n'
+printf '| disk copy (dd conv=fdatasync) | %s | %s | 1.00 | |\n' "$disk_med" "${disk[*]}"
 domain=220
 for pair in "fastdds fastdds" "cyclonedds cyclonedds" "fastdds cyclonedds" "cyclonedds fastdds"; do
   set -- $pair
   rates=()
+  resent=0
+  failed=0
   for r in $(seq 1 "$runs"); do
     rm -rf "$work/r" "$work/s"
     "$peer" receive --dds "$2" --domain $domain --dir "$work/r" --store "$work/s" > "$work/rlog" 2>&1 &
@@ -51,11 +53,13 @@ for pair in "fastdds fastdds" "cyclonedds cyclonedds" "fastdds cyclonedds" "cycl
     line=$("$peer" send --dds "$1" --domain $domain --files "$work/files" --bench \
       --prefix "b$r/" --timeout 300 | grep '^bench,' || true)
     kill -TERM $rpid; wait $rpid 2>/dev/null || true
-    [ -n "$line" ] || { echo "| $1 -> $2 | FAILED (see $work/rlog) | | |"; continue 2; }
+    [ -n "$line" ] || { echo "| $1 -> $2 | FAILED (see $work/rlog) | | | |"; continue 2; }
     rates+=("$(echo "$line" | cut -d, -f4)")
+    resent=$((resent + $(echo "$line" | cut -d, -f6)))
+    failed=$((failed + $(echo "$line" | cut -d, -f7)))
   done
   med=$(printf '%s\n' "${rates[@]}" | median)
-  printf '| %s -> %s | %s | %s | %.2f |\n' "$1" "$2" "$med" "${rates[*]}" \
-    "$(awk -v m="$med" -v d="$disk_med" 'BEGIN {print m / d}')"
+  printf '| %s -> %s | %s | %s | %.2f | %s, %s |\n' "$1" "$2" "$med" "${rates[*]}" \
+    "$(awk -v m="$med" -v d="$disk_med" 'BEGIN {print m / d}')" "$resent" "$failed"
   domain=$((domain + 1))
 done

@@ -12,7 +12,7 @@
 //     Sends every regular file in F, sorted by name, as segment "<prefix><name>"
 //     and prints "stored <id> frames=<n>" for each. Exit 0 when all are stored,
 //     1 on any other answer. With --bench it prints one CSV line at the end:
-//     "bench,<bytes>,<seconds>,<MB/s>,<chunks_sent>,<chunks_resent>".
+//     "bench,<bytes>,<seconds>,<MB/s>,<chunks_sent>,<chunks_resent>,<publish_errors>".
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -164,10 +164,11 @@ int Send(const std::string& dds, uint32_t domain, const std::string& files,
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   if (bench) {
     const auto st = (*sender)->stats();
-    std::printf("bench,%llu,%.3f,%.1f,%llu,%llu\n", static_cast<unsigned long long>(bytes), seconds,
-                static_cast<double>(bytes) / seconds / 1e6,
+    std::printf("bench,%llu,%.3f,%.1f,%llu,%llu,%llu\n", static_cast<unsigned long long>(bytes),
+                seconds, static_cast<double>(bytes) / seconds / 1e6,
                 static_cast<unsigned long long>(st.chunks_sent),
-                static_cast<unsigned long long>(st.chunks_resent));
+                static_cast<unsigned long long>(st.chunks_resent),
+                static_cast<unsigned long long>(st.publish_errors));
   }
   return failed ? 1 : 0;
 }

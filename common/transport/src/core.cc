@@ -28,9 +28,9 @@ ParticipantCore::~ParticipantCore() {
   }
   // Stop first, then destroy: a task still running (a sweep) may reach the
   // executor through this core until its thread is joined.
-  executor_->Shutdown();  // joins; queued tasks are destroyed unrun
-  executor_.reset();
-  services_.clear();  // nothing can call into them any more
+  if (executor_) executor_->Shutdown();  // joins; queued tasks are destroyed unrun
+  executor_.reset();                     // (none if Create failed before making it)
+  services_.clear();                     // nothing can call into them any more
   backend_.reset();
 }
 

@@ -8,7 +8,11 @@ QosSettings SettingsFor(QosProfile profile) {
     case QosProfile::kSensorStream:
       s.reliable = false;
       s.writer_depth = 1;
-      s.reader_depth = 1;
+      // A few, not 1: the executor takes samples some time after they
+      // arrive, and with depth 1 every frame that lands meanwhile replaced
+      // the one before (measured on Fast DDS at 2000 frames/s: 10.5% lost
+      // with depth 1, 2.1% with 8; docs/performance.md).
+      s.reader_depth = 4;
       break;
     case QosProfile::kRequestReply:
       s.writer_depth = 16;

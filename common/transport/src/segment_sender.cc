@@ -240,10 +240,11 @@ void SegmentSender::State::Loop() {
       if (!never && now - std::max(t->last_manifest, t->last_heard) < options.manifest_every) {
         continue;
       }
-      (void)manifests->Publish(partition, CdrSample(t->manifest), now + options.manifest_every);
+      const bool published =
+          manifests->Publish(partition, CdrSample(t->manifest), now + options.manifest_every).ok();
       t->last_manifest = now;
       std::lock_guard<std::mutex> lock(mutex);
-      ++stats.manifests_sent;
+      ++(published ? stats.manifests_sent : stats.publish_errors);  // failed: announced again
     }
 
     // Chunks. Sent again first, whatever the window: what the latest ack
@@ -268,11 +269,15 @@ void SegmentSender::State::Loop() {
       chunk.offset(offset);
       chunk.data().assign(buffer.begin(), buffer.begin() + static_cast<std::ptrdiff_t>(length));
       chunk.crc32c(Crc32c(chunk.data()));
-      (void)chunks->Publish(partition, CdrSample(chunk), now + options.resend_after);
+      // A failed publish (a full history past max_blocking_time) leaves the
+      // chunk in flight: it is missing in the next ack and sent again.
+      const bool published =
+          chunks->Publish(partition, CdrSample(chunk), now + options.resend_after).ok();
       const bool resend = t.state[c] == ChunkState::kSent;
       t.state[c] = ChunkState::kSent;
       t.sent_at[c] = now;
       std::lock_guard<std::mutex> lock(mutex);
+      if (!published) ++stats.publish_errors;
       ++(resend ? stats.chunks_resent : stats.chunks_sent);
       stats.bytes_sent += length;
       return true;

@@ -125,9 +125,12 @@ TEST_P(TransportBehaviour, TypedSampleWithTwoLargeImagesArrivesIntact) {
     std::lock_guard<std::mutex> lock(mu);
     return !got.empty();
   }));
-  std::lock_guard<std::mutex> lock(mu);
-  EXPECT_EQ(got[0], o);
-  EXPECT_EQ((*sub)->stats().samples, 1u);
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    EXPECT_EQ(got[0], o);
+  }
+  // Counted once its handler returned, so it may lag the callback a little.
+  EXPECT_TRUE(WaitFor([&] { return (*sub)->stats().samples == 1u; }));
 }
 
 TEST_P(TransportBehaviour, CallbacksRunOnTheExecutorNeverInsidePublish) {

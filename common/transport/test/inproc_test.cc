@@ -88,7 +88,7 @@ TEST_F(InProcessTest, KeepLastHistoryDropsTheOldest) {
   ASSERT_TRUE(sub.ok());
   auto pub = p->CreatePublisher<msg::Observation>(topics::kObservation);
   msg::Observation o;
-  for (uint64_t f = 0; f < 5; ++f) {
+  for (uint64_t f = 0; f < 7; ++f) {
     o.id().frame(f);
     ASSERT_TRUE((*pub)->Publish(o).ok());
   }
@@ -99,7 +99,7 @@ TEST_F(InProcessTest, KeepLastHistoryDropsTheOldest) {
   }));
   std::this_thread::sleep_for(50ms);
   std::lock_guard<std::mutex> lock(mu);
-  EXPECT_EQ(frames, (std::vector<uint64_t>{4}));  // sensor_stream keeps 1
+  EXPECT_EQ(frames, (std::vector<uint64_t>{3, 4, 5, 6}));  // a sensor_stream reader keeps 4
 }
 
 // A KEEP_ALL (bulk) writer whose reader does not take waits, then fails after

@@ -35,7 +35,7 @@ struct Flags {
   uint32_t domain = 220;  // the benchmarks keep to domains 220..232
   int64_t sockbuf = 0, maxmsg = 0, whc_high = 0, heartbeat_ms = 0;
   double max_seconds = 60, duration = 10, lifetime = 600, pub_rate = 0;
-  int reader_depth = 0;  // sensor profile: reader KEEP_LAST depth (0 = hilumi's, 1)
+  int reader_depth = 0;  // sensor profile: reader KEEP_LAST depth (0 = hilumi's, 4)
   bool print_config = false;
 };
 
@@ -81,7 +81,7 @@ struct Profile {
   int64_t max_blocking_ms = 1000;
 };
 Profile RequestReply() { return {}; }
-Profile Sensor() { return {false, false, 1, 1, 0, 1000}; }
+Profile Sensor() { return {false, false, 1, 4, 0, 1000}; }
 Profile Bulk() { return {true, true, 1, 1, 64, 5000}; }
 
 dds_qos_t* Qos(const Profile& p, int32_t depth) {
@@ -416,7 +416,7 @@ int main(int argc, char** argv) {
   app.add_option("--lifetime", f.lifetime, "replier/subscriber: exit after this long at most");
   app.add_option("--config", f.config, "a label for the CSV");
   app.add_option("--reader-depth", f.reader_depth,
-                 "sensor: reader KEEP_LAST depth (0 = 1, as hilumi)");
+                 "sensor: reader KEEP_LAST depth (0 = 4, as hilumi)");
   app.add_option("--sockbuf", f.sockbuf, "socket buffer bytes (0 = Cyclone default)");
   app.add_option("--maxmsg", f.maxmsg, "MaxMessageSize bytes (0 = Cyclone default)");
   app.add_option("--whc-high", f.whc_high, "WhcHigh bytes (0 = Cyclone default)");

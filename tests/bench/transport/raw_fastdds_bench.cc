@@ -59,7 +59,7 @@ struct Flags {
   uint32_t domain = 220;
   int64_t sockbuf = 4 << 20, shm_segment = 0;
   double max_seconds = 60, duration = 10, lifetime = 600, pub_rate = 0;
-  int reader_depth = 0;  // sensor profile: reader KEEP_LAST depth (0 = hilumi's, 1)
+  int reader_depth = 0;  // sensor profile: reader KEEP_LAST depth (0 = hilumi's, 4)
   bool take_thread = false;
 };
 
@@ -107,7 +107,7 @@ struct Profile {
   int64_t max_blocking_ms = 1000;
 };
 Profile RequestReply() { return {}; }
-Profile Sensor() { return {false, false, 1, 1, 0, 1000}; }
+Profile Sensor() { return {false, false, 1, 4, 0, 1000}; }
 Profile Bulk() { return {true, true, 1, 1, 64, 5000}; }
 int g_extra_samples = -1;
 
@@ -443,7 +443,7 @@ int main(int argc, char** argv) {
   app.add_option("--lifetime", f.lifetime, "replier/subscriber: exit after this long at most");
   app.add_option("--config", f.config, "a label for the CSV");
   app.add_option("--reader-depth", f.reader_depth,
-                 "sensor: reader KEEP_LAST depth (0 = 1, as hilumi)");
+                 "sensor: reader KEEP_LAST depth (0 = 4, as hilumi)");
   app.add_option("--publish-mode", f.publish_mode, "sync | async")
       ->check(CLI::IsMember({"sync", "async"}));
   app.add_option("--transport", f.transport, "udp | shm (both on 127.0.0.1 only)")

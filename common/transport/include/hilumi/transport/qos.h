@@ -13,8 +13,10 @@
 namespace hilumi::transport {
 
 enum class QosProfile {
-  // Camera/pose stream: BEST_EFFORT, VOLATILE, KEEP_LAST 1. A late frame is
-  // worthless; the station spool, not the network, is the record.
+  // Camera/pose stream: BEST_EFFORT, VOLATILE, writer KEEP_LAST 1, reader
+  // KEEP_LAST 4 (frames that arrive while the executor is busy wait instead
+  // of replacing each other). A late frame is worthless; the station spool,
+  // not the network, is the record.
   kSensorStream,
   // Requests and their replies (inference, leases, admin): RELIABLE,
   // VOLATILE, writer KEEP_LAST 16, reader KEEP_LAST 256 (one reader takes

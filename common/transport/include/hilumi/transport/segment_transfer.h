@@ -66,6 +66,7 @@ class SegmentSender {
     uint64_t chunks_resent = 0;  // sent again because an ack said missing
     uint64_t bytes_sent = 0;     // chunk data bytes, both kinds
     uint64_t manifests_sent = 0;
+    uint64_t publish_errors = 0;  // chunk or manifest writes that failed (sent again later)
     uint64_t acks_received = 0;
     uint64_t stored = 0;    // transfers ended ACK_STORED
     uint64_t rejected = 0;  // transfers ended ACK_REJECTED
