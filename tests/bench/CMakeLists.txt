@@ -30,10 +30,10 @@ set_source_files_properties(transport/raw_fastdds_bench.cc transport/raw_cyclone
 
 # A smoke test of the three programs, not a performance test (label
 # bench-smoke): a few round trips per vendor pair and a short stream, checking
-# that replies arrive and the CSV lines parse. Domains 213..219 (the ctest
-# suite's range; run_transport_bench.sh keeps to 220..232).
+# that replies arrive and the CSV lines parse. Domains 161..167 (free in the
+# ctest suite's map, docs/testing.md; run_transport_bench.sh keeps to 220..232).
 if(HILUMI_BUILD_TESTS)
   add_test(NAME bench.transport_programs_smoke
-           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/transport_smoke.sh ${CMAKE_CURRENT_BINARY_DIR} 213)
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/transport_smoke.sh ${CMAKE_CURRENT_BINARY_DIR} 161)
   set_tests_properties(bench.transport_programs_smoke PROPERTIES TIMEOUT 120 LABELS bench-smoke)
 endif()
