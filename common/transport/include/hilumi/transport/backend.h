@@ -128,8 +128,11 @@ struct OutgoingSample {
   const void* context = nullptr;
   KeyHash key{};  // keyed topics: the sample's key hash, computed by the caller
 
-  // An already serialised sample; `bytes` must outlive the Write() call.
+  // An already serialised sample. It points at the span object itself, so
+  // both the span and its bytes must outlive the Write() call; a temporary
+  // span (one made from a vector in the call) does not compile.
   static OutgoingSample FromBytes(const std::span<const uint8_t>& bytes);
+  static OutgoingSample FromBytes(std::span<const uint8_t>&& bytes) = delete;
 };
 
 // Called on middleware threads: post work, do not block.

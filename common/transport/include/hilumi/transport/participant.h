@@ -70,7 +70,8 @@ class Publisher {
       // out; keyed topics are small presence samples, so serialise first.
       const std::vector<uint8_t> bytes = SerializeCdr(message);
       HILUMI_ASSIGN_OR_RETURN(KeyHash key, KeyHashOfCdr(bytes, msg::MessageTraits<T>::kKeyStrings));
-      OutgoingSample sample = OutgoingSample::FromBytes(bytes);
+      const std::span<const uint8_t> view(bytes);  // the sample points at it
+      OutgoingSample sample = OutgoingSample::FromBytes(view);
       sample.key = key;
       return writer_->Write(sample);
     } else {
@@ -83,7 +84,8 @@ class Publisher {
   [[nodiscard]] Status Unregister(const T& message) requires kIsKeyed<T> {
     const std::vector<uint8_t> bytes = SerializeCdr(message);
     HILUMI_ASSIGN_OR_RETURN(KeyHash key, KeyHashOfCdr(bytes, msg::MessageTraits<T>::kKeyStrings));
-    OutgoingSample sample = OutgoingSample::FromBytes(bytes);
+    const std::span<const uint8_t> view(bytes);  // the sample points at it
+    OutgoingSample sample = OutgoingSample::FromBytes(view);
     sample.key = key;
     return writer_->Unregister(sample);
   }
