@@ -1,7 +1,6 @@
 # Episode files (HDF5, ALOHA layout), dataset manifests with SHA-256, checks.
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
-find_package(OpenSSL REQUIRED)
 
 add_library(hilumi_dataset src/episode.cc src/hdf5_util.cc src/hdf5_episode.cc src/manifest.cc)
 target_include_directories(hilumi_dataset PUBLIC include)
@@ -9,7 +8,7 @@ target_include_directories(hilumi_dataset SYSTEM PRIVATE ${HDF5_C_INCLUDE_DIRS} 
 target_link_libraries(hilumi_dataset
   PUBLIC hilumi_base
   PRIVATE ${HDF5_C_LIBRARIES} ${HDF5_LIBRARIES} opencv_core opencv_imgproc opencv_imgcodecs
-          OpenSSL::Crypto nlohmann_json::nlohmann_json)
+          nlohmann_json::nlohmann_json)
 hilumi_strict_warnings(hilumi_dataset)
 
 if(HILUMI_BUILD_TESTS)

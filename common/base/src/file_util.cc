@@ -1,46 +1,120 @@
 #include "hilumi/base/file_util.h"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 
 namespace hilumi {
 namespace {
 
-std::string Errno() { return std::strerror(errno); }
+// Closes a file descriptor on every path out of a function.
+class Fd {
+ public:
+  explicit Fd(int fd) : fd_(fd) {}
+  ~Fd() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  Fd(const Fd&) = delete;
+  Fd& operator=(const Fd&) = delete;
+  int get() const { return fd_; }
+  // Closes now and reports close()'s own error (a deferred write error shows up here).
+  int Close() {
+    const int rc = ::close(fd_);
+    fd_ = -1;
+    return rc;
+  }
+
+ private:
+  int fd_;
+};
+
+std::string Limit(size_t bytes) {
+  if (bytes % (1024 * 1024) == 0) return std::to_string(bytes / (1024 * 1024)) + " MiB";
+  return std::to_string(bytes) + " bytes";
+}
+
+// Reads `fd` to its end into a string, refusing more than max_bytes.
+Result<std::string> ReadAll(int fd, const std::string& name, size_t max_bytes) {
+  std::string out;
+  char buf[1 << 16];
+  while (true) {
+    const ssize_t n = ::read(fd, buf, sizeof buf);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      return ErrnoStatus(errno, name + ": read failed");
+    }
+    if (n == 0) return out;
+    if (out.size() + static_cast<size_t>(n) > max_bytes) {
+      return InvalidArgumentError(name + ": longer than the " + Limit(max_bytes) +
+                                  " this input may have");
+    }
+    out.append(buf, static_cast<size_t>(n));
+  }
+}
 
 Status SyncPath(const std::string& path, int flags) {
-  const int fd = ::open(path.c_str(), flags);
-  if (fd < 0) return UnavailableError(path + ": cannot open for fsync: " + Errno());
-  const int rc = ::fsync(fd);
-  const std::string err = Errno();
-  ::close(fd);
-  if (rc != 0) return UnavailableError(path + ": fsync failed: " + err);
+  Fd fd(::open(path.c_str(), flags | O_CLOEXEC));
+  if (fd.get() < 0) return ErrnoStatus(errno, path + ": cannot open for fsync");
+  if (::fsync(fd.get()) != 0) return ErrnoStatus(errno, path + ": fsync failed");
   return Status::Ok();
 }
 
 }  // namespace
 
-Result<std::string> ReadFileBytes(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return NotFoundError(path + ": cannot open (" + Errno() + ")");
-  std::ostringstream buf;
-  buf << in.rdbuf();
-  if (in.bad()) return DataLossError(path + ": read error");
-  return buf.str();
+Status ErrnoStatus(int err, const std::string& context) {
+  std::string message = context + ": " + std::strerror(err);
+  switch (err) {
+    case ENOENT:
+    case ENOTDIR:
+      return NotFoundError(std::move(message));
+    case EACCES:
+    case EPERM:
+    case EROFS:
+      return FailedPreconditionError(std::move(message));
+    case EISDIR:
+    case ELOOP:
+    case ENAMETOOLONG:
+      return InvalidArgumentError(std::move(message));
+    case EIO:
+      return DataLossError(std::move(message));
+    default:
+      return UnavailableError(std::move(message));
+  }
+}
+
+Result<std::string> ReadFileBytes(const std::string& path, size_t max_bytes) {
+  Fd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
+  if (fd.get() < 0) return ErrnoStatus(errno, path + ": cannot open");
+  struct stat st {};
+  if (::fstat(fd.get(), &st) != 0) return ErrnoStatus(errno, path + ": cannot stat");
+  if (S_ISDIR(st.st_mode)) return InvalidArgumentError(path + ": is a directory, expected a file");
+  if (S_ISREG(st.st_mode) && static_cast<uint64_t>(st.st_size) > max_bytes) {
+    return InvalidArgumentError(path + ": " + std::to_string(st.st_size) +
+                                " bytes, more than the " + Limit(max_bytes) +
+                                " this input may have");
+  }
+  return ReadAll(fd.get(), path, max_bytes);
+}
+
+Result<std::string> ReadStdinBytes(size_t max_bytes, const std::string& name) {
+  return ReadAll(STDIN_FILENO, name, max_bytes);
 }
 
 Status CommitFile(const std::string& temp_path, const std::string& path) {
-  HILUMI_RETURN_IF_ERROR(SyncPath(temp_path, O_RDONLY));
-  if (std::rename(temp_path.c_str(), path.c_str()) != 0) {
-    const std::string err = Errno();
+  Status synced = SyncPath(temp_path, O_RDONLY);
+  if (!synced.ok()) {
     std::remove(temp_path.c_str());
-    return UnavailableError(path + ": rename from " + temp_path + " failed: " + err);
+    return synced;
+  }
+  if (std::rename(temp_path.c_str(), path.c_str()) != 0) {
+    const int err = errno;
+    std::remove(temp_path.c_str());
+    return ErrnoStatus(err, path + ": rename from " + temp_path + " failed");
   }
   std::string dir = std::filesystem::path(path).parent_path().string();
   if (dir.empty()) dir = ".";
@@ -49,16 +123,25 @@ Status CommitFile(const std::string& temp_path, const std::string& path) {
 
 Status WriteFileAtomically(const std::string& path, std::string_view data) {
   const std::string temp = path + ".partial";
-  {
-    std::ofstream out(temp, std::ios::binary | std::ios::trunc);
-    if (!out) return UnavailableError(temp + ": cannot create (" + Errno() + ")");
-    out.write(data.data(), static_cast<std::streamsize>(data.size()));
-    out.flush();
-    if (!out) {
+  Fd fd(::open(temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644));
+  if (fd.get() < 0) return ErrnoStatus(errno, temp + ": cannot create");
+  size_t done = 0;
+  while (done < data.size()) {
+    const ssize_t n = ::write(fd.get(), data.data() + done, data.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      const int err = n < 0 ? errno : EIO;
       std::remove(temp.c_str());
-      return UnavailableError(temp + ": write failed (disk full?)");
+      return ErrnoStatus(err, temp + ": write failed");
     }
+    done += static_cast<size_t>(n);
   }
+  if (::fsync(fd.get()) != 0 || fd.Close() != 0) {
+    const int err = errno;
+    std::remove(temp.c_str());
+    return ErrnoStatus(err, temp + ": cannot flush to disk");
+  }
+  // CommitFile fsyncs the temp file again (cheap, nothing is dirty) and does the rename.
   return CommitFile(temp, path);
 }
 

@@ -1,7 +1,5 @@
 #include "hilumi/dataset/manifest.h"
 
-#include <openssl/evp.h>
-
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
@@ -11,6 +9,7 @@
 #include <set>
 
 #include "hilumi/base/file_util.h"
+#include "hilumi/base/sha256.h"
 #include "hilumi/dataset/hdf5_episode.h"
 
 namespace hilumi::dataset {
@@ -21,26 +20,6 @@ namespace {
 
 constexpr const char* kSchema = "hilumi.dataset";
 constexpr int64_t kManifestVersion = 1;
-
-struct Hasher {
-  Hasher() : ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free) {
-    EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr);
-  }
-  void Update(const void* data, size_t size) { EVP_DigestUpdate(ctx.get(), data, size); }
-  std::string HexDigest() {
-    unsigned char digest[EVP_MAX_MD_SIZE];
-    unsigned int len = 0;
-    EVP_DigestFinal_ex(ctx.get(), digest, &len);
-    static const char* kHex = "0123456789abcdef";
-    std::string out;
-    for (unsigned int i = 0; i < len; ++i) {
-      out += kHex[digest[i] >> 4];
-      out += kHex[digest[i] & 15];
-    }
-    return out;
-  }
-  std::unique_ptr<EVP_MD_CTX, void (*)(EVP_MD_CTX*)> ctx;
-};
 
 bool IsEpisodeFileName(const std::string& name) {
   return name.size() > 13 && name.rfind("episode_", 0) == 0 &&
@@ -87,25 +66,6 @@ Result<ManifestEntry> EntryFromJson(const json& j, size_t index) {
 }
 
 }  // namespace
-
-std::string Sha256Hex(const void* data, size_t size) {
-  Hasher h;
-  h.Update(data, size);
-  return h.HexDigest();
-}
-
-Result<std::string> Sha256File(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return NotFoundError(path + ": cannot open to hash");
-  Hasher h;
-  std::vector<char> buf(1 << 16);
-  while (in) {
-    in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
-    h.Update(buf.data(), static_cast<size_t>(in.gcount()));
-  }
-  if (in.bad()) return DataLossError(path + ": read error while hashing");
-  return h.HexDigest();
-}
 
 Result<Manifest> BuildManifest(const std::string& dir, const std::string& name) {
   std::error_code ec;
@@ -157,7 +117,7 @@ Result<Manifest> IndexDataset(const std::string& dir, const std::string& name) {
 
 Result<Manifest> ReadManifest(const std::string& dir) {
   const std::string path = (fs::path(dir) / kManifestFileName).string();
-  HILUMI_ASSIGN_OR_RETURN(std::string text, ReadFileBytes(path));
+  HILUMI_ASSIGN_OR_RETURN(std::string text, ReadFileBytes(path, kMaxManifestBytes));
   json doc;
   try {
     doc = json::parse(text);

@@ -6,6 +6,7 @@
 #include <fstream>
 
 #include "hilumi/base/file_util.h"
+#include "hilumi/base/sha256.h"
 #include "hilumi/dataset/manifest.h"
 #include "test_episode.h"
 

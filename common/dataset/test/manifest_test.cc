@@ -6,6 +6,7 @@
 #include <fstream>
 
 #include "hilumi/base/file_util.h"
+#include "hilumi/base/sha256.h"
 #include "hilumi/dataset/hdf5_episode.h"
 #include "test_episode.h"
 
@@ -30,12 +31,6 @@ bool Mentions(const std::vector<std::string>& defects, const std::string& text) 
     if (d.find(text) != std::string::npos) return true;
   }
   return false;
-}
-
-TEST(Sha256, MatchesKnownVector) {
-  // FIPS 180-2 test vector "abc".
-  EXPECT_EQ(Sha256Hex("abc", 3),
-            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
 }
 
 TEST(Manifest, ListsFilesFramesAndChecksums) {

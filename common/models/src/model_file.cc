@@ -3,7 +3,7 @@
 #include <cstring>
 
 #include "hilumi/base/file_util.h"
-#include "hilumi/dataset/manifest.h"
+#include "hilumi/base/sha256.h"
 #include "hilumi/models/features.h"
 
 namespace hilumi::models {
@@ -45,15 +45,20 @@ Status WriteModelFile(const std::string& path, ModelFile& file) {
   bytes += header_text;
   PutU64(bytes, payload.size());
   bytes += payload;
-  bytes += dataset::Sha256Hex(bytes.data(), bytes.size());
+  bytes += Sha256Hex(bytes.data(), bytes.size());
+  if (bytes.size() > kMaxModelFileBytes) {
+    return InvalidArgumentError(path + ": the model would be " + std::to_string(bytes.size()) +
+                                " bytes, more than model files may have (1 GiB); it would not "
+                                "load again");
+  }
   HILUMI_RETURN_IF_ERROR(WriteFileAtomically(path, bytes));
   file.header = header;
-  file.sha256 = dataset::Sha256Hex(bytes.data(), bytes.size());
+  file.sha256 = Sha256Hex(bytes.data(), bytes.size());
   return Status::Ok();
 }
 
 Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expected_kind) {
-  HILUMI_ASSIGN_OR_RETURN(std::string bytes, ReadFileBytes(path));
+  HILUMI_ASSIGN_OR_RETURN(std::string bytes, ReadFileBytes(path, kMaxModelFileBytes));
   auto corrupt = [&](const std::string& why) {
     return DataLossError("model file " + path + " is corrupt or truncated: " + why);
   };
@@ -67,7 +72,7 @@ Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expe
   const uint64_t payload_len = GetU64(bytes, 16 + header_len);
   if (payload_len != bytes.size() - payload_at - kTrailer)
     return corrupt("payload length mismatch");
-  const std::string expected = dataset::Sha256Hex(bytes.data(), bytes.size() - kTrailer);
+  const std::string expected = Sha256Hex(bytes.data(), bytes.size() - kTrailer);
   if (bytes.compare(bytes.size() - kTrailer, kTrailer, expected) != 0) {
     return corrupt("SHA-256 mismatch");
   }
@@ -107,7 +112,7 @@ Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expe
                                 " model, expected " + article(expected_kind) + expected_kind +
                                 " model");
   }
-  file.sha256 = dataset::Sha256Hex(bytes.data(), bytes.size());
+  file.sha256 = Sha256Hex(bytes.data(), bytes.size());
   return file;
 }
 

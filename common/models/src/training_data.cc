@@ -2,6 +2,7 @@
 
 #include <filesystem>
 
+#include "hilumi/base/sha256.h"
 #include "hilumi/dataset/hdf5_episode.h"
 #include "hilumi/models/features.h"
 
@@ -35,11 +36,11 @@ Result<DatasetData> LoadDataset(const std::string& dir,
   HILUMI_ASSIGN_OR_RETURN(data.manifest, dataset::ReadManifest(dir));
   HILUMI_ASSIGN_OR_RETURN(
       data.manifest_sha256,
-      dataset::Sha256File((std::filesystem::path(dir) / dataset::kManifestFileName).string()));
+      Sha256File((std::filesystem::path(dir) / dataset::kManifestFileName).string()));
   size_t done = 0;
   for (const auto& entry : data.manifest.episodes) {
     const std::string path = (std::filesystem::path(dir) / entry.file).string();
-    HILUMI_ASSIGN_OR_RETURN(std::string sha, dataset::Sha256File(path));
+    HILUMI_ASSIGN_OR_RETURN(std::string sha, Sha256File(path));
     if (sha != entry.sha256) {
       return DataLossError(path + ": SHA-256 does not match " + dir +
                            "/manifest.json (changed after indexing?); run `hilumi dataset "

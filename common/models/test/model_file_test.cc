@@ -39,7 +39,7 @@ TEST(ModelFile, FlippedByteIsAChecksumError) {
   ModelFile f = Sample();
   const std::string path = TempPath("flipped");
   ASSERT_TRUE(WriteModelFile(path, f).ok());
-  std::string bytes = *ReadFileBytes(path);
+  std::string bytes = *ReadFileBytes(path, kMaxModelFileBytes);
   bytes[bytes.size() - 80] ^= 0x01;  // inside the payload
   ASSERT_TRUE(WriteFileAtomically(path, bytes).ok());
   auto back = ReadModelFile(path, "");

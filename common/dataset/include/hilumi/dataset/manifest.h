@@ -21,6 +21,8 @@
 namespace hilumi::dataset {
 
 inline constexpr const char* kManifestFileName = "manifest.json";
+// A manifest.json larger than this is refused (about 250,000 episodes).
+inline constexpr size_t kMaxManifestBytes = size_t{64} << 20;
 
 struct ManifestEntry {
   std::string file;  // file name inside the dataset directory
@@ -39,11 +41,6 @@ struct Manifest {
   std::vector<ManifestEntry> episodes;  // sorted by file
   size_t total_frames = 0;
 };
-
-// SHA-256 of a file's bytes as lower-case hex.
-Result<std::string> Sha256File(const std::string& path);
-// SHA-256 of a byte string as lower-case hex.
-std::string Sha256Hex(const void* data, size_t size);
 
 // Scans `dir` for episode_*.hdf5, hashes them and reads their headers.
 Result<Manifest> BuildManifest(const std::string& dir, const std::string& name);

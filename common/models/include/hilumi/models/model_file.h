@@ -23,6 +23,9 @@
 
 namespace hilumi::models {
 
+// Model files are at most this large, when written and when read.
+inline constexpr size_t kMaxModelFileBytes = size_t{1} << 30;
+
 using Matrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 struct ModelFile {
