@@ -7,7 +7,7 @@ target_include_directories(hilumi_dataset PUBLIC include)
 target_include_directories(hilumi_dataset SYSTEM PRIVATE ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
 target_link_libraries(hilumi_dataset
   PUBLIC hilumi_base
-  PRIVATE ${HDF5_C_LIBRARIES} ${HDF5_LIBRARIES} opencv_core opencv_imgproc opencv_imgcodecs
+  PRIVATE hilumi_math ${HDF5_C_LIBRARIES} ${HDF5_LIBRARIES} opencv_core opencv_imgproc opencv_imgcodecs
           nlohmann_json::nlohmann_json)
 hilumi_strict_warnings(hilumi_dataset)
 

@@ -3,7 +3,7 @@
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 add_library(hilumi_sim src/world.cc src/renderer.cc src/scripted_operator.cc src/episodes.cc)
 target_include_directories(hilumi_sim PUBLIC include)
-target_link_libraries(hilumi_sim PUBLIC hilumi_base hilumi_dataset Eigen3::Eigen opencv_core
+target_link_libraries(hilumi_sim PUBLIC hilumi_base hilumi_dataset hilumi_math Eigen3::Eigen opencv_core
                       PRIVATE opencv_imgproc opencv_imgcodecs)
 hilumi_strict_warnings(hilumi_sim)
 

@@ -1,7 +1,10 @@
 #include "hilumi/dataset/episode.h"
 
+#include <array>
 #include <cmath>
 #include <string>
+
+#include "hilumi/math/action.h"
 
 namespace hilumi::dataset {
 
@@ -46,18 +49,9 @@ std::string EpisodeFileName(std::string_view episode_id) {
 }
 
 std::string PoseDefect(const PoseVector& pose) {
-  for (float v : pose) {
-    if (!std::isfinite(v)) return "not finite";
-  }
-  const double norm = std::sqrt(double(pose[3]) * pose[3] + double(pose[4]) * pose[4] +
-                                double(pose[5]) * pose[5] + double(pose[6]) * pose[6]);
-  if (std::abs(norm - 1.0) > 1e-3) {
-    return "quaternion norm " + std::to_string(norm) + " is off unit norm by more than 1e-3";
-  }
-  if (pose[7] < 0.0f || pose[7] > 1.0f) {
-    return "gripper opening " + std::to_string(pose[7]) + " is outside [0, 1]";
-  }
-  return "";
+  std::array<double, kPoseSize> flat;
+  for (int i = 0; i < kPoseSize; ++i) flat[i] = pose[i];
+  return math::ActionDefect(flat);
 }
 
 namespace {

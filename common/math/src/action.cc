@@ -16,46 +16,57 @@ std::string Format(double v) {
 
 }  // namespace
 
-Result<Action> MakeAction(const Eigen::Vector3d& position, const Eigen::Quaterniond& orientation,
-                          double gripper, const std::string& where) {
+std::string ActionDefect(std::span<const double> flat) {
+  if (flat.size() != kActionFlatSize) {
+    return "has " + std::to_string(flat.size()) + " numbers, expected 8 [px,py,pz,qw,qx,qy,qz,g]";
+  }
   static constexpr const char* kPositionNames[3] = {"px", "py", "pz"};
   for (int i = 0; i < 3; ++i) {
-    if (!std::isfinite(position[i])) {
-      return InvalidArgumentError(where + ": position " + kPositionNames[i] + " is " +
-                                  Format(position[i]) + ", expected a finite number of metres");
+    if (!std::isfinite(flat[i])) {
+      return std::string("position ") + kPositionNames[i] + " is " + Format(flat[i]) +
+             ", expected a finite number of metres";
+    }
+    if (std::abs(flat[i]) > kMaxPositionMetres) {
+      return std::string("position ") + kPositionNames[i] + " is " + Format(flat[i]) +
+             ", expected metres within +-" + Format(kMaxPositionMetres) + " of the frame origin";
     }
   }
-  const double q[4] = {orientation.w(), orientation.x(), orientation.y(), orientation.z()};
   static constexpr const char* kQuatNames[4] = {"qw", "qx", "qy", "qz"};
   for (int i = 0; i < 4; ++i) {
-    if (!std::isfinite(q[i])) {
-      return InvalidArgumentError(where + ": quaternion " + kQuatNames[i] + " is " + Format(q[i]) +
-                                  ", expected a finite number");
+    if (!std::isfinite(flat[3 + i])) {
+      return std::string("quaternion ") + kQuatNames[i] + " is " + Format(flat[3 + i]) +
+             ", expected a finite number";
     }
   }
-  if (!std::isfinite(gripper)) {
-    return InvalidArgumentError(where + ": gripper is " + Format(gripper) +
-                                ", expected a finite number");
+  if (!std::isfinite(flat[7]) || flat[7] < kGripperMin || flat[7] > kGripperMax) {
+    return "gripper is " + Format(flat[7]) + ", expected an opening in [" + Format(kGripperMin) +
+           ", " + Format(kGripperMax) + "]";
   }
-  const double norm = orientation.norm();
+  const double norm =
+      std::sqrt(flat[3] * flat[3] + flat[4] * flat[4] + flat[5] * flat[5] + flat[6] * flat[6]);
   if (std::abs(norm - 1.0) > kQuaternionNormTolerance) {
-    return InvalidArgumentError(where + ": quaternion (w,x,y,z) has norm " + Format(norm) +
-                                ", expected unit norm within " + Format(kQuaternionNormTolerance));
+    return "quaternion (w,x,y,z) has norm " + Format(norm) + ", expected unit norm within " +
+           Format(kQuaternionNormTolerance);
   }
-  Action action;
-  action.position = position;
-  action.orientation = orientation.normalized();
-  action.gripper = gripper;
-  return action;
+  return "";
+}
+
+Result<Action> MakeAction(const Eigen::Vector3d& position, const Eigen::Quaterniond& orientation,
+                          double gripper, const std::string& where) {
+  const std::array<double, kActionFlatSize> flat = {
+      position.x(),    position.y(),    position.z(),    orientation.w(),
+      orientation.x(), orientation.y(), orientation.z(), gripper};
+  return MakeAction(flat, where);
 }
 
 Result<Action> MakeAction(std::span<const double> flat, const std::string& where) {
-  if (flat.size() != kActionFlatSize) {
-    return InvalidArgumentError(where + ": has " + std::to_string(flat.size()) +
-                                " numbers, expected 8 [px,py,pz,qw,qx,qy,qz,g]");
-  }
-  return MakeAction(Eigen::Vector3d(flat[0], flat[1], flat[2]),
-                    Eigen::Quaterniond(flat[3], flat[4], flat[5], flat[6]), flat[7], where);
+  const std::string defect = ActionDefect(flat);
+  if (!defect.empty()) return InvalidArgumentError(where + ": " + defect);
+  Action action;
+  action.position = Eigen::Vector3d(flat[0], flat[1], flat[2]);
+  action.orientation = Eigen::Quaterniond(flat[3], flat[4], flat[5], flat[6]).normalized();
+  action.gripper = flat[7];
+  return action;
 }
 
 std::array<double, kActionFlatSize> ToFlat(const Action& a) {

@@ -64,8 +64,17 @@ Result<EnergyScoreResult> EnergyScore(const std::vector<Chunk>& samples, const C
     return InvalidArgumentError("samples: got " + std::to_string(n) +
                                 " policy samples, the Energy Score needs N >= 2");
   }
+  if (n > kMaxSamples) {
+    return InvalidArgumentError("samples: got " + std::to_string(n) + " policy samples, at most " +
+                                std::to_string(kMaxSamples) + " are accepted");
+  }
   if (human.empty()) {
     return InvalidArgumentError("human: chunk is empty, expected T >= 1 actions");
+  }
+  if (human.size() > kMaxChunkLength) {
+    return InvalidArgumentError("human: chunk has " + std::to_string(human.size()) +
+                                " actions, at most T = " + std::to_string(kMaxChunkLength) +
+                                " are accepted");
   }
   for (size_t i = 0; i < n; ++i) {
     if (samples[i].size() != human.size()) {
@@ -91,6 +100,12 @@ Result<EnergyScoreResult> EnergyScore(const std::vector<Chunk>& samples, const C
   result.fit_term = fit_sum / dn;
   result.spread_term = (2.0 * pair_sum) / (2.0 * dn * (dn - 1.0));
   result.energy_score = result.fit_term - result.spread_term;
+  if (!std::isfinite(result.energy_score)) {
+    return InvalidArgumentError(
+        "energy score is not finite (fit term " + std::to_string(result.fit_term) +
+        ", spread term " + std::to_string(result.spread_term) +
+        "): some action is not finite or out of range; build actions with MakeAction()");
+  }
   return result;
 }
 

@@ -25,11 +25,15 @@ Result<MixSampler> MixSampler::Create(size_t new_size, size_t history_size, doub
   return MixSampler(new_size, history_size, alpha, seed);
 }
 
-MixDraw MixSampler::Draw() {
+MixSource MixSampler::DrawSource() {
   std::uniform_real_distribution<double> coin(0.0, 1.0);
-  MixDraw draw;
   // coin() is in [0, 1), so alpha = 0 never picks new and alpha = 1 always does.
-  draw.source = coin(engine_) < alpha_ ? MixSource::kNew : MixSource::kHistory;
+  return coin(engine_) < alpha_ ? MixSource::kNew : MixSource::kHistory;
+}
+
+MixDraw MixSampler::Draw() {
+  MixDraw draw;
+  draw.source = DrawSource();
   const size_t size = draw.source == MixSource::kNew ? new_size_ : history_size_;
   std::uniform_int_distribution<size_t> pick(0, size - 1);
   draw.index = pick(engine_);

@@ -1,5 +1,6 @@
 #include "hilumi/math/progress.h"
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 
@@ -50,29 +51,41 @@ Result<std::vector<double>> SegmentProgressTargets(size_t length, double mean_ba
   return z;
 }
 
-ProgressPairSampler::ProgressPairSampler(std::vector<double> progress, uint64_t seed)
-    : progress_(std::move(progress)), engine_(seed) {}
+ProgressPairSampler::ProgressPairSampler(std::vector<std::vector<double>> progress, uint64_t seed)
+    : progress_(std::move(progress)), engine_(seed) {
+  size_t sum = 0;
+  for (const auto& z : progress_) ends_.push_back(sum += z.size());
+}
 
-Result<ProgressPairSampler> ProgressPairSampler::Create(std::vector<double> progress,
+Result<ProgressPairSampler> ProgressPairSampler::Create(std::vector<std::vector<double>> progress,
                                                         uint64_t seed) {
-  if (progress.size() < 2) {
-    return InvalidArgumentError("progress pair sampler: episode has " +
-                                std::to_string(progress.size()) +
-                                " frames, expected at least 2 to draw u != v");
+  if (progress.empty()) {
+    return InvalidArgumentError("progress pair sampler: no episodes, expected at least one");
+  }
+  for (size_t i = 0; i < progress.size(); ++i) {
+    if (progress[i].size() < 2) {
+      return InvalidArgumentError("progress pair sampler: episode " + std::to_string(i) + " has " +
+                                  std::to_string(progress[i].size()) +
+                                  " frames, expected at least 2 to draw u != v");
+    }
   }
   return ProgressPairSampler(std::move(progress), seed);
 }
 
 ProgressPair ProgressPairSampler::Draw() {
-  // Uniform over ordered pairs u != v: draw u, then v from the other L-1 frames.
-  const size_t n = progress_.size();
-  std::uniform_int_distribution<size_t> first(0, n - 1);
-  std::uniform_int_distribution<size_t> second(0, n - 2);
+  // u uniform over every frame of the set, then v uniform over the other L - 1 frames of its
+  // episode: within an episode that is uniform over the ordered pairs u != v.
+  std::uniform_int_distribution<size_t> frame(0, ends_.back() - 1);
+  const size_t global = frame(engine_);
   ProgressPair pair;
-  pair.u = first(engine_);
-  const size_t v = second(engine_);
+  pair.episode =
+      static_cast<size_t>(std::upper_bound(ends_.begin(), ends_.end(), global) - ends_.begin());
+  const std::vector<double>& z = progress_[pair.episode];
+  pair.u = global - (pair.episode == 0 ? 0 : ends_[pair.episode - 1]);
+  std::uniform_int_distribution<size_t> other(0, z.size() - 2);
+  const size_t v = other(engine_);
   pair.v = v >= pair.u ? v + 1 : v;
-  pair.target = progress_[pair.v] - progress_[pair.u];
+  pair.target = z[pair.v] - z[pair.u];
   return pair;
 }
 

@@ -48,6 +48,38 @@ TEST(MakeActionTest, RejectsNanAndInfinity) {
   EXPECT_NE(g.status().message().find("gripper"), std::string::npos);
 }
 
+TEST(MakeActionTest, GripperMustBeAnOpeningInTheUnitInterval) {
+  for (double g : {-5.0, -1e-9, 1.0 + 1e-9, 7.0}) {
+    auto a = MakeAction(std::vector<double>{0, 0, 0, 1, 0, 0, 0, g}, "human[4]");
+    ASSERT_FALSE(a.ok()) << g;
+    EXPECT_NE(a.status().message().find("human[4]: gripper is"), std::string::npos)
+        << a.status().message();
+    EXPECT_NE(a.status().message().find("expected an opening in [0, 1]"), std::string::npos);
+  }
+  EXPECT_TRUE(MakeAction(std::vector<double>{0, 0, 0, 1, 0, 0, 0, 0.0}, "a").ok());
+  EXPECT_TRUE(MakeAction(std::vector<double>{0, 0, 0, 1, 0, 0, 0, 1.0}, "a").ok());
+}
+
+TEST(MakeActionTest, PositionsBeyondOneKilometreAreRefused) {
+  // 1e154 squared overflows no double, but summed over coordinates and chunks it can;
+  // the bound keeps every chunk distance finite.
+  for (double p : {1e154, 1e308, -1000.5}) {
+    auto a = MakeAction(std::vector<double>{0, p, 0, 1, 0, 0, 0, 0}, "samples[0][0]");
+    ASSERT_FALSE(a.ok()) << p;
+    EXPECT_NE(a.status().message().find("position py is"), std::string::npos)
+        << a.status().message();
+  }
+  EXPECT_TRUE(MakeAction(std::vector<double>{1000, -1000, 0, 1, 0, 0, 0, 0}, "a").ok());
+}
+
+TEST(ActionDefectTest, EmptyForASoundActionAndOneReasonOtherwise) {
+  EXPECT_EQ(ActionDefect(std::vector<double>{0.1, 0.2, 0.3, 0, 1, 0, 0, 0.5}), "");
+  EXPECT_EQ(ActionDefect(std::vector<double>{0, 0, 0, 1, 0, 0, 0, 2}),
+            "gripper is 2, expected an opening in [0, 1]");
+  EXPECT_EQ(ActionDefect(std::vector<double>{0, 0, 0, 0.5, 0, 0, 0, 0}),
+            "quaternion (w,x,y,z) has norm 0.5, expected unit norm within 0.001");
+}
+
 TEST(MakeActionTest, RejectsWrongLength) {
   auto a = MakeAction(std::vector<double>{0, 0, 0, 1, 0, 0, 0}, "h[0]");
   ASSERT_FALSE(a.ok());

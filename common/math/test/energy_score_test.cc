@@ -96,10 +96,10 @@ TEST(ChunkDistanceTest, HalfTurnUsesLambdaRTimesPiSquared) {
 }
 
 TEST(ChunkDistanceTest, AveragesOverTheChunk) {
-  // Two steps: gripper differs by 2 in the second only -> rho^2 = 0.25 * 4 / 2.
+  // Two steps: gripper differs by 1 in the second only -> rho^2 = 0.25 * 1 / 2.
   Chunk a = {At(0, 0, 0), At(0, 0, 0, Quaterniond::Identity(), 0.0)};
-  Chunk b = {At(0, 0, 0), At(0, 0, 0, Quaterniond::Identity(), 2.0)};
-  EXPECT_DOUBLE_EQ(*ChunkDistanceSquared(a, b), 0.5);
+  Chunk b = {At(0, 0, 0), At(0, 0, 0, Quaterniond::Identity(), 1.0)};
+  EXPECT_DOUBLE_EQ(*ChunkDistanceSquared(a, b), 0.125);
 }
 
 TEST(ChunkDistanceTest, IsSymmetric) {
@@ -229,6 +229,31 @@ TEST(EnergyScoreTest, SampleLengthMismatchNamesTheSample) {
 }
 
 TEST(EnergyScoreTest, EmptyHumanChunkIsAnError) { EXPECT_FALSE(EnergyScore({{}, {}}, {}).ok()); }
+
+TEST(EnergyScoreTest, SampleCountAboveTheCapIsAnError) {
+  Chunk h = {At(0, 0, 0)};
+  std::vector<Chunk> samples(kMaxSamples, h);
+  EXPECT_TRUE(EnergyScore(samples, h).ok());
+  samples.push_back(h);
+  auto es = EnergyScore(samples, h);
+  ASSERT_FALSE(es.ok());
+  EXPECT_NE(es.status().message().find("at most 256"), std::string::npos) << es.status().message();
+}
+
+TEST(EnergyScoreTest, ChunkLengthAboveTheCapIsAnError) {
+  Chunk h(kMaxChunkLength + 1, At(0, 0, 0));
+  auto es = EnergyScore({h, h}, h);
+  ASSERT_FALSE(es.ok());
+  EXPECT_NE(es.status().message().find("at most T = 256"), std::string::npos);
+}
+
+TEST(EnergyScoreTest, NonFiniteResultIsAnErrorNotANumber) {
+  // Actions built by hand, bypassing MakeAction()'s position bound: the distances overflow.
+  Chunk h = {At(0, 0, 0)}, far = {At(1e200, 1e200, 1e200)};
+  auto es = EnergyScore({h, far}, h);
+  ASSERT_FALSE(es.ok());
+  EXPECT_NE(es.status().message().find("not finite"), std::string::npos) << es.status().message();
+}
 
 }  // namespace
 }  // namespace hilumi::math

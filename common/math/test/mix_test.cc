@@ -59,5 +59,13 @@ TEST(MixSamplerTest, IsDeterministicForASeed) {
   }
 }
 
+TEST(MixSamplerTest, DrawSourceFollowsAlpha) {
+  auto mix = MixSampler::Create(3, 5, 0.25, 11);
+  ASSERT_TRUE(mix.ok());
+  int from_new = 0;
+  for (int i = 0; i < 20000; ++i) from_new += mix->DrawSource() == MixSource::kNew;
+  EXPECT_NEAR(from_new / 20000.0, 0.25, 0.015);
+}
+
 }  // namespace
 }  // namespace hilumi::math

@@ -1,10 +1,13 @@
 #include "hilumi/sim/world.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
 #include <random>
 #include <sstream>
+
+#include "hilumi/math/action.h"
 
 namespace hilumi::sim {
 namespace {
@@ -141,14 +144,12 @@ void World::Release() {
 }
 
 Status World::Step(const dataset::PoseVector& command) {
-  for (float v : command) {
-    if (!std::isfinite(v)) return InvalidArgumentError("sim command: not finite");
-  }
+  const std::array<double, dataset::kPoseSize> flat = {command[0], command[1], command[2],
+                                                       command[3], command[4], command[5],
+                                                       command[6], command[7]};
+  const std::string defect = math::ActionDefect(flat);
+  if (!defect.empty()) return InvalidArgumentError("sim command: " + defect);
   Eigen::Quaterniond q(command[3], command[4], command[5], command[6]);
-  if (std::abs(q.norm() - 1.0) > 1e-3) {
-    return InvalidArgumentError("sim command: quaternion norm " + std::to_string(q.norm()) +
-                                " is not 1");
-  }
   q.normalize();
   // Position: clamp the step, then the workspace.
   Eigen::Vector3d target(command[0], command[1], command[2]);
@@ -164,7 +165,7 @@ Status World::Step(const dataset::PoseVector& command) {
   state_.gripper_position = p;
   state_.gripper_orientation = q.normalized();
   const double previous_opening = state_.gripper_opening;
-  state_.gripper_opening = std::clamp(static_cast<double>(command[7]), 0.0, 1.0);
+  state_.gripper_opening = command[7];
   ++state_.frame;
 
   if (state_.held >= 0) {

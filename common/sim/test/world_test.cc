@@ -109,6 +109,15 @@ TEST(World, RejectsBadCommands) {
   EXPECT_FALSE(w.Step(bad).ok());
 }
 
+TEST(World, GripperCommandOutsideTheUnitIntervalIsRefusedNotClamped) {
+  World w;
+  w.Reset(1, {});
+  auto st = w.Step(PoseAt({0, 0, 0.1}, 0, 7));
+  ASSERT_FALSE(st.ok());
+  EXPECT_NE(st.message().find("gripper is 7"), std::string::npos) << st.message();
+  EXPECT_EQ(w.state().frame, 0);
+}
+
 TEST(Situations, ParsesNamesAndRejectsUnknown) {
   EXPECT_FALSE(ParseSituations("base")->any());
   auto s = ParseSituations("distractor,drop");

@@ -72,8 +72,9 @@ struct Episode {
   size_t size() const { return qpos.size(); }
 };
 
-// Why one pose (qpos or action row) is unsound: not finite, quaternion norm off 1 by more
-// than 1e-3, or gripper outside [0, 1]. Empty if it is sound.
+// Why one pose (qpos or action row) is unsound, by the system's one pose rule
+// (math::ActionDefect: finite, positions within 1 km, quaternion within
+// math::kQuaternionNormTolerance of unit norm, gripper in [0, 1]). Empty if it is sound.
 std::string PoseDefect(const PoseVector& pose);
 
 // Checks the invariants above; the error names the first bad field and frame.

@@ -2,19 +2,23 @@
 //
 // An Action is one end-effector target a_k = (p_k, R_k, g_k): position p in
 // metres, orientation as a unit quaternion (w, x, y, z) in the same common
-// frame for every chunk that is compared, and gripper opening g (metres of
-// finger gap, or whatever unit the task uses consistently). A Chunk is T
-// consecutive actions.
+// frame for every chunk that is compared, and gripper opening g in [0, 1]
+// (0 = closed, 1 = fully open; the same range as the dataset's qpos). A Chunk
+// is T consecutive actions.
 //
-// Invariants: an Action built by MakeAction() has finite fields and a
-// quaternion normalised to unit length (inputs off unit norm by more than
-// kQuaternionNormTolerance are rejected, smaller deviations are normalised).
+// These are the pose rules of the whole system: MakeAction() (score inputs,
+// policy samples), the dataset's PoseDefect() and the simulator's commands all
+// apply ActionDefect(). A sound action has finite fields, positions within
+// kMaxPositionMetres of the frame origin (so no distance can overflow a
+// double), a quaternion within kQuaternionNormTolerance of unit norm (then
+// normalised) and a gripper opening in [kGripperMin, kGripperMax].
 // Threading: plain values and pure functions; thread-safe.
 #ifndef HILUMI_MATH_ACTION_H_
 #define HILUMI_MATH_ACTION_H_
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <array>
 #include <span>
 #include <string>
 #include <vector>
@@ -25,6 +29,11 @@ namespace hilumi::math {
 
 // A quaternion whose norm differs from 1 by more than this is an error.
 inline constexpr double kQuaternionNormTolerance = 1e-3;
+// Every position coordinate must lie in [-kMaxPositionMetres, kMaxPositionMetres].
+inline constexpr double kMaxPositionMetres = 1000.0;
+// The gripper opening range.
+inline constexpr double kGripperMin = 0.0;
+inline constexpr double kGripperMax = 1.0;
 
 // Number of doubles in the flat action layout [px, py, pz, qw, qx, qy, qz, g].
 inline constexpr int kActionFlatSize = 8;
@@ -36,6 +45,10 @@ struct Action {
 };
 
 using Chunk = std::vector<Action>;
+
+// Why the flat action [px,py,pz,qw,qx,qy,qz,g] breaks the rules above, e.g. "gripper is 7,
+// expected an opening in [0, 1]"; empty if it is sound. Wrong length is a defect too.
+std::string ActionDefect(std::span<const double> flat);
 
 // Validates and builds an Action from the flat layout [px,py,pz,qw,qx,qy,qz,g].
 // `where` names the input in error messages (e.g. "samples[2][5]").

@@ -8,13 +8,17 @@
 // `spread_term` (>= 0), so energy_score = fit_term - spread_term.
 //
 // Invariants: every function validates its inputs (weights finite and >= 0,
-// not all zero; N >= 2; every chunk has the human chunk's length T >= 1) and
-// returns INVALID_ARGUMENT naming the offending input otherwise. Actions are
-// assumed valid (built by MakeAction()).
+// not all zero; 2 <= N <= kMaxSamples; every chunk has the human chunk's
+// length 1 <= T <= kMaxChunkLength) and returns INVALID_ARGUMENT naming the
+// offending input otherwise. The bounds keep one call's cost bounded (N^2 T
+// action distances). Actions are assumed valid (built by MakeAction(), whose
+// position bound keeps every distance finite); a result that is still not
+// finite is returned as an error, never as a number.
 // Threading: pure functions; thread-safe.
 #ifndef HILUMI_MATH_ENERGY_SCORE_H_
 #define HILUMI_MATH_ENERGY_SCORE_H_
 
+#include <cstddef>
 #include <vector>
 
 #include "hilumi/base/status.h"
@@ -28,6 +32,10 @@ struct ChunkWeights {
   double rotation = 0.25;  // lambda_R, per rad^2
   double gripper = 0.25;   // lambda_g, per gripper-unit^2
 };
+
+// At most this many policy samples N and actions per chunk T (the paper uses N = 10, T = 20).
+inline constexpr size_t kMaxSamples = 256;
+inline constexpr size_t kMaxChunkLength = 256;
 
 // The policy OOD threshold tau_P shared across tasks in the paper.
 inline constexpr double kDefaultTauP = 1.2;
@@ -48,7 +56,7 @@ struct EnergyScoreResult {
   double spread_term = 0.0;   // 1/(2N(N-1)) sum_{n != m} rho(A_n, A_m)
 };
 
-// Empirical Energy Score of the human chunk against N >= 2 policy samples.
+// Empirical Energy Score of the human chunk against 2 <= N <= kMaxSamples policy samples.
 Result<EnergyScoreResult> EnergyScore(const std::vector<Chunk>& samples, const Chunk& human,
                                       const ChunkWeights& weights = {});
 

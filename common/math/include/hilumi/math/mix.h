@@ -31,7 +31,10 @@ class MixSampler {
   static Result<MixSampler> Create(size_t new_size, size_t history_size, double alpha,
                                    uint64_t seed);
 
+  // A source and an index inside it.
   MixDraw Draw();
+  // Only the source (for callers that draw inside the set themselves, e.g. ProgressPairSampler).
+  MixSource DrawSource();
 
   double alpha() const { return alpha_; }
 

@@ -34,23 +34,34 @@ Result<std::vector<double>> SegmentProgressTargets(size_t length, double mean_ba
 
 // A pair (u, v), u != v, drawn from one episode/segment, and its target.
 struct ProgressPair {
+  size_t episode = 0;  // index of the episode in the sampler's set
   size_t u = 0;
   size_t v = 0;
   double target = 0.0;  // z_v - z_u
 };
 
-// Draws pairs u != v uniformly from the frames of one episode with known
-// progress targets (at least 2 frames).
+// The pair sampler of advantage training (SPEC: "pairs u != v drawn uniformly
+// from the same episode/segment"), over one set of episodes with known
+// progress targets: u is uniform over all frames of the set, so an episode is
+// drawn with probability proportional to its length (Mix's Unif(D) is uniform
+// over samples), and v is uniform over the other frames of u's episode. With
+// one episode this is uniform over its ordered pairs u != v.
 class ProgressPairSampler {
  public:
-  static Result<ProgressPairSampler> Create(std::vector<double> progress, uint64_t seed);
+  // progress[i]: the targets z_t of episode i; at least one episode, each with >= 2 frames.
+  static Result<ProgressPairSampler> Create(std::vector<std::vector<double>> progress,
+                                            uint64_t seed);
 
   ProgressPair Draw();
 
- private:
-  ProgressPairSampler(std::vector<double> progress, uint64_t seed);
+  size_t episodes() const { return progress_.size(); }
+  size_t frames() const { return ends_.back(); }
 
-  std::vector<double> progress_;
+ private:
+  ProgressPairSampler(std::vector<std::vector<double>> progress, uint64_t seed);
+
+  std::vector<std::vector<double>> progress_;
+  std::vector<size_t> ends_;  // prefix sums of the episode lengths
   std::mt19937_64 engine_;
 };
 
