@@ -22,27 +22,32 @@ void AddDatasetCommands(CLI::App& root, Commands& out) {
   auto check_args = std::make_shared<CheckArgs>();
   auto* check = dataset->add_subcommand(
       "check",
-      "verify a dataset directory and list every defect found: manifest missing or malformed,\n"
-      "files missing or not listed, SHA-256 or frame-count mismatch, missing or mis-shaped\n"
-      "arrays, missing attributes, non-finite poses, non-unit quaternions, gripper outside\n"
-      "[0, 1], non-monotonic /timestamp, images OpenCV cannot decode.\n"
+      "verify a dataset directory and list every defect found in one run: manifest missing or\n"
+      "malformed (each bad entry, a wrong total), files missing or not listed, files that do\n"
+      "not belong in a dataset, SHA-256 or frame-count mismatch, missing or mis-shaped arrays,\n"
+      "missing attributes, non-finite poses, non-unit quaternions, gripper outside [0, 1],\n"
+      "non-monotonic /timestamp, images that do not decode or decode with corrupt data.\n"
       "Exit 0 if sound, 1 if any defect was found, 2 if DIR is not a directory.");
   check->add_option("dir", check_args->dir, "dataset directory")->required();
-  check->add_flag("--json", check_args->json, "print {\"dir\", \"defects\": [...], \"ok\"}");
+  check->add_flag("--json", check_args->json,
+                  "print {\"dir\", \"defects\": [...], \"ok\", \"episodes\", \"frames\"}");
   out.push_back({check, [check_args]() {
                    if (!std::filesystem::is_directory(check_args->dir)) {
                      return Fail("dataset check",
                                  NotFoundError(check_args->dir + ": not a directory"));
                    }
-                   const auto defects = dataset::CheckDataset(check_args->dir);
+                   const dataset::DatasetReport report = dataset::CheckDataset(check_args->dir);
+                   const auto& defects = report.defects;
                    if (check_args->json) {
-                     nlohmann::json doc = {
-                         {"dir", check_args->dir}, {"defects", defects}, {"ok", defects.empty()}};
+                     nlohmann::json doc = {{"dir", check_args->dir},
+                                           {"defects", defects},
+                                           {"ok", defects.empty()},
+                                           {"episodes", report.episodes},
+                                           {"frames", report.frames}};
                      std::cout << doc.dump(2) << "\n";
                    } else if (defects.empty()) {
-                     auto m = dataset::ReadManifest(check_args->dir);
-                     std::cout << check_args->dir << ": OK, " << m->episodes.size() << " episodes, "
-                               << m->total_frames << " frames\n";
+                     std::cout << check_args->dir << ": OK, " << report.episodes << " episodes, "
+                               << report.frames << " frames\n";
                    } else {
                      for (const auto& d : defects) std::cout << d << "\n";
                      std::cout << defects.size() << " defect(s) in " << check_args->dir << "\n";

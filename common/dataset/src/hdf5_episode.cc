@@ -6,9 +6,11 @@
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <string_view>
 
 #include "hdf5_util.h"
 #include "hilumi/base/file_util.h"
+#include "hilumi/dataset/image.h"
 
 namespace hilumi::dataset {
 namespace {
@@ -166,6 +168,12 @@ std::optional<size_t> ExpectMatrix(hid_t file, const std::string& path, H5T_clas
               path + ": element type is not " + (cls == H5T_FLOAT ? "floating point" : "integer"));
     return std::nullopt;
   }
+  if (shape->dims[0] > kMaxEpisodeFrames) {
+    AddDefect(out.defects, path + ": " + std::to_string(shape->dims[0]) +
+                               " frames, more than the " + std::to_string(kMaxEpisodeFrames) +
+                               " an episode may have");
+    return std::nullopt;
+  }
   return shape->dims[0];
 }
 
@@ -188,9 +196,15 @@ void LoadCamera(hid_t file, int cam, size_t frames, Loaded& out) {
     return;
   }
   Handle ds(H5Dopen2(file, path.c_str(), H5P_DEFAULT), H5Dclose);
+  if (!ds.valid()) return AddDefect(out.defects, path + ": cannot open dataset");
   dest.assign(frames, {});
   if (shape->dims.size() == 2) {  // encoded, zero-padded rows
     const hsize_t width = shape->dims[1];
+    if (width > kMaxImageBytes) {
+      return AddDefect(out.defects,
+                       path + ": rows of " + std::to_string(width) + " bytes, more than the " +
+                           std::to_string(kMaxImageBytes >> 20) + " MiB a frame may have");
+    }
     std::vector<uint32_t> lengths(frames, static_cast<uint32_t>(width));
     const std::string sizes_path = "/observations/image_sizes/" + name;
     if (h5::PathExists(file, sizes_path)) {
@@ -220,6 +234,13 @@ void LoadCamera(hid_t file, int cam, size_t frames, Loaded& out) {
     return;
   }
   if (shape->dims.size() == 4 && shape->dims[3] == 3) {  // raw RGB frames
+    if (shape->dims[1] == 0 || shape->dims[2] == 0 || shape->dims[1] > kMaxImageSide ||
+        shape->dims[2] > kMaxImageSide) {
+      return AddDefect(out.defects, path + ": raw frames of " + std::to_string(shape->dims[2]) +
+                                        "x" + std::to_string(shape->dims[1]) +
+                                        " pixels, expected 1.." + std::to_string(kMaxImageSide) +
+                                        " a side");
+    }
     const int h = static_cast<int>(shape->dims[1]), w = static_cast<int>(shape->dims[2]);
     cv::Mat rgb(h, w, CV_8UC3), bgr;
     for (size_t t = 0; t < frames; ++t) {
@@ -249,24 +270,35 @@ void LoadPoses(hid_t file, const std::string& path, std::vector<PoseVector>& des
   if (!st.ok()) AddDefect(out.defects, st.message());
 }
 
-// Reads attributes and arrays; `with_images` false reads the frame count only.
-Loaded Load(const std::string& path, bool with_images) {
-  Loaded out;
-  auto lock = h5::Hdf5Lock();
-  if (!std::filesystem::is_regular_file(path)) {
-    out.defects.push_back("file does not exist or is not a regular file");
-    return out;
+// True if an HDF5 superblock signature sits where HDF5 looks for one: at byte 0, 512, 1024, ...
+bool HasHdf5Signature(std::string_view bytes) {
+  static constexpr char kSignature[8] = {'\x89', 'H', 'D', 'F', '\r', '\n', '\x1a', '\n'};
+  for (size_t at = 0; at + 8 <= bytes.size(); at = at == 0 ? 512 : 2 * at) {
+    if (bytes.compare(at, 8, std::string_view(kSignature, 8)) == 0) return true;
   }
-  if (H5Fis_hdf5(path.c_str()) <= 0) {
+  return false;
+}
+
+// Reads attributes and arrays of a file image; `with_images` false reads the frame count only.
+Loaded Load(std::string_view bytes, bool with_images) {
+  Loaded out;
+  if (!HasHdf5Signature(bytes)) {
     out.defects.push_back("not an HDF5 file (or its superblock is damaged)");
     return out;
   }
-  Handle file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
+  h5::Hdf5Session session;
+  Handle file = h5::OpenFileImage(bytes.data(), bytes.size());
   if (!file.valid()) {
-    out.defects.push_back("HDF5 cannot open it (truncated or corrupt)");
+    const std::string why = h5::LastHdf5Error();
+    out.defects.push_back("HDF5 cannot open it (truncated or corrupt" +
+                          (why.empty() ? std::string() : ": " + why) + ")");
     return out;
   }
   Handle root(H5Gopen2(file.get(), "/", H5P_DEFAULT), H5Gclose);
+  if (!root.valid()) {
+    out.defects.push_back("HDF5 cannot open its root group (corrupt)");
+    return out;
+  }
   LoadMeta(root.get(), out);
   auto frames = ExpectMatrix(file.get(), "/observations/qpos", H5T_FLOAT, kPoseSize, out);
   auto actions = ExpectMatrix(file.get(), "/action", H5T_FLOAT, kPoseSize, out);
@@ -308,6 +340,17 @@ Loaded Load(const std::string& path, bool with_images) {
   return out;
 }
 
+// Reads a file for Load(): the whole file, once, at most kMaxEpisodeFileBytes.
+Result<std::string> ReadEpisodeBytes(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) {
+    return NotFoundError("file does not exist or is not a regular file");
+  }
+  auto bytes = ReadFileBytes(path, kMaxEpisodeFileBytes);
+  if (!bytes.ok()) return bytes.status();
+  return bytes;
+}
+
 // Value checks on loaded arrays: finite, unit quaternions, gripper range, time order, images.
 void CheckValues(Loaded& in) {
   const Episode& e = in.episode;
@@ -339,14 +382,19 @@ void CheckValues(Loaded& in) {
   }
   for (int cam = 0; cam < 2; ++cam) {
     const auto& frames = cam == 0 ? e.wrist : e.third;
-    size_t undecodable = 0;
+    size_t bad_images = 0;
     for (size_t t = 0; t < frames.size(); ++t) {
       if (frames[t].empty()) continue;  // reported by LoadCamera
-      cv::Mat img = cv::imdecode(frames[t], cv::IMREAD_COLOR);
-      if (img.empty() && undecodable++ < kMaxDefectsPerArray) {
+      const std::string why = ImageDefect(frames[t]);
+      if (!why.empty() && bad_images++ < kMaxDefectsPerArray) {
         AddDefect(in.defects, std::string("/observations/images/") + kCameras[cam] + "[" +
-                                  std::to_string(t) + "]: OpenCV cannot decode the image");
+                                  std::to_string(t) + "]: " + why);
       }
+    }
+    if (bad_images > kMaxDefectsPerArray) {
+      AddDefect(in.defects, std::string("/observations/images/") + kCameras[cam] + ": ... and " +
+                                std::to_string(bad_images - kMaxDefectsPerArray) +
+                                " more bad frames");
     }
   }
 }
@@ -357,7 +405,7 @@ Status WriteEpisodeFile(const std::string& path, const Episode& episode) {
   HILUMI_RETURN_IF_ERROR(ValidateEpisode(episode).WithContext(path));
   const std::string partial = path + ".partial";
   {
-    auto lock = h5::Hdf5Lock();
+    h5::Hdf5Session session;
     Handle fcpl(H5Pcreate(H5P_FILE_CREATE), H5Pclose);
     H5Pset_obj_track_times(fcpl.get(), false);
     Handle file(H5Fcreate(partial.c_str(), H5F_ACC_TRUNC, fcpl.get(), H5P_DEFAULT), H5Fclose);
@@ -372,32 +420,50 @@ Status WriteEpisodeFile(const std::string& path, const Episode& episode) {
   return CommitFile(partial, path);
 }
 
-Result<Episode> ReadEpisodeFile(const std::string& path) {
-  Loaded loaded = Load(path, /*with_images=*/true);
+Result<Episode> ParseEpisode(std::string_view bytes, const std::string& name) {
+  Loaded loaded = Load(bytes, /*with_images=*/true);
   if (!loaded.defects.empty()) {
     std::string more = loaded.defects.size() > 1
                            ? " (and " + std::to_string(loaded.defects.size() - 1) +
                                  " more defects; run `hilumi dataset check`)"
                            : "";
-    return DataLossError(path + ": " + loaded.defects.front() + more);
+    return DataLossError(name + ": " + loaded.defects.front() + more);
   }
-  HILUMI_RETURN_IF_ERROR(ValidateEpisode(loaded.episode).WithContext(path));
+  HILUMI_RETURN_IF_ERROR(ValidateEpisode(loaded.episode).WithContext(name));
   return std::move(loaded.episode);
 }
 
-Result<EpisodeHeader> ReadEpisodeHeader(const std::string& path) {
-  Loaded loaded = Load(path, /*with_images=*/false);
-  if (!loaded.defects.empty()) return DataLossError(path + ": " + loaded.defects.front());
+Result<Episode> ReadEpisodeFile(const std::string& path) {
+  auto bytes = ReadEpisodeBytes(path);
+  if (!bytes.ok()) return bytes.status().WithContext(path);
+  return ParseEpisode(*bytes, path);
+}
+
+Result<EpisodeHeader> ParseEpisodeHeader(std::string_view bytes, const std::string& name) {
+  Loaded loaded = Load(bytes, /*with_images=*/false);
+  if (!loaded.defects.empty()) return DataLossError(name + ": " + loaded.defects.front());
   return EpisodeHeader{loaded.episode.meta, loaded.episode.qpos.size()};
 }
 
-EpisodeInspection InspectEpisodeFile(const std::string& path) {
-  Loaded loaded = Load(path, /*with_images=*/true);
+Result<EpisodeHeader> ReadEpisodeHeader(const std::string& path) {
+  auto bytes = ReadEpisodeBytes(path);
+  if (!bytes.ok()) return bytes.status().WithContext(path);
+  return ParseEpisodeHeader(*bytes, path);
+}
+
+EpisodeInspection InspectEpisode(std::string_view bytes) {
+  Loaded loaded = Load(bytes, /*with_images=*/true);
   EpisodeInspection out;
   if (loaded.header_ok) out.header = EpisodeHeader{loaded.episode.meta, loaded.episode.qpos.size()};
   CheckValues(loaded);
   out.defects = std::move(loaded.defects);
   return out;
+}
+
+EpisodeInspection InspectEpisodeFile(const std::string& path) {
+  auto bytes = ReadEpisodeBytes(path);
+  if (!bytes.ok()) return EpisodeInspection{std::nullopt, {bytes.status().message()}};
+  return InspectEpisode(*bytes);
 }
 
 std::vector<std::string> FindEpisodeDefects(const std::string& path) {

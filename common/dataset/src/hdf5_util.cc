@@ -1,16 +1,59 @@
 #include "hdf5_util.h"
 
+#include <cstring>
 #include <sstream>
 
 namespace hilumi::dataset::h5 {
 
-std::unique_lock<std::mutex> Hdf5Lock() {
+namespace {
+
+std::mutex& Hdf5Mutex() {
   static std::mutex mu;
-  static std::once_flag quiet;
-  std::unique_lock<std::mutex> lock(mu);
-  // HDF5 prints its error stack to stderr by default; errors become Status here instead.
-  std::call_once(quiet, [] { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); });
-  return lock;
+  return mu;
+}
+
+herr_t KeepInnermost(unsigned n, const H5E_error2_t* err, void* out) {
+  if (n == 0 && err->desc != nullptr) *static_cast<std::string*>(out) = err->desc;
+  return 0;
+}
+
+uint64_t SaturatingProduct(const std::vector<hsize_t>& dims, uint64_t element) {
+  uint64_t total = element;
+  for (hsize_t d : dims) {
+    if (d != 0 && total > UINT64_MAX / d) return UINT64_MAX;
+    total *= d;
+  }
+  return total;
+}
+
+}  // namespace
+
+Hdf5Session::Hdf5Session() : lock_(Hdf5Mutex()) {
+  // HDF5 prints its error stack to stderr by default; inside hilumi's calls errors become
+  // Status instead, and the process's own setting is put back afterwards.
+  H5Eget_auto2(H5E_DEFAULT, &saved_func_, &saved_data_);
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+}
+
+Hdf5Session::~Hdf5Session() { H5Eset_auto2(H5E_DEFAULT, saved_func_, saved_data_); }
+
+std::string LastHdf5Error() {
+  std::string innermost;
+  H5Ewalk2(H5E_DEFAULT, H5E_WALK_DOWNWARD, KeepInnermost, &innermost);
+  H5Eclear2(H5E_DEFAULT);
+  return innermost;
+}
+
+Handle OpenFileImage(const void* bytes, size_t size) {
+  Handle fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
+  if (!fapl.valid() || H5Pset_fapl_core(fapl.get(), 1 << 16, /*backing_store=*/false) < 0 ||
+      H5Pset_file_image(fapl.get(), const_cast<void*>(bytes), size) < 0) {
+    return Handle();
+  }
+  // With a file image, the core driver reads only the image, but first checks that no file of
+  // this name exists on disk; a name under /proc/self can never exist.
+  return Handle(H5Fopen("/proc/self/hilumi-in-memory-file-image", H5F_ACC_RDONLY, fapl.get()),
+                H5Fclose);
 }
 
 void Handle::Reset() {
@@ -46,12 +89,28 @@ Result<DatasetShape> DescribeDataset(hid_t file, const std::string& path) {
   if (!space.valid() || !type.valid()) return DataLossError(path + ": unreadable dataspace");
   DatasetShape shape;
   const int rank = H5Sget_simple_extent_ndims(space.get());
-  if (rank < 0) return DataLossError(path + ": unreadable rank");
+  if (rank < 0 || rank > H5S_MAX_RANK) return DataLossError(path + ": unreadable rank");
   shape.dims.resize(rank);
-  H5Sget_simple_extent_dims(space.get(), shape.dims.data(), nullptr);
+  if (H5Sget_simple_extent_dims(space.get(), shape.dims.data(), nullptr) < 0) {
+    return DataLossError(path + ": unreadable dimensions");
+  }
   shape.type_class = H5Tget_class(type.get());
   shape.type_size = H5Tget_size(type.get());
   if (shape.type_class == H5T_INTEGER) shape.is_signed = H5Tget_sign(type.get()) == H5T_SGN_2;
+  shape.nominal_bytes = SaturatingProduct(shape.dims, shape.type_size);
+  shape.stored_bytes = H5Dget_storage_size(ds.get());
+  Handle dcpl(H5Dget_create_plist(ds.get()), H5Pclose);
+  shape.filtered = dcpl.valid() && H5Pget_nfilters(dcpl.get()) > 0;
+  if (!shape.filtered && shape.stored_bytes < shape.nominal_bytes) {
+    return DataLossError(path + ": its shape needs " + std::to_string(shape.nominal_bytes) +
+                         " bytes but only " + std::to_string(shape.stored_bytes) +
+                         " are stored (truncated, or never written)");
+  }
+  if (shape.filtered && shape.nominal_bytes / 1100 > shape.stored_bytes) {
+    return DataLossError(path + ": " + std::to_string(shape.stored_bytes) +
+                         " compressed bytes claim to expand to " +
+                         std::to_string(shape.nominal_bytes));
+  }
   return shape;
 }
 
@@ -59,7 +118,9 @@ Status ReadAll(hid_t file, const std::string& path, hid_t mem_type, void* out) {
   Handle ds(H5Dopen2(file, path.c_str(), H5P_DEFAULT), H5Dclose);
   if (!ds.valid()) return DataLossError(path + ": cannot open dataset");
   if (H5Dread(ds.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, out) < 0) {
-    return DataLossError(path + ": read failed (truncated or corrupt file?)");
+    const std::string why = LastHdf5Error();
+    return DataLossError(path + ": read failed (truncated or corrupt file?" +
+                         (why.empty() ? std::string() : " HDF5: " + why) + ")");
   }
   return Status::Ok();
 }
@@ -67,6 +128,7 @@ Status ReadAll(hid_t file, const std::string& path, hid_t mem_type, void* out) {
 Status ReadRow(hid_t dataset, hsize_t row, hsize_t cols, hid_t mem_type, void* out) {
   Handle space(H5Dget_space(dataset), H5Sclose);
   const int rank = H5Sget_simple_extent_ndims(space.get());
+  if (rank < 1 || rank > H5S_MAX_RANK) return DataLossError("unreadable rank");
   std::vector<hsize_t> start(rank, 0), count;
   std::vector<hsize_t> dims(rank);
   H5Sget_simple_extent_dims(space.get(), dims.data(), nullptr);
@@ -80,7 +142,9 @@ Status ReadRow(hid_t dataset, hsize_t row, hsize_t cols, hid_t mem_type, void* o
   hsize_t mem_dims[1] = {cols};
   Handle mem(H5Screate_simple(1, mem_dims, nullptr), H5Sclose);
   if (H5Dread(dataset, mem_type, mem.get(), space.get(), H5P_DEFAULT, out) < 0) {
-    return DataLossError("row " + std::to_string(row) + ": read failed");
+    const std::string why = LastHdf5Error();
+    return DataLossError("row " + std::to_string(row) + ": read failed" +
+                         (why.empty() ? std::string() : " (HDF5: " + why + ")"));
   }
   return Status::Ok();
 }
@@ -134,6 +198,11 @@ Result<std::optional<Handle>> OpenAttr(hid_t obj, const std::string& name) {
   if (exists == 0) return std::optional<Handle>();
   Handle attr(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose);
   if (!attr.valid()) return DataLossError("attribute " + name + ": cannot open");
+  // Every hilumi attribute is one value; reading an array into one would overrun it.
+  Handle space(H5Aget_space(attr.get()), H5Sclose);
+  if (!space.valid() || H5Sget_simple_extent_npoints(space.get()) != 1) {
+    return InvalidArgumentError("attribute " + name + ": expected a single value");
+  }
   return std::optional<Handle>(std::move(attr));
 }
 
@@ -166,12 +235,21 @@ Result<std::optional<std::string>> ReadStringAttr(hid_t obj, const std::string& 
     if (H5Aread(attr->get(), mem.get(), &text) < 0) {
       return DataLossError("attribute " + name + ": read failed");
     }
-    std::string out = text != nullptr ? text : "";
+    std::string out =
+        text != nullptr ? std::string(text, strnlen(text, kMaxAttributeBytes + 1)) : std::string();
     H5free_memory(text);
+    if (out.size() > kMaxAttributeBytes) {
+      return InvalidArgumentError("attribute " + name + ": string longer than " +
+                                  std::to_string(kMaxAttributeBytes) + " bytes");
+    }
     return std::optional<std::string>(std::move(out));
   }
   // Fixed-length strings, as some other writers produce them.
   const size_t size = H5Tget_size(type.get());
+  if (size == 0 || size > kMaxAttributeBytes) {
+    return InvalidArgumentError("attribute " + name + ": string of " + std::to_string(size) +
+                                " bytes, expected 1.." + std::to_string(kMaxAttributeBytes));
+  }
   std::string out(size, '\0');
   if (H5Aread(attr->get(), type.get(), out.data()) < 0) {
     return DataLossError("attribute " + name + ": read failed");

@@ -1,5 +1,7 @@
 // Thin RAII layer over the HDF5 C API, private to the dataset library.
-// Callers must hold Hdf5Lock() for every call (the Debian build is not thread-safe).
+// Callers must hold an Hdf5Session for every call: the Debian build is not
+// thread-safe, and the session keeps HDF5 from printing its error stack while
+// hilumi turns errors into Status (and puts the process's own setting back).
 #ifndef HILUMI_DATASET_SRC_HDF5_UTIL_H_
 #define HILUMI_DATASET_SRC_HDF5_UTIL_H_
 
@@ -15,8 +17,24 @@
 
 namespace hilumi::dataset::h5 {
 
-// The process-wide HDF5 lock; the first call also turns off HDF5's own error printing.
-std::unique_lock<std::mutex> Hdf5Lock();
+// Holds the process-wide HDF5 lock. While it lives, HDF5's automatic error printing is off;
+// the destructor restores whatever handler the process had before.
+class Hdf5Session {
+ public:
+  Hdf5Session();
+  ~Hdf5Session();
+  Hdf5Session(const Hdf5Session&) = delete;
+  Hdf5Session& operator=(const Hdf5Session&) = delete;
+
+ private:
+  std::unique_lock<std::mutex> lock_;
+  H5E_auto2_t saved_func_ = nullptr;
+  void* saved_data_ = nullptr;
+};
+
+// The innermost message of HDF5's current error stack (e.g. "bad object header version
+// number"), or "" if it is empty; clears the stack.
+std::string LastHdf5Error();
 
 // Owns one hid_t and closes it with the matching H5*close.
 class Handle {
@@ -57,8 +75,14 @@ struct DatasetShape {
   H5T_class_t type_class = H5T_NO_CLASS;
   size_t type_size = 0;
   bool is_signed = false;
+  uint64_t nominal_bytes = 0;  // product of dims x type size (saturated at UINT64_MAX)
+  uint64_t stored_bytes = 0;   // bytes allocated in the file (H5Dget_storage_size)
+  bool filtered = false;       // has a filter pipeline (compression)
 };
-// Opens a dataset and describes it; error if missing.
+// Opens a dataset and describes it; error if missing. Also an error when the data cannot be
+// what the file holds: unfiltered with fewer bytes stored than its shape needs (the rest would
+// be invented fill values), or filtered and expanding more than 1100-fold (beyond what deflate
+// can do, i.e. a decompression bomb).
 Result<DatasetShape> DescribeDataset(hid_t file, const std::string& path);
 
 // Reads a whole dataset converted to `mem_type` (e.g. H5T_NATIVE_FLOAT).
@@ -68,7 +92,7 @@ Status ReadRow(hid_t dataset, hsize_t row, hsize_t cols, hid_t mem_type, void* o
 
 // Creates a group (object times off) or returns an error.
 Result<Handle> CreateGroup(hid_t parent, const std::string& name);
-// Creates and writes a dataset with object time tracking off, optionally chunked+deflated.
+// Creates and writes a contiguous, uncompressed dataset with object time tracking off.
 Status WriteDataset(hid_t parent, const std::string& name, hid_t file_type, hid_t mem_type,
                     const std::vector<hsize_t>& dims, const void* data);
 
@@ -76,7 +100,13 @@ Status WriteStringAttr(hid_t obj, const std::string& name, const std::string& va
 Status WriteInt64Attr(hid_t obj, const std::string& name, int64_t value);
 Status WriteDoubleAttr(hid_t obj, const std::string& name, double value);
 
-// Attribute readers: nullopt if absent, error if present with the wrong type.
+// Opens an in-memory file image read-only (HDF5's core driver; nothing touches the disk).
+// `bytes` must stay alive while the file is open. Invalid handle if HDF5 refuses it.
+Handle OpenFileImage(const void* bytes, size_t size);
+
+// Attribute readers: nullopt if absent, error if present with the wrong type or not a single
+// value. Strings are at most kMaxAttributeBytes.
+inline constexpr size_t kMaxAttributeBytes = 64 * 1024;
 Result<std::optional<std::string>> ReadStringAttr(hid_t obj, const std::string& name);
 Result<std::optional<int64_t>> ReadInt64Attr(hid_t obj, const std::string& name);
 Result<std::optional<double>> ReadDoubleAttr(hid_t obj, const std::string& name);

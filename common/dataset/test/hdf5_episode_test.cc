@@ -1,12 +1,14 @@
 #include "hilumi/dataset/hdf5_episode.h"
 
 #include <gtest/gtest.h>
+#include <hdf5.h>
 
 #include <filesystem>
 #include <fstream>
 
 #include "hilumi/base/file_util.h"
 #include "hilumi/base/sha256.h"
+#include "hilumi/dataset/image.h"
 #include "hilumi/dataset/manifest.h"
 #include "test_episode.h"
 
@@ -125,6 +127,123 @@ TEST(Hdf5Episode, HeaderReadsFrameCountWithoutImages) {
   ASSERT_TRUE(h.ok()) << h.status().ToString();
   EXPECT_EQ(h->frames, 9u);
   EXPECT_EQ(h->meta.episode_id, "h");
+}
+
+TEST(Hdf5Episode, ParsingBytesGivesWhatReadingTheFileGives) {
+  const std::string path = FreshDir("bytes") + "/episode_m.hdf5";
+  ASSERT_TRUE(WriteEpisodeFile(path, MakeTestEpisode("m", 7)).ok());
+  const std::string bytes = *ReadFileBytes(path, kMaxEpisodeFileBytes);
+  auto from_bytes = ParseEpisode(bytes, "memory");
+  auto from_file = ReadEpisodeFile(path);
+  ASSERT_TRUE(from_bytes.ok()) << from_bytes.status().ToString();
+  ASSERT_TRUE(from_file.ok());
+  EXPECT_EQ(from_bytes->qpos, from_file->qpos);
+  EXPECT_EQ(from_bytes->wrist, from_file->wrist);
+  EXPECT_EQ(from_bytes->meta.task, from_file->meta.task);
+  EXPECT_EQ(ParseEpisodeHeader(bytes, "memory")->frames, 7u);
+  EXPECT_TRUE(InspectEpisode(bytes).defects.empty());
+}
+
+herr_t CountingHandler(hid_t, void* calls) {
+  ++*static_cast<int*>(calls);
+  return 0;
+}
+
+// The library used to switch HDF5's error printing off for the whole process, for good.
+TEST(Hdf5Episode, TheProcessesOwnHdf5ErrorHandlerIsRestoredAfterEachCall) {
+  H5E_auto2_t original_func = nullptr;
+  void* original_data = nullptr;
+  H5Eget_auto2(H5E_DEFAULT, &original_func, &original_data);
+  int calls = 0;
+  H5Eset_auto2(H5E_DEFAULT, CountingHandler, &calls);
+  const std::string path = FreshDir("handler") + "/episode_e.hdf5";
+  ASSERT_TRUE(WriteEpisodeFile(path, MakeTestEpisode("e", 3)).ok());
+  std::filesystem::resize_file(path, std::filesystem::file_size(path) / 2);
+  EXPECT_FALSE(ReadEpisodeFile(path).ok());  // fails inside HDF5
+  H5E_auto2_t after_func = nullptr;
+  void* after_data = nullptr;
+  H5Eget_auto2(H5E_DEFAULT, &after_func, &after_data);
+  H5Eset_auto2(H5E_DEFAULT, original_func, original_data);
+  EXPECT_EQ(after_func, &CountingHandler);
+  EXPECT_EQ(after_data, &calls);
+  EXPECT_EQ(calls, 0);  // and nothing was printed through it while hilumi read the file
+}
+
+std::vector<uint8_t> NoiseJpeg(int seed, int side) {
+  cv::Mat img(side, side, CV_8UC3);
+  cv::randu(img, cv::Scalar::all(seed), cv::Scalar::all(255));
+  std::vector<uint8_t> out;
+  cv::imencode(".jpg", img, out, {cv::IMWRITE_JPEG_QUALITY, 90});
+  return out;
+}
+
+// libjpeg warns "Corrupt JPEG data" and OpenCV returns an image anyway; the old check
+// printed the warning on stderr (even with --json) and reported the file as sound.
+TEST(Hdf5Episode, CorruptJpegDataIsADefectAndNothingIsPrinted) {
+  const std::string dir = FreshDir("corruptjpeg");
+  Episode e = MakeTestEpisode("c", 4);
+  std::vector<uint8_t> jpeg = NoiseJpeg(1, 64);
+  // Junk between the last scan and the end-of-image marker FF D9.
+  jpeg.insert(jpeg.end() - 2, 10, 0x11);
+  e.wrist[2] = jpeg;
+  const std::string path = dir + "/episode_c.hdf5";
+  ASSERT_TRUE(WriteEpisodeFile(path, e).ok());
+  ::testing::internal::CaptureStderr();
+  const auto defects = FindEpisodeDefects(path);
+  const std::string printed = ::testing::internal::GetCapturedStderr();
+  EXPECT_TRUE(HasDefectContaining(defects,
+                                  "/observations/images/wrist[2]: decodes only with a warning: "
+                                  "Corrupt JPEG data:"))
+      << ::testing::PrintToString(defects);
+  EXPECT_TRUE(HasDefectContaining(defects, "extraneous bytes before marker 0xd9"))
+      << ::testing::PrintToString(defects);
+  EXPECT_EQ(defects.size(), 1u);
+  EXPECT_EQ(printed, "");
+}
+
+// An attribute stored as an array used to be read into a single int64: a buffer overrun.
+TEST(Hdf5Episode, AttributeStoredAsAnArrayIsADefect) {
+  const std::string path = FreshDir("arrayattr") + "/episode_a.hdf5";
+  ASSERT_TRUE(WriteEpisodeFile(path, MakeTestEpisode("a", 3)).ok());
+  {
+    const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    ASSERT_GE(file, 0);
+    ASSERT_GE(H5Adelete(file, "round"), 0);
+    const hsize_t four = 4;
+    const hid_t space = H5Screate_simple(1, &four, nullptr);
+    const hid_t attr = H5Acreate2(file, "round", H5T_STD_I64LE, space, H5P_DEFAULT, H5P_DEFAULT);
+    const int64_t values[4] = {1, 2, 3, 4};
+    ASSERT_GE(H5Awrite(attr, H5T_NATIVE_INT64, values), 0);
+    H5Aclose(attr);
+    H5Sclose(space);
+    H5Fclose(file);
+  }
+  const auto defects = FindEpisodeDefects(path);
+  EXPECT_TRUE(HasDefectContaining(defects, "@round: attribute round: expected a single value"))
+      << ::testing::PrintToString(defects);
+}
+
+// A shape that claims far more frames than the file stores used to be allocated as claimed.
+TEST(Hdf5Episode, ArrayClaimingMoreDataThanTheFileStoresIsADefect) {
+  const std::string path = FreshDir("unstored") + "/episode_u.hdf5";
+  ASSERT_TRUE(WriteEpisodeFile(path, MakeTestEpisode("u", 3)).ok());
+  {
+    const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    ASSERT_GE(file, 0);
+    ASSERT_GE(H5Ldelete(file, "/observations/qpos", H5P_DEFAULT), 0);
+    const hsize_t dims[2] = {hsize_t{1} << 40, 8};
+    const hid_t space = H5Screate_simple(2, dims, nullptr);
+    const hid_t ds = H5Dcreate2(file, "/observations/qpos", H5T_IEEE_F32LE, space, H5P_DEFAULT,
+                                H5P_DEFAULT, H5P_DEFAULT);
+    ASSERT_GE(ds, 0);  // never written: no storage is allocated
+    H5Dclose(ds);
+    H5Sclose(space);
+    H5Fclose(file);
+  }
+  const auto defects = FindEpisodeDefects(path);
+  EXPECT_TRUE(HasDefectContaining(defects, "/observations/qpos: its shape needs"))
+      << ::testing::PrintToString(defects);
+  EXPECT_FALSE(ReadEpisodeFile(path).ok());
 }
 
 TEST(EpisodeId, RejectsPathCharacters) {

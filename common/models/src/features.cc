@@ -2,8 +2,9 @@
 
 #include <cctype>
 #include <cmath>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+
+#include "hilumi/dataset/image.h"
 
 namespace hilumi::models {
 namespace {
@@ -21,14 +22,16 @@ int HueClass(int h) {
 }
 
 Status CameraFeatures(std::span<const uint8_t> encoded, const char* name, double* out) {
-  if (encoded.empty()) return InvalidArgumentError(std::string(name) + " image: empty");
-  const cv::Mat raw(1, static_cast<int>(encoded.size()), CV_8UC1,
-                    const_cast<uint8_t*>(encoded.data()));
-  cv::Mat bgr = cv::imdecode(raw, cv::IMREAD_COLOR);
-  if (bgr.empty()) {
-    return InvalidArgumentError(std::string(name) + " image: " + std::to_string(encoded.size()) +
-                                " bytes that OpenCV cannot decode");
+  auto decoded = dataset::DecodeImage(encoded);
+  if (!decoded.ok()) {
+    return InvalidArgumentError(std::string(name) + " image (" + std::to_string(encoded.size()) +
+                                " bytes): " + decoded.status().message());
   }
+  if (!decoded->warning.empty()) {
+    return InvalidArgumentError(std::string(name) +
+                                " image: corrupt, libjpeg warns: " + decoded->warning);
+  }
+  const cv::Mat& bgr = decoded->bgr;
   cv::Mat small, hsv, grey, thumb;
   cv::resize(bgr, small, cv::Size(kSmall, kSmall), 0, 0, cv::INTER_AREA);
   cv::cvtColor(small, hsv, cv::COLOR_BGR2HSV);

@@ -2,6 +2,7 @@
 
 #include <filesystem>
 
+#include "hilumi/base/file_util.h"
 #include "hilumi/base/sha256.h"
 #include "hilumi/dataset/hdf5_episode.h"
 #include "hilumi/models/features.h"
@@ -33,21 +34,33 @@ Result<DatasetData> LoadDataset(const std::string& dir,
                                 const std::function<void(size_t, size_t)>& progress) {
   DatasetData data;
   data.dir = dir;
-  HILUMI_ASSIGN_OR_RETURN(data.manifest, dataset::ReadManifest(dir));
-  HILUMI_ASSIGN_OR_RETURN(
-      data.manifest_sha256,
-      Sha256File((std::filesystem::path(dir) / dataset::kManifestFileName).string()));
+  const std::string manifest_path =
+      (std::filesystem::path(dir) / dataset::kManifestFileName).string();
+  // The manifest and every episode are read once; the hash and the parse see the same bytes.
+  HILUMI_ASSIGN_OR_RETURN(std::string manifest_text,
+                          ReadFileBytes(manifest_path, dataset::kMaxManifestBytes));
+  dataset::ManifestParse parsed = dataset::ParseManifest(manifest_text, manifest_path);
+  if (!parsed.defects.empty()) {
+    return InvalidArgumentError(parsed.defects.front() + "; run `hilumi dataset check " + dir +
+                                "`");
+  }
+  data.manifest = std::move(*parsed.manifest);
+  data.manifest_sha256 = Sha256Hex(manifest_text);
+  if (progress) progress(0, data.manifest.total_frames);
   size_t done = 0;
   for (const auto& entry : data.manifest.episodes) {
     const std::string path = (std::filesystem::path(dir) / entry.file).string();
-    HILUMI_ASSIGN_OR_RETURN(std::string sha, Sha256File(path));
-    if (sha != entry.sha256) {
-      return DataLossError(path + ": SHA-256 does not match " + dir +
-                           "/manifest.json (changed after indexing?); run `hilumi dataset "
-                           "check " +
-                           dir + "`");
+    HILUMI_ASSIGN_OR_RETURN(std::string bytes, ReadFileBytes(path, dataset::kMaxEpisodeFileBytes));
+    if (Sha256Hex(bytes) != entry.sha256) {
+      return DataLossError(path + ": SHA-256 does not match " + manifest_path +
+                           " (changed after indexing?); run `hilumi dataset check " + dir + "`");
     }
-    HILUMI_ASSIGN_OR_RETURN(dataset::Episode episode, dataset::ReadEpisodeFile(path));
+    HILUMI_ASSIGN_OR_RETURN(dataset::Episode episode, dataset::ParseEpisode(bytes, path));
+    if (episode.size() != entry.frames) {
+      return DataLossError(path + ": " + std::to_string(episode.size()) + " frames, " +
+                           manifest_path + " says " + std::to_string(entry.frames));
+    }
+    bytes = std::string();  // the episode is decoded; release the file image
     HILUMI_ASSIGN_OR_RETURN(EpisodeData e, ComputeEpisodeData(episode, path));
     done += e.size();
     data.episodes.push_back(std::move(e));

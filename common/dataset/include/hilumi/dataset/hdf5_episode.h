@@ -16,17 +16,31 @@
 // form the converter takes); ReadEpisodeFile re-encodes such frames as PNG so
 // the in-memory Episode always holds encoded images, losslessly.
 //
+// Reading: every reader has a path form, which reads the whole file once (at
+// most kMaxEpisodeFileBytes), and a bytes form for a file already in memory,
+// so a caller can hash and parse the very same bytes (a file that changes on
+// disk between a hash and a second read can never be mistaken for the one
+// hashed). HDF5 parses the bytes through its in-memory core driver. Readers
+// bound what a file may claim: at most kMaxEpisodeFrames frames, frames of at
+// most kMaxImageBytes (encoded) or kMaxImageSide pixels a side (raw), and no
+// array may claim more bytes than the file stores (or, compressed, than
+// deflate can expand to).
+//
 // Writes are atomic: the file is written as <name>.partial, flushed, fsync-ed
 // and renamed, so a crash never leaves a half-written episode_*.hdf5.
 // Files are byte-for-byte deterministic for the same Episode (HDF5 object
 // time tracking is off).
 // Threading: the Debian HDF5 library is not thread-safe; every call here takes
 // one process-wide lock, so calls from several threads are safe but serial.
+// While a call runs, HDF5's automatic error printing is off (errors become
+// Status); the process's own setting is restored when it returns.
 #ifndef HILUMI_DATASET_HDF5_EPISODE_H_
 #define HILUMI_DATASET_HDF5_EPISODE_H_
 
+#include <cstddef>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "hilumi/base/status.h"
@@ -35,6 +49,10 @@
 namespace hilumi::dataset {
 
 inline constexpr int64_t kSchemaVersion = 1;
+// An episode file larger than this is refused (a 30 s demo of two 224x224 JPEG views is ~30 MB).
+inline constexpr size_t kMaxEpisodeFileBytes = size_t{1} << 30;
+// At most this many frames per episode (about 55 minutes at 30 Hz).
+inline constexpr size_t kMaxEpisodeFrames = 100000;
 
 // Writes `episode` to `path` (any name; datasets use EpisodeFileName()).
 // Validates first; an invalid episode writes nothing.
@@ -42,6 +60,8 @@ Status WriteEpisodeFile(const std::string& path, const Episode& episode);
 
 // Reads a whole episode; errors name the file and the missing or bad array.
 Result<Episode> ReadEpisodeFile(const std::string& path);
+// The same from the file's bytes; `name` labels errors.
+Result<Episode> ParseEpisode(std::string_view bytes, const std::string& name);
 
 // Reads only the attributes and the frame count (cheap: no images).
 struct EpisodeHeader {
@@ -49,10 +69,11 @@ struct EpisodeHeader {
   size_t frames = 0;
 };
 Result<EpisodeHeader> ReadEpisodeHeader(const std::string& path);
+Result<EpisodeHeader> ParseEpisodeHeader(std::string_view bytes, const std::string& name);
 
 // Every defect of one file, each a line naming the array or attribute, e.g.
-// "/timestamp: not strictly increasing at frame 17 (1.2 after 1.3)". Empty if
-// the file is sound. Decodes every image.
+// "/timestamp[17]: not strictly increasing (1.2 after 1.3)". Empty if the file
+// is sound. Decodes every image (see image.h: corrupt JPEG data is a defect).
 std::vector<std::string> FindEpisodeDefects(const std::string& path);
 
 // FindEpisodeDefects() and the header in one read of the file: `header` is set
@@ -63,6 +84,7 @@ struct EpisodeInspection {
   std::vector<std::string> defects;
 };
 EpisodeInspection InspectEpisodeFile(const std::string& path);
+EpisodeInspection InspectEpisode(std::string_view bytes);
 
 }  // namespace hilumi::dataset
 

@@ -7,12 +7,16 @@
 //                  "sha256": "<64 hex>", "stream": "base", "round": 0,
 //                  "site": "...", "station": "...", "truncated": false}, ...]}
 // Entries are sorted by file name, so the manifest of the same files is the
-// same bytes. CheckDataset() lists every defect of a directory.
+// same bytes. Nothing else belongs in the directory. CheckDataset() lists
+// every defect of a directory.
 // Threading: free functions; see hdf5_episode.h for HDF5 locking.
 #ifndef HILUMI_DATASET_MANIFEST_H_
 #define HILUMI_DATASET_MANIFEST_H_
 
+#include <cstddef>
+#include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "hilumi/base/status.h"
@@ -42,20 +46,41 @@ struct Manifest {
   size_t total_frames = 0;
 };
 
-// Scans `dir` for episode_*.hdf5, hashes them and reads their headers.
+// True for names of the form episode_<id>.hdf5 with a valid id (ValidateEpisodeId).
+bool IsEpisodeFileName(std::string_view name);
+
+// Scans `dir` for episode_*.hdf5 and reads each once, for its hash and its header.
 Result<Manifest> BuildManifest(const std::string& dir, const std::string& name);
 // Writes dir/manifest.json atomically (temp file, fsync, rename).
 Status WriteManifest(const std::string& dir, const Manifest& manifest);
 // Builds and writes the manifest of `dir` in one step.
 Result<Manifest> IndexDataset(const std::string& dir, const std::string& name);
-// Reads and validates dir/manifest.json (shape only; CheckDataset verifies files).
+
+// What a manifest's text says, and every defect found in it. `manifest` is set when the text
+// is a hilumi manifest at all (JSON object, schema, version, an episodes array); entries that
+// are malformed are left out of it and listed, and so is a total_frames that disagrees with
+// the entries. `name` (e.g. the file path) prefixes the defects.
+struct ManifestParse {
+  std::optional<Manifest> manifest;
+  std::vector<std::string> defects;
+};
+ManifestParse ParseManifest(std::string_view text, const std::string& name);
+
+// Reads and validates dir/manifest.json (shape only; CheckDataset verifies files). Any defect
+// ParseManifest() finds is an error.
 Result<Manifest> ReadManifest(const std::string& dir);
 
-// Every defect of a dataset directory: manifest missing or malformed, listed
-// files missing, checksum or frame-count mismatch, episode files not in the
-// manifest, and each file's own defects (FindEpisodeDefects), prefixed with the
-// file name. Empty when the dataset is sound.
-std::vector<std::string> CheckDataset(const std::string& dir);
+// The result of checking a dataset directory.
+struct DatasetReport {
+  // Every defect: manifest missing or malformed (each bad entry, a wrong total), listed files
+  // missing, SHA-256 or frame-count or episode-id mismatches, episode files not listed, files
+  // that do not belong in a dataset, and each episode file's own defects (InspectEpisode),
+  // prefixed with the file name. Empty when the dataset is sound.
+  std::vector<std::string> defects;
+  size_t episodes = 0;  // episode files found and readable
+  size_t frames = 0;    // their frames
+};
+DatasetReport CheckDataset(const std::string& dir);
 
 // The episode file paths of a checked manifest, in manifest order.
 std::vector<std::string> EpisodePaths(const std::string& dir, const Manifest& manifest);

@@ -9,7 +9,9 @@
 //     - a 4x4 grey thumbnail in [0, 1]                       (16)
 //   then the proprioception: px, py, pz, qw, qx, qy, qz, gripper   (8)
 // D = 2 * 37 + 8 = 82. Images are the encoded frames (JPEG or PNG) as they
-// arrive from a camera or an episode file.
+// arrive from a camera or an episode file, decoded by dataset::DecodeImage();
+// a frame that does not decode, or decodes only with a libjpeg warning about
+// corrupt data, is an error.
 // Threading: free functions, no shared state.
 #ifndef HILUMI_MODELS_FEATURES_H_
 #define HILUMI_MODELS_FEATURES_H_

@@ -2,7 +2,8 @@
 //
 // LoadDataset() reads a dataset directory through its manifest, refuses
 // files whose SHA-256 no longer matches (never trains on silently changed
-// data), and computes ObservationFeatures() for every frame.
+// data), and computes ObservationFeatures() for every frame. Each file is read
+// once: the bytes that are hashed are the bytes that are parsed.
 // Threading: free functions.
 #ifndef HILUMI_MODELS_TRAINING_DATA_H_
 #define HILUMI_MODELS_TRAINING_DATA_H_
@@ -39,7 +40,8 @@ struct DatasetData {
   size_t frames() const;
 };
 
-// `progress(done_frames, total_frames)` is called after each episode, if set.
+// `progress(done_frames, total_frames)` is called once the manifest is read (done = 0) and
+// after each episode, if set.
 Result<DatasetData> LoadDataset(const std::string& dir,
                                 const std::function<void(size_t, size_t)>& progress = nullptr);
 
