@@ -1,5 +1,6 @@
 // `hilumi score episode FILE.hdf5 --policy M --advantage M`: replay a recorded
 // episode through both detectors; CSV + JSON + PNG, and where triggers fire.
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -7,10 +8,12 @@
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 
 #include "command.h"
 #include "hilumi/base/file_util.h"
 #include "hilumi/dataset/hdf5_episode.h"
+#include "hilumi/math/advantage.h"
 #include "hilumi/models/episode_scoring.h"
 #include "plot.h"
 #include "score_energy.h"
@@ -26,18 +29,19 @@ struct EpisodeArgs {
   std::optional<double> tau_a;
   std::string out;
   size_t samples = 10;
-  size_t horizon_k = 50;
+  std::optional<size_t> horizon_k;
   uint64_t seed = 1;
   std::string weights = "0.5,0.25,0.25";
   bool json = false;
   bool with_samples = false;
 };
 
+// The shortest text that reads back as exactly `v` (CSV cells and labels); "" for NaN.
 std::string Num(double v) {
   if (!std::isfinite(v)) return "";
   char buf[32];
-  std::snprintf(buf, sizeof buf, "%.6g", v);
-  return buf;
+  const auto [end, ec] = std::to_chars(buf, buf + sizeof buf, v);
+  return ec == std::errc() ? std::string(buf, end) : std::string();
 }
 
 nlohmann::json OrNull(const std::optional<double>& v) {
@@ -57,25 +61,32 @@ int Run(const EpisodeArgs& a) {
   if (!policy.ok()) return Fail(what, policy.status().WithContext("--policy"));
   auto advantage = models::AdvantageModel::Load(a.advantage);
   if (!advantage.ok()) return Fail(what, advantage.status().WithContext("--advantage"));
+  auto episode = dataset::ReadEpisodeFile(a.file);
+  if (!episode.ok()) return Fail(what, episode.status());
+  const std::string& task = episode->meta.task;
+  const auto& calibration = advantage->calibration();
   models::ScoreOptions options;
   options.tau_p = a.tau_p.value_or(math::kDefaultTauP);
   options.samples = a.samples;
-  options.horizon_k = a.horizon_k;
+  options.horizon_k =
+      a.horizon_k.value_or(calibration ? calibration->horizon_k : math::kDefaultHorizonK);
   options.seed = a.seed;
   options.weights = *weights;
   options.keep_samples = a.with_samples;
   std::string tau_a_source = "--tau-a";
   if (a.tau_a) {
     options.tau_a = *a.tau_a;
-  } else if (advantage->header().contains("calibration")) {
-    options.tau_a = advantage->header()["calibration"]["tau_a"].get<double>();
-    tau_a_source = "the advantage model's calibration (kappa_0 / 2)";
+  } else if (!calibration) {
+    return Fail(what, InvalidArgumentError("--tau-a not given and the advantage model carries no "
+                                           "calibration (written before per-task calibration)"));
+  } else if (const models::TaskCalibration* c = calibration->Find(task); c == nullptr) {
+    return Fail(what, InvalidArgumentError("--tau-a not given and the advantage model has no "
+                                           "calibration for the task '" +
+                                           task + "' of " + a.file));
   } else {
-    return Fail(what, InvalidArgumentError(
-                          "--tau-a not given and the advantage model carries no calibration"));
+    options.tau_a = c->tau_a;
+    tau_a_source = "the advantage model's calibration for this task (kappa_0 / 2)";
   }
-  auto episode = dataset::ReadEpisodeFile(a.file);
-  if (!episode.ok()) return Fail(what, episode.status());
   auto data = models::ComputeEpisodeData(*episode, a.file);
   if (!data.ok()) return Fail(what, data.status());
   auto scores = models::ScoreEpisode(*data, *policy, *advantage, options);
@@ -175,7 +186,8 @@ void AddScoreEpisodeCommand(CLI::App& score, Commands& out) {
       "ES of the human chunk (a_t..a_{t+T-1}) against N policy samples at o_t (while t+T <= L),\n"
       "A_t = f(o_{t-K}, o_t, c) (t >= K) and f(o_0, o_t, c). Writes PREFIX.csv, PREFIX.json and\n"
       "PREFIX.png (both traces with their thresholds and trigger onsets) and prints where the\n"
-      "triggers would fire. tau_A defaults to the advantage model's calibration kappa_0/2.");
+      "triggers would fire. tau_A defaults to the advantage model's calibration kappa_0/2 for\n"
+      "the episode's task. CSV numbers are written exactly (shortest round-trip form).");
   episode->add_option("file", a->file, "episode_<id>.hdf5")->required();
   episode->add_option("--policy", a->policy, "reference policy model")->required();
   episode->add_option("--advantage", a->advantage, "reference advantage model")->required();
@@ -183,7 +195,8 @@ void AddScoreEpisodeCommand(CLI::App& score, Commands& out) {
   episode->add_option("--tau-a", a->tau_a, "advantage threshold (default: model calibration)");
   episode->add_option("--out,-o", a->out, "output prefix (default: <file stem>_score)");
   episode->add_option("--samples", a->samples, "N policy samples per frame")->capture_default_str();
-  episode->add_option("--horizon-k", a->horizon_k, "K")->capture_default_str();
+  episode->add_option("--horizon-k", a->horizon_k,
+                      "K (default: the advantage model's calibration K, else 50)");
   episode->add_option("--seed", a->seed, "sampling seed")->capture_default_str();
   episode->add_option("--weights", a->weights, "chunk distance weights lp,lR,lg")
       ->capture_default_str();

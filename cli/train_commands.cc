@@ -9,6 +9,7 @@
 #include "command.h"
 #include "hilumi/math/advantage.h"
 #include "hilumi/models/advantage_model.h"
+#include "hilumi/models/calibration.h"
 #include "hilumi/models/reference_policy.h"
 #include "hilumi/models/training_data.h"
 #include "progress.h"
@@ -79,25 +80,46 @@ void AddCommon(CLI::App* app, CommonArgs& a) {
 struct AdvantageArgs {
   CommonArgs common;
   models::AdvantageTrainOptions options;
-  size_t horizon_k = math::kDefaultHorizonK;
-  double eta = math::kDefaultEta;
 };
 
-int RunAdvantage(AdvantageArgs& a) {
+std::string CalibrationLines(const models::AdvantageCalibration& c, bool carried) {
+  std::string out;
+  char line[256];
+  for (const models::TaskCalibration& t : c.tasks) {
+    std::snprintf(line, sizeof line,
+                  "tau_A calibration%s, task '%s': %zu K=%zu pairs of %zu base episodes, "
+                  "kappa_0 %.4f, tau_A = kappa_0/2 = %.4f\n",
+                  carried ? " (carried from --init)" : "", t.task.c_str(), t.pairs, c.horizon_k,
+                  t.episodes, t.kappa, t.tau_a);
+    out += line;
+  }
+  return out;
+}
+
+int RunAdvantage(AdvantageArgs& a, bool calibration_flags_given) {
+  const std::string what = "train-reference advantage";
   a.options.seed = a.common.seed;
   a.options.alpha = a.common.alpha;
-  if (auto st = models::ValidateAdvantageTrainOptions(a.options); !st.ok()) {
-    return Fail("train-reference advantage", st);
-  }
+  if (auto st = models::ValidateAdvantageTrainOptions(a.options); !st.ok()) return Fail(what, st);
   std::optional<models::AdvantageModel> init;
   if (!a.common.init.empty()) {
     auto m = models::AdvantageModel::Load(a.common.init);
-    if (!m.ok()) return Fail("train-reference advantage", m.status().WithContext("--init"));
+    if (!m.ok()) return Fail(what, m.status().WithContext("--init"));
     init = std::move(*m);
+    const auto& carried = init->calibration();
+    if (calibration_flags_given && carried &&
+        (carried->horizon_k != a.options.calibration_horizon_k ||
+         carried->eta != a.options.calibration_eta)) {
+      return Fail(what, InvalidArgumentError(
+                            "--horizon-k/--eta set the round-0 calibration; with --init the "
+                            "calibration of f_psi0 is carried over (K = " +
+                            std::to_string(carried->horizon_k) +
+                            ", eta = " + std::to_string(carried->eta) + ")"));
+    }
   }
-  auto loaded = LoadAll(a.common, "train-reference advantage");
-  if (!loaded.ok()) return Fail("train-reference advantage", loaded.status());
-  Progress progress("train-reference advantage", a.options.steps, "steps");
+  auto loaded = LoadAll(a.common, what);
+  if (!loaded.ok()) return Fail(what, loaded.status());
+  Progress progress(what, a.options.steps, "steps");
   auto model =
       models::AdvantageModel::Train(loaded->Pointers(false), loaded->Pointers(true), a.options,
                                     init ? &*init : nullptr, [&](size_t step, double loss) {
@@ -105,18 +127,8 @@ int RunAdvantage(AdvantageArgs& a) {
                                       std::snprintf(note, sizeof note, "loss %.5f", loss);
                                       progress.Update(step, note);
                                     });
-  if (!model.ok()) return Fail("train-reference advantage", model.status());
+  if (!model.ok()) return Fail(what, model.status());
   progress.Finish();
-  // Calibration (SPEC): kappa = top-eta cutoff of f over all K-apart base pairs, tau_A = kappa/2.
-  std::vector<double> scores;
-  for (const auto* e : loaded->Pointers(false)) {
-    if (e->meta.stream != dataset::EpisodeStream::kBase) continue;
-    for (size_t t = 0; t + a.horizon_k < e->size(); ++t) {
-      scores.push_back(model->Predict(e->features.row(Eigen::Index(t)).transpose(),
-                                      e->features.row(Eigen::Index(t + a.horizon_k)).transpose(),
-                                      e->meta.task));
-    }
-  }
   nlohmann::json header = loaded->Provenance();
   header["init_sha256"] = init ? init->sha256() : "";
   header["options"] = {{"steps", a.options.steps},
@@ -125,34 +137,21 @@ int RunAdvantage(AdvantageArgs& a) {
                        {"hidden", a.options.hidden},
                        {"alpha", a.options.alpha},
                        {"seed", a.options.seed}};
-  if (!scores.empty()) {
-    auto kappa = math::TopFractionCutoff(scores, a.eta);
-    if (!kappa.ok()) return Fail("train-reference advantage", kappa.status());
-    header["calibration"] = {{"horizon_k", a.horizon_k},
-                             {"eta", a.eta},
-                             {"pairs", scores.size()},
-                             {"kappa", *kappa},
-                             {"tau_a", math::AdvantageThreshold(*kappa)}};
-  }
-  if (auto st = model->Save(a.common.out, header); !st.ok()) {
-    return Fail("train-reference advantage", st);
-  }
+  if (auto st = model->Save(a.common.out, header); !st.ok()) return Fail(what, st);
+  const models::AdvantageCalibration& calibration = *model->calibration();
   nlohmann::json summary = {{"out", a.common.out},
                             {"sha256", model->sha256()},
                             {"final_loss", model->final_loss()},
                             {"mean_base_length", model->mean_base_length()},
-                            {"calibration", header.value("calibration", nlohmann::json())}};
+                            {"calibration", calibration.ToJson()},
+                            {"calibration_carried_from_init", init.has_value()}};
   if (a.common.json) {
     std::cout << summary.dump(2) << "\n";
   } else {
     std::printf("wrote advantage model %s (sha256 %.12s), final loss %.5f, Lbar_0 %.1f\n",
                 a.common.out.c_str(), model->sha256().c_str(), model->final_loss(),
                 model->mean_base_length());
-    if (header.contains("calibration")) {
-      std::printf("calibration on %zu K=%zu base pairs: kappa %.4f, tau_A = kappa/2 = %.4f\n",
-                  scores.size(), a.horizon_k, header["calibration"]["kappa"].get<double>(),
-                  header["calibration"]["tau_a"].get<double>());
-    }
+    std::printf("%s", CalibrationLines(calibration, init.has_value()).c_str());
   }
   return kExitOk;
 }
@@ -209,7 +208,7 @@ int RunPolicy(PolicyArgs& a) {
   nlohmann::json summary = {{"out", a.common.out},
                             {"sha256", policy->sha256()},
                             {"index_size", policy->index_size()},
-                            {"kappa", s.kappa},
+                            {"kappa_by_task", s.kappa_by_task},
                             {"positives", s.positives},
                             {"negatives", s.negatives},
                             {"segment_samples", s.segment_samples}};
@@ -218,9 +217,12 @@ int RunPolicy(PolicyArgs& a) {
   } else {
     std::printf(
         "wrote policy %s (sha256 %.12s): %zu samples indexed; base labels: %zu positive, "
-        "%zu negative (kappa %.4f); %zu policy-segment samples\n",
+        "%zu negative; %zu policy-segment samples\n",
         a.common.out.c_str(), policy->sha256().c_str(), policy->index_size(), s.positives,
-        s.negatives, s.kappa, s.segment_samples);
+        s.negatives, s.segment_samples);
+    for (const auto& [task, kappa] : s.kappa_by_task) {
+      std::printf("kappa_r of task '%s': %.4f\n", task.c_str(), kappa);
+    }
   }
   return kExitOk;
 }
@@ -237,8 +239,10 @@ void AddTrainCommands(CLI::App& root, Commands& out) {
       "advantage",
       "train f_psi(o_u, o_v, c) with the MSE loss on pairs u != v of the same episode, target\n"
       "z_v - z_u (base: t/(L-1); advantage segments: t/(L-1) * L/Lbar_0), episodes drawn by\n"
-      "Mix(new, history). Prints and stores the calibration kappa and tau_A = kappa/2 over the\n"
-      "K-apart pairs of the base episodes in --data.");
+      "Mix(new, history). A model trained without --init is f_psi0: it is calibrated per task\n"
+      "on the K-apart pairs of the base episodes it was trained on (kappa_0 = top-eta cutoff,\n"
+      "tau_A = kappa_0/2); a model trained with --init carries that model's calibration.\n"
+      "Both print it and store it in the model file.");
   AddCommon(a, adv->common);
   a->add_option("--steps", adv->options.steps, "Adam steps")->capture_default_str();
   a->add_option("--batch", adv->options.batch, "pairs per step")->capture_default_str();
@@ -246,16 +250,22 @@ void AddTrainCommands(CLI::App& root, Commands& out) {
       ->capture_default_str();
   a->add_option("--hidden", adv->options.hidden, "hidden units per layer (new models only)")
       ->capture_default_str();
-  a->add_option("--horizon-k", adv->horizon_k, "K for the calibration pairs")
-      ->capture_default_str();
-  a->add_option("--eta", adv->eta, "top fraction for kappa")->capture_default_str();
-  out.push_back({a, [adv] { return RunAdvantage(*adv); }});
+  auto* k_option = a->add_option("--horizon-k", adv->options.calibration_horizon_k,
+                                 "K of the calibration pairs (round 0; carried with --init)")
+                       ->capture_default_str();
+  auto* eta_option = a->add_option("--eta", adv->options.calibration_eta,
+                                   "top fraction for kappa_0 (round 0; carried with --init)")
+                         ->capture_default_str();
+  out.push_back({a, [adv, k_option, eta_option] {
+                   return RunAdvantage(*adv, k_option->count() > 0 || eta_option->count() > 0);
+                 }});
 
   auto pol = std::make_shared<PolicyArgs>();
   auto* p = train->add_subcommand(
       "policy",
       "index the kNN reference policy on Mix(new, history) with ACBC labels: base samples are\n"
-      "positive iff f(o_t, o_{t+K}, c) >= kappa (top eta), policy segments always positive.\n"
+      "positive iff f(o_t, o_{t+K}, c) >= kappa_r (top eta of the same task's base scores),\n"
+      "policy segments always positive.\n"
       "--plain-bc labels everything positive (the SFT baseline).");
   AddCommon(p, pol->common);
   p->add_option("--advantage", pol->advantage, "advantage model that labels base samples");

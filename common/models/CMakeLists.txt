@@ -3,7 +3,7 @@
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 add_library(hilumi_models src/features.cc src/model_file.cc src/training_data.cc
                           src/advantage_model.cc src/reference_policy.cc src/episode_scoring.cc
-                          src/feature_scaling.cc)
+                          src/feature_scaling.cc src/calibration.cc)
 target_include_directories(hilumi_models PUBLIC include)
 target_link_libraries(hilumi_models
   PUBLIC hilumi_base hilumi_dataset hilumi_math Eigen3::Eigen nlohmann_json::nlohmann_json

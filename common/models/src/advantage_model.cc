@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <numbers>
+#include <optional>
 #include <random>
 
 #include "hilumi/math/mix.h"
@@ -26,19 +27,6 @@ Result<std::vector<std::vector<double>>> Targets(const std::vector<const Episode
   }
   return out;
 }
-
-// Uniform draws of a frame over a set of episodes (so an episode's weight is its length).
-struct FramePicker {
-  std::vector<size_t> ends;  // prefix sums of lengths
-  size_t Episode(size_t frame) const {
-    return static_cast<size_t>(std::upper_bound(ends.begin(), ends.end(), frame) - ends.begin());
-  }
-  size_t total() const { return ends.empty() ? 0 : ends.back(); }
-  explicit FramePicker(const std::vector<const EpisodeData*>& eps) {
-    size_t sum = 0;
-    for (const EpisodeData* e : eps) ends.push_back(sum += e->size());
-  }
-};
 
 void Glorot(Matrix& m, std::mt19937_64& rng) {
   const double limit = std::sqrt(6.0 / static_cast<double>(m.rows() + m.cols()));
@@ -73,6 +61,10 @@ Status ValidateAdvantageTrainOptions(const AdvantageTrainOptions& o) {
   if (o.hidden < 1 || o.hidden > 4096) return InvalidArgumentError("hidden must be in 1..4096");
   if (!(o.alpha > 0 && o.alpha <= 1)) return InvalidArgumentError("alpha must be in (0, 1]");
   if (!(o.weight_decay >= 0)) return InvalidArgumentError("weight decay must be >= 0");
+  if (o.calibration_horizon_k == 0) return InvalidArgumentError("calibration K must be >= 1");
+  if (!(o.calibration_eta > 0 && o.calibration_eta <= 1)) {
+    return InvalidArgumentError("calibration eta must be in (0, 1]");
+  }
   return Status::Ok();
 }
 
@@ -110,6 +102,11 @@ Result<AdvantageModel> AdvantageModel::Train(const std::vector<const EpisodeData
       }
     }
   }
+  if (init != nullptr && !init->calibration_) {
+    return InvalidArgumentError(
+        "the --init model carries no tau_A calibration (written before per-task calibration); "
+        "retrain round 0 without --init");
+  }
   AdvantageModel model;
   // Lbar_0 from the base episodes present, else from the model we continue.
   std::vector<size_t> base_lengths;
@@ -146,10 +143,18 @@ Result<AdvantageModel> AdvantageModel::Train(const std::vector<const EpisodeData
     model.b3_ = Eigen::VectorXd::Zero(1);
   }
 
-  FramePicker fresh_pick(fresh), hist_pick(history);
-  HILUMI_ASSIGN_OR_RETURN(math::MixSampler mix,
-                          math::MixSampler::Create(fresh_pick.total(), hist_pick.total(),
-                                                   history.empty() ? 1.0 : options.alpha, rng()));
+  // Pairs come from math::ProgressPairSampler, one per set; Mix decides which set each draws
+  // from (alpha for the new data, SPEC "Mix").
+  HILUMI_ASSIGN_OR_RETURN(math::ProgressPairSampler fresh_pairs,
+                          math::ProgressPairSampler::Create(fresh_z, rng()));
+  std::optional<math::ProgressPairSampler> hist_pairs;
+  if (!history.empty()) {
+    HILUMI_ASSIGN_OR_RETURN(hist_pairs, math::ProgressPairSampler::Create(hist_z, rng()));
+  }
+  HILUMI_ASSIGN_OR_RETURN(
+      math::MixSampler mix,
+      math::MixSampler::Create(fresh_pairs.frames(), hist_pairs ? hist_pairs->frames() : 0,
+                               history.empty() ? 1.0 : options.alpha, rng()));
 
   // Pre-standardised features, one matrix per episode, to keep the inner loop lean.
   auto standardise = [&](const std::vector<const EpisodeData*>& eps) {
@@ -171,20 +176,14 @@ Result<AdvantageModel> AdvantageModel::Train(const std::vector<const EpisodeData
   double running = 0.0;
   for (size_t step = 1; step <= options.steps; ++step) {
     for (Eigen::Index j = 0; j < batch; ++j) {
-      const math::MixDraw d = mix.Draw();
-      const bool is_new = d.source == math::MixSource::kNew;
-      const FramePicker& pick = is_new ? fresh_pick : hist_pick;
-      const size_t ep = pick.Episode(d.index);
-      const EpisodeData* e = (is_new ? fresh : history)[ep];
-      const Matrix& s = (is_new ? fresh_s : hist_s)[ep];
-      const auto& z = (is_new ? fresh_z : hist_z)[ep];
-      const size_t u = d.index - (ep == 0 ? 0 : pick.ends[ep - 1]);
-      size_t v = std::uniform_int_distribution<size_t>(0, e->size() - 2)(rng);
-      if (v >= u) ++v;
-      const auto su = s.row(static_cast<Eigen::Index>(u)).transpose();
-      const auto sv = s.row(static_cast<Eigen::Index>(v)).transpose();
+      const bool is_new = mix.DrawSource() == math::MixSource::kNew;
+      const math::ProgressPair pair = is_new ? fresh_pairs.Draw() : hist_pairs->Draw();
+      const EpisodeData* e = (is_new ? fresh : history)[pair.episode];
+      const Matrix& s = (is_new ? fresh_s : hist_s)[pair.episode];
+      const auto su = s.row(static_cast<Eigen::Index>(pair.u)).transpose();
+      const auto sv = s.row(static_cast<Eigen::Index>(pair.v)).transpose();
       x.col(j) << su, sv, sv - su, PromptEmbedding(e->meta.task);
-      y(j) = z[v] - z[u];
+      y(j) = pair.target;
     }
     // Forward.
     const Matrix z1 = (model.w1_ * x).colwise() + b1.col(0);
@@ -218,6 +217,18 @@ Result<AdvantageModel> AdvantageModel::Train(const std::vector<const EpisodeData
   }
   model.b1_ = b1.col(0), model.b2_ = b2.col(0), model.b3_ = b3.col(0);
   model.final_loss_ = running;
+  if (init != nullptr) {
+    // tau_A belongs to f_psi0: every later round keeps it.
+    model.calibration_ = init->calibration_;
+    if (model.calibration_->source_sha256.empty())
+      model.calibration_->source_sha256 = init->sha256_;
+  } else {
+    std::vector<const EpisodeData*> all = fresh;
+    all.insert(all.end(), history.begin(), history.end());
+    HILUMI_ASSIGN_OR_RETURN(
+        model.calibration_,
+        CalibrateAdvantage(model, all, options.calibration_horizon_k, options.calibration_eta));
+  }
   return model;
 }
 
@@ -227,6 +238,7 @@ Status AdvantageModel::Save(const std::string& path, const nlohmann::json& prove
   file.header = provenance;
   file.header["mean_base_length"] = mean_base_length_;
   file.header["final_loss"] = final_loss_;
+  if (calibration_) file.header["calibration"] = calibration_->ToJson();
   file.tensors["mean"] = scaling_.mean.transpose();
   file.tensors["scale"] = scaling_.scale.transpose();
   file.tensors["w1"] = w1_, file.tensors["w2"] = w2_, file.tensors["w3"] = w3_;
@@ -262,10 +274,21 @@ Result<AdvantageModel> AdvantageModel::Load(const std::string& path) {
   if (st.ok()) st = vec("b2", h, m.b2_);
   if (st.ok()) st = vec("b3", 1, m.b3_);
   if (!st.ok()) return st.WithContext(path);
-  m.mean_base_length_ = file.header.value("mean_base_length", 0.0);
-  m.final_loss_ = file.header.value("final_loss", 0.0);
-  if (!(m.mean_base_length_ > 0)) {
+  const auto lbar = file.header.find("mean_base_length");
+  const auto loss = file.header.find("final_loss");
+  if (lbar == file.header.end() || !lbar->is_number() || !(lbar->get<double>() > 0) ||
+      !std::isfinite(lbar->get<double>())) {
     return DataLossError(path + ": header has no valid mean_base_length");
+  }
+  if (loss == file.header.end() || !loss->is_number()) {
+    return DataLossError(path + ": header has no valid final_loss");
+  }
+  m.mean_base_length_ = lbar->get<double>();
+  m.final_loss_ = loss->get<double>();
+  if (file.header.contains("calibration")) {
+    auto calibration = AdvantageCalibration::FromJson(file.header["calibration"]);
+    if (!calibration.ok()) return calibration.status().WithContext(path);
+    m.calibration_ = std::move(*calibration);
   }
   m.sha256_ = file.sha256;
   m.header_ = file.header;

@@ -1,8 +1,10 @@
 #include "hilumi/models/episode_scoring.h"
 
 #include <array>
+#include <cmath>
 
 #include "hilumi/math/advantage.h"
+#include "hilumi/models/calibration.h"
 
 namespace hilumi::models {
 
@@ -14,13 +16,22 @@ Result<math::Action> ToAction(const dataset::PoseVector& pose, const std::string
 
 Result<EpisodeScores> ScoreEpisode(const EpisodeData& e, const ReferencePolicy& policy,
                                    const AdvantageModel& advantage, const ScoreOptions& o) {
-  if (o.samples < 2) return InvalidArgumentError("--samples must be >= 2 for the Energy Score");
+  if (o.samples < 2 || o.samples > math::kMaxSamples) {
+    return InvalidArgumentError("--samples must be in 2.." + std::to_string(math::kMaxSamples) +
+                                " for the Energy Score");
+  }
+  if (o.horizon_k == 0) return InvalidArgumentError("--horizon-k must be >= 1");
+  if (!std::isfinite(o.tau_p) || !std::isfinite(o.tau_a)) {
+    return InvalidArgumentError("tau_P and tau_A must be finite");
+  }
   HILUMI_RETURN_IF_ERROR(math::ValidateWeights(o.weights));
   EpisodeScores out;
   out.chunk_length = policy.chunk_length();
   const size_t t_len = policy.chunk_length();
   const std::string prompt = TaggedPromptText(e.meta.task, true);
   const Eigen::VectorXd f0 = e.features.row(0).transpose();
+  // A_t = f(o_{t-K}, o_t, c) is the K-apart advantage of the pair starting at t - K.
+  const std::vector<double> k_apart = KApartAdvantages(advantage, e, o.horizon_k);
   bool policy_was = false, advantage_was = false;
   for (size_t t = 0; t < e.size(); ++t) {
     FrameScore s;
@@ -52,9 +63,7 @@ Result<EpisodeScores> ScoreEpisode(const EpisodeData& e, const ReferencePolicy& 
       s.policy_triggered = math::PolicyOodTriggered(es.energy_score, o.tau_p);
     }
     if (t >= o.horizon_k) {
-      const Eigen::VectorXd fk =
-          e.features.row(static_cast<Eigen::Index>(t - o.horizon_k)).transpose();
-      s.advantage = advantage.Predict(fk, ft, e.meta.task);
+      s.advantage = k_apart[t - o.horizon_k];
       s.advantage_triggered = math::AdvantageTriggered(*s.advantage, o.tau_a);
     }
     if (s.policy_triggered && !policy_was) out.policy_onsets.push_back(t);

@@ -3,6 +3,7 @@
 #include <cstring>
 
 #include "hilumi/base/file_util.h"
+#include "hilumi/base/json.h"
 #include "hilumi/base/sha256.h"
 #include "hilumi/models/features.h"
 
@@ -77,8 +78,11 @@ Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expe
     return corrupt("SHA-256 mismatch");
   }
   ModelFile file;
+  auto header = ParseJson(std::string_view(bytes).substr(16, header_len), "header");
+  if (!header.ok()) return corrupt(header.status().message());
+  if (!header->is_object()) return corrupt("header: not a JSON object");
+  file.header = std::move(*header);
   try {
-    file.header = nlohmann::json::parse(bytes.substr(16, header_len));
     file.kind = file.header.at("kind").get<std::string>();
     if (file.header.at("format_version").get<int64_t>() != kFormatVersion) {
       return InvalidArgumentError("model file " + path + ": format_version " +
@@ -90,16 +94,31 @@ Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expe
       return InvalidArgumentError("model file " + path + ": trained on features '" + spec +
                                   "', this build computes '" + kFeatureSpec + "'");
     }
-    for (const auto& t : file.header.at("tensors")) {
-      const auto rows = t.at("rows").get<Eigen::Index>();
-      const auto cols = t.at("cols").get<Eigen::Index>();
-      const auto offset = t.at("offset").get<uint64_t>();
-      const uint64_t size = static_cast<uint64_t>(rows) * cols * sizeof(double);
-      if (rows < 0 || cols < 0 || offset + size > payload_len)
+    const nlohmann::json& tensors = file.header.at("tensors");
+    if (!tensors.is_array()) return corrupt("header: tensors is not an array");
+    const uint64_t max_elements = payload_len / sizeof(double);
+    for (const auto& t : tensors) {
+      const nlohmann::json& jr = t.at("rows");
+      const nlohmann::json& jc = t.at("cols");
+      const nlohmann::json& jo = t.at("offset");
+      if (!jr.is_number_unsigned() || !jc.is_number_unsigned() || !jo.is_number_unsigned()) {
+        return corrupt("tensor shape or offset is not a non-negative integer");
+      }
+      const uint64_t rows = jr.get<uint64_t>(), cols = jc.get<uint64_t>();
+      const uint64_t offset = jo.get<uint64_t>();
+      // Checked without overflow: rows * cols doubles must fit in the payload after offset.
+      if (rows > max_elements || cols > max_elements || offset > payload_len ||
+          (rows != 0 && cols > max_elements / rows) ||
+          rows * cols * sizeof(double) > payload_len - offset) {
         return corrupt("tensor out of range");
-      Matrix m(rows, cols);
-      std::memcpy(m.data(), bytes.data() + payload_at + offset, size);
-      file.tensors[t.at("name").get<std::string>()] = std::move(m);
+      }
+      const std::string name = t.at("name").get<std::string>();
+      if (file.tensors.count(name)) return corrupt("tensor '" + name + "' appears twice");
+      Matrix m(static_cast<Eigen::Index>(rows), static_cast<Eigen::Index>(cols));
+      if (m.size() > 0) {
+        std::memcpy(m.data(), bytes.data() + payload_at + offset, rows * cols * sizeof(double));
+      }
+      file.tensors[name] = std::move(m);
     }
   } catch (const nlohmann::json::exception& e) {
     return corrupt(std::string("header: ") + e.what());

@@ -8,6 +8,7 @@
 
 #include "hilumi/math/advantage.h"
 #include "hilumi/math/mix.h"
+#include "hilumi/models/calibration.h"
 #include "hilumi/models/features.h"
 
 namespace hilumi::models {
@@ -115,23 +116,20 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   }
   std::map<const EpisodeData*, std::vector<math::AcbcLabel>> base_labels;
   if (!options.plain_bc && !base.empty()) {
-    std::vector<math::BaseEpisodeScores> scores;
-    for (const EpisodeData* e : base) {
-      math::BaseEpisodeScores s;
-      s.length = e->size();
-      for (size_t t = 0; t + options.horizon_k < e->size(); ++t) {
-        s.scores.push_back(labeler->Predict(
-            e->features.row(static_cast<Eigen::Index>(t)).transpose(),
-            e->features.row(static_cast<Eigen::Index>(t + options.horizon_k)).transpose(),
-            e->meta.task));
+    // kappa_r is the top-eta cutoff of each task's own base scores (paper: the task's D_0).
+    std::map<std::string, std::vector<const EpisodeData*>> by_task;
+    for (const EpisodeData* e : base) by_task[e->meta.task].push_back(e);
+    for (const auto& [task, episodes] : by_task) {
+      std::vector<math::BaseEpisodeScores> scores;
+      for (const EpisodeData* e : episodes) {
+        scores.push_back({e->size(), KApartAdvantages(*labeler, *e, options.horizon_k)});
       }
-      scores.push_back(std::move(s));
+      auto labels = math::LabelBaseEpisodes(scores, options.horizon_k, options.eta,
+                                            math::UnscoredFrames::kInheritLast);
+      if (!labels.ok()) return labels.status().WithContext("ACBC labels of task '" + task + "'");
+      for (size_t i = 0; i < episodes.size(); ++i) base_labels[episodes[i]] = labels->labels[i];
+      policy.stats_.kappa_by_task[task] = labels->kappa;
     }
-    HILUMI_ASSIGN_OR_RETURN(math::BaseLabels labels,
-                            math::LabelBaseEpisodes(scores, options.horizon_k, options.eta,
-                                                    math::UnscoredFrames::kInheritLast));
-    for (size_t i = 0; i < base.size(); ++i) base_labels[base[i]] = labels.labels[i];
-    policy.stats_.kappa = labels.kappa;
   }
   auto make_samples = [&](const std::vector<const EpisodeData*>& eps) {
     std::vector<IndexedSample> out;
@@ -268,7 +266,7 @@ Status ReferencePolicy::Save(const std::string& path, const nlohmann::json& prov
   file.header["neighbours"] = neighbours_;
   file.header["other_label_weight"] = other_label_weight_;
   file.header["tasks"] = tasks_;
-  file.header["labels"] = {{"kappa", stats_.kappa},
+  file.header["labels"] = {{"kappa_by_task", stats_.kappa_by_task},
                            {"positives", stats_.positives},
                            {"negatives", stats_.negatives},
                            {"segment_samples", stats_.segment_samples}};
@@ -297,7 +295,7 @@ Result<ReferencePolicy> ReferencePolicy::Load(const std::string& path) {
     p.other_label_weight_ = file.header.at("other_label_weight").get<double>();
     p.tasks_ = file.header.at("tasks").get<std::vector<std::string>>();
     const auto& labels = file.header.at("labels");
-    p.stats_.kappa = labels.at("kappa").get<double>();
+    p.stats_.kappa_by_task = labels.at("kappa_by_task").get<std::map<std::string, double>>();
     p.stats_.positives = labels.at("positives").get<size_t>();
     p.stats_.negatives = labels.at("negatives").get<size_t>();
     p.stats_.segment_samples = labels.at("segment_samples").get<size_t>();
@@ -323,9 +321,11 @@ Result<ReferencePolicy> ReferencePolicy::Load(const std::string& path) {
   p.weights_ = weights.row(0).transpose();
   for (Eigen::Index i = 0; i < m; ++i) {
     p.labels_.push_back(meta(i, 0) > 0.5 ? 1 : 0);
-    const auto task = static_cast<uint32_t>(meta(i, 1));
-    if (task >= p.tasks_.size()) return DataLossError(path + ": sample task id out of range");
-    p.task_of_.push_back(task);
+    const double task = meta(i, 1);  // checked before the cast, which is undefined out of range
+    if (!(task >= 0 && task < static_cast<double>(p.tasks_.size()))) {
+      return DataLossError(path + ": sample task id out of range");
+    }
+    p.task_of_.push_back(static_cast<uint32_t>(task));
   }
   p.sha256_ = file.sha256;
   return p;

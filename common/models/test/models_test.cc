@@ -2,10 +2,14 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
+#include <functional>
 #include <numeric>
 
 #include "hilumi/models/advantage_model.h"
+#include "hilumi/models/calibration.h"
+#include "hilumi/models/model_file.h"
 #include "hilumi/models/reference_policy.h"
 #include "hilumi/sim/episodes.h"
 
@@ -193,6 +197,150 @@ TEST(ReferencePolicy, AdvantageSegmentsAreRefused) {
   auto p = ReferencePolicy::Train(Ptrs(eps), {}, nullptr, o, nullptr);
   ASSERT_FALSE(p.ok());
   EXPECT_NE(p.status().message().find("advantage segment"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace hilumi::models
+
+namespace hilumi::models {
+namespace {
+
+// Recomputes the K-apart predictions with explicit Predict() calls.
+std::vector<double> ByHand(const AdvantageModel& f, const EpisodeData& e, size_t k) {
+  std::vector<double> out;
+  for (size_t t = 0; t + k < e.size(); ++t) {
+    out.push_back(f.Predict(e.features.row(Eigen::Index(t)).transpose(),
+                            e.features.row(Eigen::Index(t + k)).transpose(), e.meta.task));
+  }
+  return out;
+}
+
+// kappa_0 recomputed independently: sort descending, take the ceil(eta * n)-th.
+double TopEtaByHand(std::vector<double> v, double eta) {
+  std::sort(v.begin(), v.end(), std::greater<double>());
+  const size_t k = static_cast<size_t>(std::ceil(eta * static_cast<double>(v.size()) - 1e-9));
+  return v[std::max<size_t>(k, 1) - 1];
+}
+
+// The shared demos, with the second half relabelled as another task.
+std::vector<EpisodeData> TwoTasks() {
+  std::vector<EpisodeData> eps = Shared().train;
+  for (size_t i = eps.size() / 2; i < eps.size(); ++i) eps[i].meta.task = "wipe the table";
+  return eps;
+}
+
+TEST(KApartAdvantages, AreThePredictionsOfEveryKApartPair) {
+  const EpisodeData& e = Shared().held_out[0];
+  const auto a = KApartAdvantages(Shared().advantage, e, 50);
+  EXPECT_EQ(a.size(), e.size() - 50);
+  EXPECT_EQ(a, ByHand(Shared().advantage, e, 50));
+  EXPECT_TRUE(KApartAdvantages(Shared().advantage, e, e.size()).empty());
+}
+
+TEST(Calibration, RoundZeroModelIsCalibratedPerTaskOnItsBaseEpisodes) {
+  const std::vector<EpisodeData> eps = TwoTasks();
+  AdvantageTrainOptions o;
+  o.steps = 200;
+  auto m = AdvantageModel::Train(Ptrs(eps), {}, o, nullptr, nullptr);
+  ASSERT_TRUE(m.ok()) << m.status().ToString();
+  ASSERT_TRUE(m->calibration().has_value());
+  const AdvantageCalibration& c = *m->calibration();
+  EXPECT_EQ(c.horizon_k, 50u);
+  EXPECT_EQ(c.eta, 0.3);
+  ASSERT_EQ(c.tasks.size(), 2u);
+  for (const TaskCalibration& t : c.tasks) {
+    std::vector<double> pooled;
+    size_t episodes = 0;
+    for (const EpisodeData& e : eps) {
+      if (e.meta.task != t.task) continue;
+      ++episodes;
+      const auto a = ByHand(*m, e, 50);
+      pooled.insert(pooled.end(), a.begin(), a.end());
+    }
+    EXPECT_EQ(t.episodes, episodes) << t.task;
+    EXPECT_EQ(t.pairs, pooled.size()) << t.task;
+    EXPECT_EQ(t.kappa, TopEtaByHand(pooled, 0.3)) << t.task;
+    EXPECT_EQ(t.tau_a, t.kappa / 2) << t.task;
+  }
+  EXPECT_NE(c.tasks[0].kappa, c.tasks[1].kappa);
+}
+
+// A model trained with --init (any later round) used to get no calibration at all.
+TEST(Calibration, IsCarriedToModelsTrainedFromInitAndSurvivesSaveLoad) {
+  AdvantageModel base = Shared().advantage;
+  const std::string path = TempPath("calibrated0.hlm");
+  ASSERT_TRUE(base.Save(path, {}).ok());
+  auto psi0 = AdvantageModel::Load(path);
+  ASSERT_TRUE(psi0.ok()) << psi0.status().ToString();
+  ASSERT_TRUE(psi0->calibration().has_value());
+  EXPECT_EQ(psi0->calibration()->ToJson(), base.calibration()->ToJson());
+  // Round 1: advantage segments only, continuing from psi_0.
+  std::vector<EpisodeData> segments = {Shared().held_out[0], Shared().held_out[1]};
+  for (auto& e : segments) e.meta.stream = dataset::EpisodeStream::kAdvantage;
+  AdvantageTrainOptions o;
+  o.steps = 20;
+  auto psi1 = AdvantageModel::Train(Ptrs(segments), Ptrs(Shared().train), o, &*psi0, nullptr);
+  ASSERT_TRUE(psi1.ok()) << psi1.status().ToString();
+  ASSERT_TRUE(psi1->calibration().has_value());
+  EXPECT_EQ(psi1->calibration()->tasks[0].tau_a, psi0->calibration()->tasks[0].tau_a);
+  EXPECT_EQ(psi1->calibration()->source_sha256, psi0->sha256());
+  // Round 2 from round 1 still points at psi_0.
+  auto psi2 = AdvantageModel::Train(Ptrs(segments), {}, o, &*psi1, nullptr);
+  ASSERT_TRUE(psi2.ok());
+  EXPECT_EQ(psi2->calibration()->source_sha256, psi0->sha256());
+}
+
+TEST(Calibration, ModelFileWithAMalformedCalibrationDoesNotLoad) {
+  AdvantageModel m = Shared().advantage;
+  const std::string path = TempPath("badcalibration.hlm");
+  ASSERT_TRUE(m.Save(path, {}).ok());
+  auto file = ReadModelFile(path, "advantage");
+  ASSERT_TRUE(file.ok());
+  file->header["calibration"]["tasks"][0]["tau_a"] = "low";
+  ASSERT_TRUE(WriteModelFile(path, *file).ok());
+  auto back = AdvantageModel::Load(path);
+  ASSERT_FALSE(back.ok());
+  EXPECT_NE(back.status().message().find("calibration: tasks[0].tau_a: expected a finite number"),
+            std::string::npos)
+      << back.status().message();
+}
+
+TEST(Calibration, FromJsonRefusesDuplicateTasksAndNonsense) {
+  AdvantageCalibration c = *Shared().advantage.calibration();
+  nlohmann::json j = c.ToJson();
+  EXPECT_TRUE(AdvantageCalibration::FromJson(j).ok());
+  j["tasks"].push_back(j["tasks"][0]);
+  EXPECT_FALSE(AdvantageCalibration::FromJson(j).ok());
+  EXPECT_FALSE(AdvantageCalibration::FromJson(nlohmann::json::array()).ok());
+  nlohmann::json no_tasks = c.ToJson();
+  no_tasks["tasks"] = nlohmann::json::array();
+  EXPECT_FALSE(AdvantageCalibration::FromJson(no_tasks).ok());
+}
+
+TEST(Calibration, TaskWithNoEpisodeLongerThanKIsAnError) {
+  auto c = CalibrateAdvantage(Shared().advantage, Ptrs(Shared().train), 100000, 0.3);
+  ASSERT_FALSE(c.ok());
+  EXPECT_NE(c.status().message().find("no base episode longer than K = 100000"), std::string::npos)
+      << c.status().message();
+}
+
+// kappa_r used to be one cutoff over the base scores of all tasks pooled.
+TEST(ReferencePolicy, KappaIsTheCutoffOfEachTasksOwnBaseScores) {
+  const std::vector<EpisodeData> eps = TwoTasks();
+  PolicyTrainOptions o;
+  auto policy = ReferencePolicy::Train(Ptrs(eps), {}, &Shared().advantage, o, nullptr);
+  ASSERT_TRUE(policy.ok()) << policy.status().ToString();
+  const auto& kappas = policy->label_stats().kappa_by_task;
+  ASSERT_EQ(kappas.size(), 2u);
+  for (const auto& [task, kappa] : kappas) {
+    std::vector<double> pooled;
+    for (const EpisodeData& e : eps) {
+      if (e.meta.task != task) continue;
+      const auto a = ByHand(Shared().advantage, e, 50);
+      pooled.insert(pooled.end(), a.begin(), a.end());
+    }
+    EXPECT_EQ(kappa, TopEtaByHand(pooled, 0.3)) << task;
+  }
 }
 
 }  // namespace

@@ -8,6 +8,9 @@
 // progress targets z from SPEC: base episodes t/(L-1), advantage segments
 // t/(L-1) * L / Lbar_0. Training can continue from a previous model (its
 // weights, standardisation and Lbar_0).
+// Calibration (calibration.h): a model trained from scratch is f_psi0 and is
+// calibrated per task on the base episodes it was trained on; a model trained
+// from `init` carries init's calibration. Either way the model file stores it.
 // Threading: Predict() is const and safe from many threads; Train() is a
 // free-standing computation.
 #ifndef HILUMI_MODELS_ADVANTAGE_MODEL_H_
@@ -16,10 +19,12 @@
 #include <Eigen/Core>
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "hilumi/base/status.h"
+#include "hilumi/models/calibration.h"
 #include "hilumi/models/feature_scaling.h"
 #include "hilumi/models/model_file.h"
 #include "hilumi/models/training_data.h"
@@ -34,13 +39,15 @@ struct AdvantageTrainOptions {
   int hidden = 64;              // units per hidden layer (ignored when continuing)
   double alpha = 0.5;           // Mix weight of the new data
   uint64_t seed = 1;
+  size_t calibration_horizon_k = 50;  // K of the tau_A calibration (round 0 only)
+  double calibration_eta = 0.3;       // eta of the tau_A calibration (round 0 only)
 };
 Status ValidateAdvantageTrainOptions(const AdvantageTrainOptions& options);
 
 class AdvantageModel {
  public:
-  // Trains on `fresh` (and `history`, mixed by alpha); continues from `init` if given.
-  // `progress(step, loss)` is called every 100 steps.
+  // Trains on `fresh` (and `history`, mixed by alpha); continues from `init` if given, which
+  // must carry a calibration. `progress(step, loss)` is called every 100 steps.
   static Result<AdvantageModel> Train(const std::vector<const EpisodeData*>& fresh,
                                       const std::vector<const EpisodeData*>& history,
                                       const AdvantageTrainOptions& options,
@@ -54,6 +61,9 @@ class AdvantageModel {
   // f(o_u, o_v, c) from the two observations' features.
   double Predict(const Eigen::VectorXd& features_u, const Eigen::VectorXd& features_v,
                  const std::string& prompt) const;
+
+  // The per-task tau_A calibration; absent only in files written before it existed.
+  const std::optional<AdvantageCalibration>& calibration() const { return calibration_; }
 
   double mean_base_length() const { return mean_base_length_; }
   double final_loss() const { return final_loss_; }
@@ -69,6 +79,7 @@ class AdvantageModel {
   Eigen::VectorXd b1_, b2_, b3_;
   double mean_base_length_ = 0.0;
   double final_loss_ = 0.0;
+  std::optional<AdvantageCalibration> calibration_;
   std::string sha256_;
   nlohmann::json header_;
 };

@@ -5,7 +5,7 @@
 // Training ("indexing"): every sample is (features of o_t, the next T actions
 // relative to the pose at t, the ACBC label b, the instruction). Base samples
 // are labelled with an advantage model: A = f(o_t, o_{t+K}, c), b = 1 iff
-// A >= kappa (the top-eta cutoff of all base scores); frames with t + K >= L
+// A >= kappa_r (the top-eta cutoff of the base scores of the same task); frames with t + K >= L
 // inherit the label of frame L - K - 1 (math::UnscoredFrames::kInheritLast:
 // the end of a successful demonstration is as good as what led to it).
 // Policy segments (D^P_r, r >= 1) are always b = 1. With history, the index
@@ -21,6 +21,7 @@
 
 #include <Eigen/Core>
 #include <functional>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -55,7 +56,7 @@ struct PolicyTrainOptions {
 
 // Label statistics of one training run, also stored in the model header.
 struct LabelStats {
-  double kappa = 0.0;
+  std::map<std::string, double> kappa_by_task;  // kappa_r of each task (empty for plain BC)
   size_t positives = 0, negatives = 0, dropped = 0, segment_samples = 0;
 };
 

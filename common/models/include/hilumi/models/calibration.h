@@ -1,0 +1,63 @@
+// The advantage trigger's threshold tau_A, calibrated per task (SPEC.md,
+// "Advantage trigger"; paper Sec. on the advantage trigger):
+//   evaluate f_psi0 on every K-apart pair (o_t, o_{t+K}) of the task's base
+//   episodes D_0; kappa_0 = the top-eta cutoff of those predictions
+//   (math::TopFractionCutoff); tau_A = kappa_0 / 2.
+// tau_A is a property of f_psi0 and D_0, so it is computed once, when the
+// round-0 model is trained, and every later model continued from it (--init)
+// carries the same calibration in its file. Tasks are calibrated separately
+// because progress over K frames differs from task to task.
+//
+// KApartAdvantages() is the one place that evaluates f on K-apart pairs; the
+// calibration, the ACBC labels (kappa_r) and the offline scoring all use it.
+// Threading: pure functions over const models.
+#ifndef HILUMI_MODELS_CALIBRATION_H_
+#define HILUMI_MODELS_CALIBRATION_H_
+
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "hilumi/base/status.h"
+#include "hilumi/models/training_data.h"
+
+namespace hilumi::models {
+
+class AdvantageModel;
+
+// f(o_t, o_{t+K}, c) for t = 0 .. L-K-1 (empty if L <= K), c = the episode's task.
+std::vector<double> KApartAdvantages(const AdvantageModel& f, const EpisodeData& episode,
+                                     size_t horizon_k);
+
+struct TaskCalibration {
+  std::string task;     // the instruction c
+  size_t episodes = 0;  // base episodes of the task that were evaluated
+  size_t pairs = 0;     // K-apart pairs in them
+  double kappa = 0.0;   // kappa_0, top-eta cutoff of f_psi0 on those pairs
+  double tau_a = 0.0;   // kappa_0 / 2
+};
+
+struct AdvantageCalibration {
+  size_t horizon_k = 0;
+  double eta = 0.0;
+  // SHA-256 of the f_psi0 model file the calibration was computed with; empty while that
+  // model itself has not been saved yet (it is the model carrying the calibration).
+  std::string source_sha256;
+  std::vector<TaskCalibration> tasks;  // sorted by task
+
+  // The calibration of `task`, or nullptr.
+  const TaskCalibration* Find(const std::string& task) const;
+  nlohmann::json ToJson() const;
+  // Parses what ToJson() wrote; errors name the bad field.
+  static Result<AdvantageCalibration> FromJson(const nlohmann::json& j);
+};
+
+// Calibrates f_psi0 on the base episodes among `episodes` (other streams are ignored), task by
+// task. Every task present needs at least one episode longer than K.
+Result<AdvantageCalibration> CalibrateAdvantage(const AdvantageModel& f0,
+                                                const std::vector<const EpisodeData*>& episodes,
+                                                size_t horizon_k, double eta);
+
+}  // namespace hilumi::models
+
+#endif  // HILUMI_MODELS_CALIBRATION_H_
