@@ -23,6 +23,11 @@ if(HILUMI_BUILD_TESTS)
                    $<TARGET_FILE:hilumi>)
   set_tests_properties(cli.score_energy_matches_independent_numpy PROPERTIES TIMEOUT 120
                        LABELS integration)
+  add_test(NAME cli.score_energy_refuses_bad_input
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/test/check_score_energy_refusals.sh
+                   $<TARGET_FILE:hilumi> ${CMAKE_CURRENT_BINARY_DIR}/score_energy_refusals)
+  set_tests_properties(cli.score_energy_refuses_bad_input PROPERTIES TIMEOUT 120
+                       LABELS integration)
   add_test(NAME cli.help_lists_every_subcommand
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/test/check_help.sh $<TARGET_FILE:hilumi>)
   set_tests_properties(cli.help_lists_every_subcommand PROPERTIES TIMEOUT 60 LABELS integration)

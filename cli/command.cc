@@ -9,4 +9,27 @@ int Fail(const std::string& what, const Status& status) {
   return kExitUsage;
 }
 
+std::string UnknownSubcommand(CLI::App& root, int argc, const char* const* argv) {
+  CLI::App* current = &root;
+  std::string path = root.get_name();
+  for (int i = 1; i < argc; ++i) {
+    const std::string word = argv[i];
+    if (word.empty() || word[0] == '-') continue;  // flags such as --help (no group takes values)
+    const auto subs = current->get_subcommands([](CLI::App*) { return true; });
+    if (subs.empty()) return "";  // a leaf: the rest are its own arguments
+    CLI::App* next = nullptr;
+    std::string names;
+    for (CLI::App* sub : subs) {
+      if (sub->check_name(word)) next = sub;
+      names += (names.empty() ? "" : ", ") + sub->get_name();
+    }
+    if (next == nullptr) {
+      return "'" + word + "' is not a subcommand of '" + path + "'; expected one of: " + names;
+    }
+    current = next;
+    path += " " + next->get_name();
+  }
+  return "";
+}
+
 }  // namespace hilumi::cli

@@ -30,6 +30,11 @@ using Commands = std::vector<Command>;
 // Prints "hilumi <what>: <message>" to stderr and returns kExitUsage.
 int Fail(const std::string& what, const Status& status);
 
+// If argv names a subcommand that does not exist (e.g. `hilumi bogus`, `hilumi sim bogus`),
+// a message naming the word and the subcommands that do exist; "" otherwise. CLI11 alone says
+// only "A subcommand is required". Words after a leaf command are that command's own.
+std::string UnknownSubcommand(CLI::App& root, int argc, const char* const* argv);
+
 void AddSimCommands(CLI::App& root, Commands& out);
 void AddDatasetCommands(CLI::App& root, Commands& out);
 void AddTrainCommands(CLI::App& root, Commands& out);

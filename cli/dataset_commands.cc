@@ -12,7 +12,7 @@ namespace hilumi::cli {
 
 void AddDatasetCommands(CLI::App& root, Commands& out) {
   auto* dataset = root.add_subcommand(
-      "dataset", "inspect and index dataset directories (episode_*.hdf5 + manifest.json)");
+      "dataset", "dataset directories (episode_*.hdf5 + manifest.json): dataset check, index");
   dataset->require_subcommand(1);
 
   struct CheckArgs {

@@ -82,7 +82,8 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", "hilumi 0.1.0");
 
   // score
-  auto* score = app.add_subcommand("score", "offline Energy Score / advantage, to tune thresholds");
+  auto* score = app.add_subcommand(
+      "score", "offline scoring to tune thresholds: score energy (one chunk), score episode");
   score->require_subcommand(1);
   std::string input;
   double tau_p = hilumi::math::kDefaultTauP;
@@ -92,7 +93,8 @@ int main(int argc, char** argv) {
       "energy",
       "Energy Score of one human chunk against N policy samples.\n"
       "Input JSON: {\"human\": [[px,py,pz,qw,qx,qy,qz,g], ...T], \"samples\": [[[...], ...T], "
-      "...N]}\n(metres, unit quaternion w,x,y,z, gripper opening; N >= 2). Prints one JSON "
+      "...N]}\n(metres within 1000 of the origin, unit quaternion w,x,y,z, gripper opening in "
+      "[0, 1];\n2 <= N <= 256, 1 <= T <= 256; at most 16 MiB, no repeated keys). Prints one JSON "
       "object:\nenergy_score, fit_term, spread_term (ES = fit - spread), tau_p, triggered "
       "(ES > tau_p).\nExit 0 on success, 2 on bad input (the message names the field).");
   energy->add_option("--input,-i", input, "JSON file, or - for standard input")->required();
@@ -113,6 +115,11 @@ int main(int argc, char** argv) {
     planned.push_back(sub);
   }
 
+  if (const std::string unknown = hilumi::cli::UnknownSubcommand(app, argc, argv);
+      !unknown.empty()) {
+    std::fprintf(stderr, "hilumi: %s\nRun hilumi --help for more information.\n", unknown.c_str());
+    return kExitUsage;
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -16,20 +16,25 @@ Progress::Progress(std::string label, size_t total, std::string unit)
 void Progress::Update(size_t done, const std::string& note) {
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-  const double rate = seconds > 0 ? static_cast<double>(done) / seconds : 0.0;
+  // A rate over less than a millisecond says nothing; it is left out rather than made up.
+  char rate_text[32] = "";
+  if (seconds >= 1e-3) {
+    std::snprintf(rate_text, sizeof rate_text, " (%.1f/s)", static_cast<double>(done) / seconds);
+  }
   if (tty_) {
     constexpr int kWidth = 30;
     const int filled = total_ ? static_cast<int>(kWidth * done / total_) : kWidth;
-    std::fprintf(stderr, "\r%s [%-*s] %zu/%zu %s (%.1f/s) %s\033[K", label_.c_str(), kWidth,
-                 std::string(filled, '#').c_str(), done, total_, unit_.c_str(), rate, note.c_str());
+    std::fprintf(stderr, "\r%s [%-*s] %zu/%zu %s%s %s\033[K", label_.c_str(), kWidth,
+                 std::string(filled, '#').c_str(), done, total_, unit_.c_str(), rate_text,
+                 note.c_str());
     std::fflush(stderr);
     return;
   }
   const size_t decile = total_ ? 10 * done / total_ : 10;
   if (decile > last_decile_ || done == total_) {
     last_decile_ = decile;
-    std::fprintf(stderr, "%s: %zu/%zu %s (%.1f/s) %s\n", label_.c_str(), done, total_,
-                 unit_.c_str(), rate, note.c_str());
+    std::fprintf(stderr, "%s: %zu/%zu %s%s %s\n", label_.c_str(), done, total_, unit_.c_str(),
+                 rate_text, note.c_str());
   }
 }
 

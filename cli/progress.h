@@ -2,7 +2,9 @@
 //
 // On a terminal (stderr is a TTY) it redraws one line: a bar, done/total and
 // a rate. Otherwise (logs, CI) it prints a plain line at every 10% and at the
-// end, so logs stay readable. Threading: one thread.
+// end, so logs stay readable. The rate is done / time since construction, so
+// construct it when the work starts (not after the first item).
+// Threading: one thread.
 #ifndef HILUMI_CLI_PROGRESS_H_
 #define HILUMI_CLI_PROGRESS_H_
 

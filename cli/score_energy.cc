@@ -1,9 +1,10 @@
 #include "score_energy.h"
 
 #include <cmath>
-#include <fstream>
-#include <iostream>
 #include <sstream>
+
+#include "hilumi/base/file_util.h"
+#include "hilumi/base/json.h"
 
 namespace hilumi::cli {
 namespace {
@@ -75,12 +76,29 @@ Result<json> ScoreEnergy(const json& input, double tau_p, const math::ChunkWeigh
     return InvalidArgumentError("input: is " + TypeName(input) +
                                 ", expected an object with \"human\" and \"samples\"");
   }
+  for (const auto& [key, value] : input.items()) {
+    if (key != "human" && key != "samples") {
+      return InvalidArgumentError("input: unknown field \"" + key +
+                                  "\", expected only \"human\" and \"samples\"");
+    }
+  }
   if (!input.contains("human")) return InvalidArgumentError("input: missing field \"human\"");
   if (!input.contains("samples")) return InvalidArgumentError("input: missing field \"samples\"");
-  HILUMI_ASSIGN_OR_RETURN(math::Chunk human, ParseChunk(input["human"], "human"));
+  const json& h = input["human"];
+  if (h.is_array() && h.size() > math::kMaxChunkLength) {
+    return InvalidArgumentError("human: has " + std::to_string(h.size()) +
+                                " actions, at most T = " + std::to_string(math::kMaxChunkLength) +
+                                " are accepted");
+  }
+  HILUMI_ASSIGN_OR_RETURN(math::Chunk human, ParseChunk(h, "human"));
   const json& s = input["samples"];
   if (!s.is_array()) {
     return InvalidArgumentError("samples: is " + TypeName(s) + ", expected an array of N chunks");
+  }
+  if (s.size() > math::kMaxSamples) {
+    return InvalidArgumentError("samples: has " + std::to_string(s.size()) +
+                                " chunks, at most N = " + std::to_string(math::kMaxSamples) +
+                                " are accepted");
   }
   std::vector<math::Chunk> samples;
   for (size_t n = 0; n < s.size(); ++n) {
@@ -103,19 +121,18 @@ Result<json> ScoreEnergy(const json& input, double tau_p, const math::ChunkWeigh
 }
 
 Result<json> ReadJsonFile(const std::string& path) {
-  std::stringstream buffer;
-  if (path == "-") {
-    buffer << std::cin.rdbuf();
-  } else {
-    std::ifstream file(path);
-    if (!file) return NotFoundError("--input: cannot open '" + path + "'");
-    buffer << file.rdbuf();
-  }
-  try {
-    return json::parse(buffer.str());
-  } catch (const json::parse_error& e) {
-    return InvalidArgumentError("--input: '" + path + "' is not valid JSON: " + e.what());
-  }
+  auto text = path == "-" ? ReadStdinBytes(kMaxScoreInputBytes, "--input -")
+                          : ReadFileBytes(path, kMaxScoreInputBytes);
+  if (!text.ok()) return text.status().WithContext("--input");
+  return ParseJson(*text, "--input " + path);
+}
+
+Result<json> ScoreEnergyText(std::string_view text, const std::string& name, double tau_p,
+                             const math::ChunkWeights& weights) {
+  HILUMI_ASSIGN_OR_RETURN(json doc, ParseJson(text, name));
+  auto out = ScoreEnergy(doc, tau_p, weights);
+  if (!out.ok()) return out.status().WithContext(name);
+  return out;
 }
 
 }  // namespace hilumi::cli

@@ -34,19 +34,22 @@ struct DemosArgs {
   bool json = false;
 };
 
-// An output directory must be new or hold no dataset, so nothing recorded is overwritten.
+// An output directory must be new or empty, so nothing recorded is overwritten and the new
+// dataset holds nothing but its own files.
 Status PrepareOutputDir(const std::string& dir) {
   std::error_code ec;
   if (fs::exists(dir, ec)) {
-    if (!fs::is_directory(dir, ec))
+    if (!fs::is_directory(dir, ec)) {
       return InvalidArgumentError("--out " + dir + ": not a directory");
-    for (const auto& entry : fs::directory_iterator(dir, ec)) {
-      const std::string name = entry.path().filename().string();
-      if (name == dataset::kManifestFileName || name.rfind("episode_", 0) == 0) {
-        return AlreadyExistsError("--out " + dir + " already holds a dataset (" + name +
-                                  "); refusing to overwrite recorded data, choose a new "
-                                  "directory");
-      }
+    }
+    fs::directory_iterator it(dir, ec);
+    if (ec) return UnavailableError("--out " + dir + ": cannot list: " + ec.message());
+    if (it != fs::directory_iterator()) {
+      const std::string name = it->path().filename().string();
+      const bool dataset = name == dataset::kManifestFileName || name.rfind("episode_", 0) == 0;
+      return AlreadyExistsError("--out " + dir + " is not empty (" + name + ")" +
+                                (dataset ? "; refusing to overwrite recorded data" : "") +
+                                "; choose a new or empty directory");
     }
     return Status::Ok();
   }
@@ -310,7 +313,7 @@ int RunEval(const EvalArgs& a) {
 
 void AddSimCommands(CLI::App& root, Commands& out) {
   auto* simc = root.add_subcommand(
-      "sim", "simulator: base demonstrations (sim demos) and closed-loop evaluation (sim eval)");
+      "sim", "simulator: sim demos (base data), sim segments (corrective), sim eval (closed loop)");
   simc->require_subcommand(1);
 
   auto d = std::make_shared<DemosArgs>();
@@ -318,7 +321,7 @@ void AddSimCommands(CLI::App& root, Commands& out) {
       "demos",
       "record base demonstrations D_0 with the scripted operator: one episode_<id>.hdf5 per\n"
       "demonstration (ALOHA layout, docs/dataset-format.md) plus manifest.json. Same --seed,\n"
-      "same files, byte for byte. Refuses a directory that already holds a dataset.");
+      "same files, byte for byte. The --out directory must be new or empty.");
   AddRecordingFlags(demos, *d, "demonstration");
   demos->add_flag("--json", d->json, "print the summary as JSON");
   out.push_back({demos, [d] { return RunDemos(*d); }});

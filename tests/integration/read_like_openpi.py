@@ -5,9 +5,10 @@ openpi's examples/aloha_real/convert_aloha_data_to_lerobot.py globs
 episode_*.hdf5, takes every key under /observations/images without "depth" as a
 camera, reads /observations/qpos and /action whole as (T, D) arrays, and for
 each frame decodes the camera with cv2.imdecode(..., 1) then BGR->RGB (or takes
-it raw when the dataset is 4-D). This script repeats exactly those reads with
-Debian's h5py and OpenCV and checks what the converter would get, plus the
-hilumi attributes documented in docs/dataset-format.md.
+it raw when the dataset is 4-D). This script repeats those reads for every frame
+of every camera of every file, with Debian's h5py and OpenCV, and checks what
+the converter would get (224x224x3 uint8 images), plus the hilumi attributes
+documented in docs/dataset-format.md.
 
 usage: read_like_openpi.py DIR [DIR ...]
 """
@@ -46,6 +47,7 @@ def check_dir(d):
         fail(f"{files[0]}: cameras {cameras}")
     streams = set()
     frames_total = 0
+    images = 0
     for path in files:
         with h5py.File(path, "r") as ep:
             state = ep["/observations/qpos"][:]
@@ -65,13 +67,14 @@ def check_dir(d):
             # The converter's per-frame image read.
             for cam in cameras:
                 ds = ep[f"/observations/images/{cam}"]
-                for i in (0, n // 2, n - 1):
+                for i in range(n):
                     if ds.ndim == 4:
                         img = ds[i]
                     else:
                         img = cv2.cvtColor(cv2.imdecode(ds[i], 1), cv2.COLOR_BGR2RGB)
                     if img is None or img.shape != (224, 224, 3) or img.dtype != np.uint8:
                         fail(f"{path}: {cam}[{i}] decodes to {None if img is None else img.shape}")
+                    images += 1
             for name, kind in REQUIRED_ATTRS.items():
                 if name not in ep.attrs:
                     fail(f"{path}: attribute {name} missing")
@@ -86,8 +89,10 @@ def check_dir(d):
             if entry["frames"] != n:
                 fail(f"{path}: manifest says {entry['frames']} frames, file has {n}")
             frames_total += n
-    print(f"{d}: {len(files)} files, {frames_total} frames, streams {sorted(streams)}, "
-          f"cameras {cameras}: read like openpi's converter")
+    if images != 2 * frames_total:
+        fail(f"{d}: decoded {images} images for {frames_total} frames of 2 cameras")
+    print(f"{d}: {len(files)} files, {frames_total} frames, {images} images decoded, streams "
+          f"{sorted(streams)}, cameras {cameras}: read like openpi's converter")
     return streams
 
 

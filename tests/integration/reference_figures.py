@@ -1,8 +1,12 @@
 #!/usr/bin/python3
 """Acceptance figures of the reference models, from `hilumi score episode` JSON.
 
-Spearman's rho is computed here from scratch (average ranks for ties, then
-Pearson on the ranks), independent of the C++ code.
+Checks: Spearman(f(o_0, o_t), t/(L-1)) >= 0.8 over the held-out base episodes;
+median ES in-distribution <= 0.5 x median ES on OOD episodes (the policy detector
+responds to OOD states); median A_t on OOD episodes <= 0.5 x median A_t
+in-distribution (the advantage detector responds too). Spearman's rho is computed
+here from scratch (average ranks for ties, then Pearson on the ranks),
+independent of the C++ code. Writes figures.json.
 usage: reference_figures.py WORK_DIR
 """
 import glob
@@ -55,13 +59,25 @@ med_in, med_ood = float(np.median(es_in)), float(np.median(es_ood))
 ratio = med_in / med_ood
 adv_in = [f["advantage"] for d in base for f in d["per_frame"] if f["advantage"] is not None]
 adv_ood = [f["advantage"] for d in ood for f in d["per_frame"] if f["advantage"] is not None]
+adv_med_in, adv_med_ood = float(np.median(adv_in)), float(np.median(adv_ood))
+adv_ratio = adv_med_ood / adv_med_in
 print(f"advantage: Spearman(f(o_0,o_t), t/(L-1)) = {rho:.4f} over {len(pred)} frames of "
       f"{len(base)} held-out base episodes (goal >= 0.8)")
 print(f"policy ES: median {med_in:.4f} in-distribution ({len(es_in)} frames) vs {med_ood:.4f} "
       f"OOD ({len(es_ood)} frames): ratio {ratio:.3f} (goal <= 0.5)")
-print(f"advantage A_t: median {np.median(adv_in):.4f} in-distribution vs "
-      f"{np.median(adv_ood):.4f} OOD")
-ok = rho >= 0.8 and ratio <= 0.5
+print(f"advantage A_t: median {adv_med_in:.4f} in-distribution ({len(adv_in)} frames) vs "
+      f"{adv_med_ood:.4f} OOD ({len(adv_ood)} frames): ratio {adv_ratio:.3f} (goal <= 0.5)")
+failures = []
+if not rho >= 0.8:
+    failures.append(f"Spearman {rho:.4f} < 0.8")
+if not ratio <= 0.5:
+    failures.append(f"ES ratio {ratio:.3f} > 0.5")
+if not (adv_med_in > 0 and adv_ratio <= 0.5):
+    failures.append(f"A_t ratio {adv_ratio:.3f} > 0.5 (or in-distribution median <= 0)")
 json.dump({"spearman": rho, "es_median_in": med_in, "es_median_ood": med_ood,
-           "es_ratio": ratio}, open(os.path.join(work, "figures.json"), "w"), indent=1)
-sys.exit(0 if ok else 1)
+           "es_ratio": ratio, "advantage_median_in": adv_med_in,
+           "advantage_median_ood": adv_med_ood, "advantage_ratio": adv_ratio},
+          open(os.path.join(work, "figures.json"), "w"), indent=1)
+for failure in failures:
+    print("FAIL:", failure)
+sys.exit(1 if failures else 0)
