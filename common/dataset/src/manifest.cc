@@ -264,8 +264,8 @@ DatasetReport CheckDataset(const std::string& dir) {
   for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
     const std::string file = it->path().filename().string();
     std::error_code type_ec;
-    if (file == kManifestFileName && it->is_regular_file(type_ec)) {
-      has_manifest = true;
+    if (file == kManifestFileName) {
+      has_manifest = it->is_regular_file(type_ec);  // anything else is reported below
     } else if (IsEpisodeFileName(file) && it->is_regular_file(type_ec)) {
       on_disk.push_back(file);
     } else {
