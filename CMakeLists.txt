@@ -12,12 +12,16 @@ endif()
 
 option(HILUMI_BUILD_TESTS "Build unit, integration and interop tests" ON)
 option(HILUMI_BUILD_BENCHMARKS "Build Google Benchmark programs in tests/bench" ON)
+option(HILUMI_BUILD_TRANSPORT "Build the generated types and the DDS transport layer" ON)
+option(HILUMI_FUZZ "Build the libFuzzer targets in tests/fuzz (needs clang)" OFF)
 set(HILUMI_SANITIZE "" CACHE STRING "Sanitizers for project code: '', 'address,undefined' or 'thread'")
 
 # Third-party libraries, all from Debian 12 packages (deploy/setup.sh installs them).
-find_package(fastcdr REQUIRED)
-find_package(fastrtps REQUIRED)
-find_package(CycloneDDS REQUIRED)
+if(HILUMI_BUILD_TRANSPORT)
+  find_package(fastcdr REQUIRED)
+  find_package(fastrtps REQUIRED)
+  find_package(CycloneDDS REQUIRED)
+endif()
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json REQUIRED)
@@ -27,6 +31,17 @@ find_package(Threads REQUIRED)
 if(HILUMI_SANITIZE)
   add_compile_options(-fsanitize=${HILUMI_SANITIZE} -fno-omit-frame-pointer)
   add_link_options(-fsanitize=${HILUMI_SANITIZE})
+endif()
+
+# Fuzzing: all project code gets libFuzzer's coverage instrumentation plus ASan and UBSan
+# (UBSan findings abort, so the fuzzer sees them); tests/fuzz links the fuzzer itself.
+if(HILUMI_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "HILUMI_FUZZ needs clang (cmake --preset fuzz)")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
 endif()
 
 # Strict warnings for code we own; generated code and third-party headers are exempt.
@@ -49,12 +64,13 @@ function(hilumi_add_gtest name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS unit)
 endfunction()
 
-include(cmake/HilumiIdl.cmake)
-
 add_subdirectory(common/base)
 add_subdirectory(common/math)
-add_subdirectory(common/msg)
-add_subdirectory(common/transport)
+if(HILUMI_BUILD_TRANSPORT)
+  include(cmake/HilumiIdl.cmake)
+  add_subdirectory(common/msg)
+  add_subdirectory(common/transport)
+endif()
 add_subdirectory(common/dataset)
 add_subdirectory(common/sim)
 add_subdirectory(common/models)

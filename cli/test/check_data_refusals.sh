@@ -7,6 +7,7 @@
 set -u
 bin=$1
 work=$2
+src=$(cd "$(dirname "$0")/../.." && pwd)
 rm -rf "$work" && mkdir -p "$work" && cd "$work" || exit 1
 failed=0
 fail() {
@@ -90,6 +91,11 @@ timeout 20 "$bin" dataset check fifo >out.txt 2>err.txt; rc=$?
 [ $rc -eq 1 ] || fail "dataset check with a FIFO manifest exited $rc, expected 1: $(cat err.txt)"
 grep -q "manifest.json: missing or not a regular file" out.txt ||
   fail "FIFO manifest not reported: $(cat out.txt)"
+
+# A file on which libhdf5 itself crashes (found by tests/fuzz) is a defect, not a crash.
+mkdir h5crash && cp "$src/tests/fuzz/regressions/episode/libhdf5_h5hg_read_memcpy_overlap.hdf5" \
+  h5crash/episode_000000.hdf5
+expect 1 "episode_000000.hdf5: HDF5 crashed reading it" -- "$bin" dataset check h5crash
 
 "$bin" train-reference advantage --data d --out adv.hlm --steps 50 >adv.txt 2>/dev/null ||
   fail "train failed"

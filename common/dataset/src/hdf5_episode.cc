@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 #include <string_view>
 
+#include "episode_reader.h"
 #include "hdf5_util.h"
 #include "hilumi/base/file_util.h"
 #include "hilumi/dataset/image.h"
@@ -80,12 +81,7 @@ Status WriteBody(hid_t file, const Episode& e) {
                           e.frame_id.data());
 }
 
-// Collects what could be read of a file, and every structural defect found.
-struct Loaded {
-  Episode episode;
-  std::vector<std::string> defects;
-  bool header_ok = false;  // attributes and frame count readable (what ReadEpisodeHeader needs)
-};
+using Loaded = LoadedEpisode;
 
 void AddDefect(std::vector<std::string>& defects, std::string text) {
   defects.push_back(std::move(text));
@@ -241,15 +237,16 @@ void LoadCamera(hid_t file, int cam, size_t frames, Loaded& out) {
                                         " pixels, expected 1.." + std::to_string(kMaxImageSide) +
                                         " a side");
     }
+    // Raw frames travel to the parent as they are; EncodeRawFrames() makes PNGs of them.
     const int h = static_cast<int>(shape->dims[1]), w = static_cast<int>(shape->dims[2]);
-    cv::Mat rgb(h, w, CV_8UC3), bgr;
+    const size_t frame_bytes = static_cast<size_t>(h) * w * 3;
     for (size_t t = 0; t < frames; ++t) {
-      auto st =
-          h5::ReadRow(ds.get(), t, static_cast<hsize_t>(h) * w * 3, H5T_NATIVE_UINT8, rgb.data);
+      dest[t].resize(frame_bytes);
+      auto st = h5::ReadRow(ds.get(), t, frame_bytes, H5T_NATIVE_UINT8, dest[t].data());
       if (!st.ok()) return AddDefect(out.defects, path + ": " + st.message());
-      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-      cv::imencode(".png", bgr, dest[t]);
     }
+    out.raw_height[cam] = h;
+    out.raw_width[cam] = w;
     return;
   }
   AddDefect(out.defects, path + ": expected (T, bytes) encoded or (T, H, W, 3) raw images");
@@ -279,14 +276,11 @@ bool HasHdf5Signature(std::string_view bytes) {
   return false;
 }
 
+}  // namespace
+
 // Reads attributes and arrays of a file image; `with_images` false reads the frame count only.
-Loaded Load(std::string_view bytes, bool with_images) {
+LoadedEpisode LoadEpisodeInProcess(std::string_view bytes, bool with_images) {
   Loaded out;
-  if (!HasHdf5Signature(bytes)) {
-    out.defects.push_back("not an HDF5 file (or its superblock is damaged)");
-    return out;
-  }
-  h5::Hdf5Session session;
   Handle file = h5::OpenFileImage(bytes.data(), bytes.size());
   if (!file.valid()) {
     const std::string why = h5::LastHdf5Error();
@@ -338,6 +332,37 @@ Loaded Load(std::string_view bytes, bool with_images) {
     }
   }
   return out;
+}
+
+namespace {
+
+// PNGs of raw RGB frames (lossless), so an Episode always holds encoded images.
+void EncodeRawFrames(Loaded& loaded) {
+  for (int cam = 0; cam < 2; ++cam) {
+    if (loaded.raw_height[cam] == 0) continue;
+    auto& frames = cam == 0 ? loaded.episode.wrist : loaded.episode.third;
+    for (auto& f : frames) {
+      const cv::Mat rgb(loaded.raw_height[cam], loaded.raw_width[cam], CV_8UC3, f.data());
+      cv::Mat bgr;
+      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+      std::vector<uint8_t> png;
+      cv::imencode(".png", bgr, png);
+      f = std::move(png);
+    }
+    loaded.raw_height[cam] = loaded.raw_width[cam] = 0;
+  }
+}
+
+// Every reader comes here: a cheap signature check, then HDF5 in a child process.
+Loaded Load(std::string_view bytes, bool with_images) {
+  if (!HasHdf5Signature(bytes)) {
+    Loaded out;
+    out.defects.push_back("not an HDF5 file (or its superblock is damaged)");
+    return out;
+  }
+  Loaded loaded = LoadEpisodeIsolated(bytes, with_images);
+  EncodeRawFrames(loaded);
+  return loaded;
 }
 
 // Reads a file for Load(): the whole file, once, at most kMaxEpisodeFileBytes.

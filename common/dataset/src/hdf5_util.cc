@@ -1,16 +1,13 @@
 #include "hdf5_util.h"
 
+#include <H5LTpublic.h>
+
 #include <cstring>
 #include <sstream>
 
 namespace hilumi::dataset::h5 {
 
 namespace {
-
-std::mutex& Hdf5Mutex() {
-  static std::mutex mu;
-  return mu;
-}
 
 herr_t KeepInnermost(unsigned n, const H5E_error2_t* err, void* out) {
   if (n == 0 && err->desc != nullptr) *static_cast<std::string*>(out) = err->desc;
@@ -27,6 +24,16 @@ uint64_t SaturatingProduct(const std::vector<hsize_t>& dims, uint64_t element) {
 }
 
 }  // namespace
+
+std::mutex& Hdf5Mutex() {
+  static std::mutex mu;
+  return mu;
+}
+
+Hdf5Session::Hdf5Session(InheritedLock) {
+  H5Eget_auto2(H5E_DEFAULT, &saved_func_, &saved_data_);
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+}
 
 Hdf5Session::Hdf5Session() : lock_(Hdf5Mutex()) {
   // HDF5 prints its error stack to stderr by default; inside hilumi's calls errors become
@@ -45,14 +52,10 @@ std::string LastHdf5Error() {
 }
 
 Handle OpenFileImage(const void* bytes, size_t size) {
-  Handle fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
-  if (!fapl.valid() || H5Pset_fapl_core(fapl.get(), 1 << 16, /*backing_store=*/false) < 0 ||
-      H5Pset_file_image(fapl.get(), const_cast<void*>(bytes), size) < 0) {
-    return Handle();
-  }
-  // With a file image, the core driver reads only the image, but first checks that no file of
-  // this name exists on disk; a name under /proc/self can never exist.
-  return Handle(H5Fopen("/proc/self/hilumi-in-memory-file-image", H5F_ACC_RDONLY, fapl.get()),
+  // The core driver reads the caller's buffer in place (no copy, never released or written);
+  // in the reader's child process that avoids faulting in a private copy of the whole file.
+  return Handle(H5LTopen_file_image(const_cast<void*>(bytes), size,
+                                    H5LT_FILE_IMAGE_DONT_COPY | H5LT_FILE_IMAGE_DONT_RELEASE),
                 H5Fclose);
 }
 

@@ -22,6 +22,10 @@ namespace hilumi::dataset::h5 {
 class Hdf5Session {
  public:
   Hdf5Session();
+  // For a forked child whose parent held the lock across fork(): the child owns a copy of the
+  // locked mutex and must not lock it again; only the error handler is switched.
+  struct InheritedLock {};
+  explicit Hdf5Session(InheritedLock);
   ~Hdf5Session();
   Hdf5Session(const Hdf5Session&) = delete;
   Hdf5Session& operator=(const Hdf5Session&) = delete;
@@ -31,6 +35,9 @@ class Hdf5Session {
   H5E_auto2_t saved_func_ = nullptr;
   void* saved_data_ = nullptr;
 };
+
+// The mutex every Hdf5Session holds; taken across fork() so no thread is inside HDF5 then.
+std::mutex& Hdf5Mutex();
 
 // The innermost message of HDF5's current error stack (e.g. "bad object header version
 // number"), or "" if it is empty; clears the stack.

@@ -2,10 +2,14 @@
 
 #include <gtest/gtest.h>
 #include <hdf5.h>
+#include <unistd.h>
 
+#include <chrono>
+#include <csignal>
 #include <filesystem>
 #include <fstream>
 
+#include "../src/episode_reader.h"
 #include "hilumi/base/file_util.h"
 #include "hilumi/base/sha256.h"
 #include "hilumi/dataset/image.h"
@@ -250,6 +254,82 @@ TEST(EpisodeId, RejectsPathCharacters) {
   EXPECT_FALSE(ValidateEpisodeId("../x").ok());
   EXPECT_FALSE(ValidateEpisodeId("").ok());
   EXPECT_TRUE(ValidateEpisodeId("r1-site_a.07").ok());
+}
+
+}  // namespace
+}  // namespace hilumi::dataset
+
+// The reader's child process: what happens when HDF5 crashes or hangs inside it.
+namespace hilumi::dataset {
+namespace {
+
+class IsolatedReaderTest : public ::testing::Test {
+ protected:
+  void TearDown() override { SetIsolatedReaderHooks({}); }
+  std::string ValidFileBytes() {
+    const std::string path = testing::FreshDir("isolated") + "/episode_i.hdf5";
+    EXPECT_TRUE(WriteEpisodeFile(path, testing::MakeTestEpisode("i", 4)).ok());
+    return *ReadFileBytes(path, kMaxEpisodeFileBytes);
+  }
+};
+
+void CrashNow() { std::raise(SIGSEGV); }
+void HangNow() { ::sleep(30); }
+
+TEST_F(IsolatedReaderTest, ACrashWhileParsingIsADefectOfTheFileNotOfTheProcess) {
+  IsolatedReaderHooks hooks;
+  hooks.child_start = CrashNow;
+  SetIsolatedReaderHooks(hooks);
+  const EpisodeInspection inspection = InspectEpisode(ValidFileBytes());
+  ASSERT_EQ(inspection.defects.size(), 1u);
+  EXPECT_NE(inspection.defects[0].find("HDF5 crashed reading it (signal 11"), std::string::npos)
+      << inspection.defects[0];
+  EXPECT_FALSE(inspection.header.has_value());
+}
+
+TEST_F(IsolatedReaderTest, AParseThatDoesNotFinishIsKilledAtTheDeadline) {
+  IsolatedReaderHooks hooks;
+  hooks.child_start = HangNow;
+  hooks.deadline_ms = 300;
+  SetIsolatedReaderHooks(hooks);
+  const auto start = std::chrono::steady_clock::now();
+  auto episode = ParseEpisode(ValidFileBytes(), "slow.hdf5");
+  const auto took = std::chrono::steady_clock::now() - start;
+  ASSERT_FALSE(episode.ok());
+  EXPECT_NE(episode.status().message().find("did not finish reading it within"), std::string::npos)
+      << episode.status().message();
+  EXPECT_LT(took, std::chrono::seconds(10));
+}
+
+TEST_F(IsolatedReaderTest, WireFormatRoundTripsAndRefusesDamagedAnswers) {
+  LoadedEpisode in;
+  in.episode = testing::MakeTestEpisode("w", 3);
+  in.defects = {"a", "bc"};
+  in.header_ok = true;
+  const std::string wire = SerializeLoadedEpisode(in);
+  LoadedEpisode out;
+  ASSERT_TRUE(DeserializeLoadedEpisode(wire, out));
+  EXPECT_EQ(out.defects, in.defects);
+  EXPECT_TRUE(out.header_ok);
+  EXPECT_EQ(out.episode.qpos, in.episode.qpos);
+  EXPECT_EQ(out.episode.third, in.episode.third);
+  EXPECT_EQ(out.episode.meta.task, in.episode.meta.task);
+  for (size_t cut : {size_t{0}, size_t{7}, wire.size() / 2, wire.size() - 1}) {
+    LoadedEpisode partial;
+    EXPECT_FALSE(DeserializeLoadedEpisode(std::string_view(wire).substr(0, cut), partial)) << cut;
+  }
+  std::string longer = wire + "x";
+  EXPECT_FALSE(DeserializeLoadedEpisode(longer, out));
+}
+
+// The input the fuzzer found: libhdf5 itself overflows a buffer reading a vlen string
+// attribute (H5HG_read). Whatever libhdf5 does with it, hilumi reports the file, no more.
+TEST_F(IsolatedReaderTest, TheLibhdf5CrashFoundByTheFuzzerIsContained) {
+  const std::string path = std::string(HILUMI_SOURCE_DIR) +
+                           "/tests/fuzz/regressions/episode/libhdf5_h5hg_read_memcpy_overlap.hdf5";
+  const std::string bytes = *ReadFileBytes(path, kMaxEpisodeFileBytes);
+  EXPECT_FALSE(InspectEpisode(bytes).defects.empty());
+  EXPECT_FALSE(ParseEpisode(bytes, "regression").ok());
 }
 
 }  // namespace

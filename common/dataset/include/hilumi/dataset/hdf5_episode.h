@@ -20,7 +20,10 @@
 // most kMaxEpisodeFileBytes), and a bytes form for a file already in memory,
 // so a caller can hash and parse the very same bytes (a file that changes on
 // disk between a hash and a second read can never be mistaken for the one
-// hashed). HDF5 parses the bytes through its in-memory core driver. Readers
+// hashed). HDF5 parses the bytes through its in-memory core driver, in a
+// child process: libhdf5 1.10 itself overflows buffers on some corrupt files
+// (found by tests/fuzz), so a crash or hang there must not take hilumi with it;
+// it becomes a defect of the file ("HDF5 crashed reading it ..."). Readers
 // bound what a file may claim: at most kMaxEpisodeFrames frames, frames of at
 // most kMaxImageBytes (encoded) or kMaxImageSide pixels a side (raw), and no
 // array may claim more bytes than the file stores (or, compressed, than
@@ -57,6 +60,15 @@ inline constexpr size_t kMaxEpisodeFrames = 100000;
 // Writes `episode` to `path` (any name; datasets use EpisodeFileName()).
 // Validates first; an invalid episode writes nothing.
 Status WriteEpisodeFile(const std::string& path, const Episode& episode);
+
+// Testing seam for the child process that parses files (tests/fuzz uses it to collect the
+// child's coverage and sanitizer reports). Set it before reading, from one thread.
+struct IsolatedReaderHooks {
+  void (*child_start)() = nullptr;  // in the child, first thing (stderr is /dev/null by then)
+  void (*child_exit)() = nullptr;   // in the child, after it has sent its answer
+  int deadline_ms = 120000;         // a child that takes longer is killed; the file is a defect
+};
+void SetIsolatedReaderHooks(const IsolatedReaderHooks& hooks);
 
 // Reads a whole episode; errors name the file and the missing or bad array.
 Result<Episode> ReadEpisodeFile(const std::string& path);

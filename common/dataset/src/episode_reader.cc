@@ -1,0 +1,306 @@
+#include "episode_reader.h"
+
+#include <fcntl.h>
+#include <hdf5.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <mutex>
+
+#include "hdf5_util.h"
+#include "hilumi/dataset/hdf5_episode.h"
+#include "hilumi/dataset/image.h"
+
+namespace hilumi::dataset {
+namespace {
+
+constexpr uint32_t kWireMagic = 0x48454531;  // "HEE1"
+// A child's answer is at most the episode (bounded by the file size) plus bookkeeping.
+constexpr size_t kMaxWireBytes = 2 * kMaxEpisodeFileBytes + (size_t{1} << 20);
+
+IsolatedReaderHooks& Hooks() {
+  static IsolatedReaderHooks hooks;
+  return hooks;
+}
+
+bool WriteAll(int fd, const char* data, size_t size) {
+  size_t done = 0;
+  while (done < size) {
+    const ssize_t n = ::write(fd, data + done, size - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return false;
+    done += static_cast<size_t>(n);
+  }
+  return true;
+}
+
+// Appends to a string, or streams to a file descriptor in 64 KiB pieces (so the reader's child
+// never holds a second copy of the episode).
+class Writer {
+ public:
+  Writer() = default;
+  explicit Writer(int fd) : fd_(fd) {}
+  void U8(uint8_t v) { Append(&v, 1); }
+  void U64(uint64_t v) { Append(&v, sizeof v); }
+  void F64(double v) { Append(&v, sizeof v); }
+  void Bytes(const void* data, size_t size) {
+    U64(size);
+    Append(data, size);
+  }
+  void Str(const std::string& s) { Bytes(s.data(), s.size()); }
+  // Sends what is buffered; false if a write failed (now or earlier).
+  bool Flush() {
+    if (fd_ >= 0 && ok_ && !out_.empty()) ok_ = WriteAll(fd_, out_.data(), out_.size());
+    out_.clear();
+    return ok_;
+  }
+  std::string Take() { return std::move(out_); }
+
+ private:
+  void Append(const void* data, size_t size) {
+    out_.append(static_cast<const char*>(data), size);
+    if (fd_ >= 0 && out_.size() >= (size_t{1} << 16)) Flush();
+  }
+  int fd_ = -1;
+  bool ok_ = true;
+  std::string out_;
+};
+
+class Reader {
+ public:
+  explicit Reader(std::string_view in) : in_(in) {}
+  bool U8(uint8_t& v) { return Raw(&v, 1); }
+  bool U64(uint64_t& v) { return Raw(&v, sizeof v); }
+  bool I64(int64_t& v) { return Raw(&v, sizeof v); }
+  bool F64(double& v) { return Raw(&v, sizeof v); }
+  // A length-prefixed blob of at most `max` bytes.
+  bool Blob(std::string_view& v, size_t max) {
+    uint64_t n = 0;
+    if (!U64(n) || n > max || n > in_.size() - at_) return false;
+    v = in_.substr(at_, n);
+    at_ += n;
+    return true;
+  }
+  bool Str(std::string& s) {
+    std::string_view v;
+    if (!Blob(v, in_.size())) return false;
+    s.assign(v);
+    return true;
+  }
+  bool Count(uint64_t& n, uint64_t max) { return U64(n) && n <= max; }
+  bool AtEnd() const { return at_ == in_.size(); }
+
+ private:
+  bool Raw(void* v, size_t n) {
+    if (n > in_.size() - at_) return false;
+    std::memcpy(v, in_.data() + at_, n);
+    at_ += n;
+    return true;
+  }
+  std::string_view in_;
+  size_t at_ = 0;
+};
+
+template <typename T>
+void PutArray(Writer& w, const std::vector<T>& v) {
+  w.Bytes(v.data(), v.size() * sizeof(T));
+}
+
+template <typename T>
+bool GetArray(Reader& r, std::vector<T>& v) {
+  std::string_view blob;
+  if (!r.Blob(blob, kMaxWireBytes) || blob.size() % sizeof(T) != 0) return false;
+  v.resize(blob.size() / sizeof(T));
+  if (!v.empty()) std::memcpy(v.data(), blob.data(), blob.size());
+  return true;
+}
+
+LoadedEpisode Failed(std::string why) {
+  LoadedEpisode out;
+  out.defects.push_back(std::move(why));
+  return out;
+}
+
+}  // namespace
+
+void SetIsolatedReaderHooks(const IsolatedReaderHooks& hooks) { Hooks() = hooks; }
+
+namespace {
+
+void Encode(const LoadedEpisode& l, Writer& w) {
+  w.U64(kWireMagic);
+  w.U64(l.defects.size());
+  for (const std::string& d : l.defects) w.Str(d);
+  w.U8(l.header_ok ? 1 : 0);
+  const EpisodeMeta& m = l.episode.meta;
+  for (const std::string* s :
+       {&m.episode_id, &m.task, &m.site, &m.station, &m.operator_id, &m.trigger.kind}) {
+    w.Str(*s);
+  }
+  w.U64(static_cast<uint64_t>(m.round));
+  w.U8(static_cast<uint8_t>(m.stream));
+  w.F64(m.trigger.score);
+  w.F64(m.trigger.threshold);
+  w.U64(static_cast<uint64_t>(m.trigger.frame));
+  w.U8(m.truncated ? 1 : 0);
+  w.U8(m.simulated ? 1 : 0);
+  w.F64(m.fps);
+  PutArray(w, l.episode.qpos);
+  PutArray(w, l.episode.action);
+  PutArray(w, l.episode.timestamp);
+  PutArray(w, l.episode.frame_id);
+  for (int cam = 0; cam < 2; ++cam) {
+    const auto& frames = cam == 0 ? l.episode.wrist : l.episode.third;
+    w.U64(static_cast<uint64_t>(l.raw_height[cam]));
+    w.U64(static_cast<uint64_t>(l.raw_width[cam]));
+    w.U64(frames.size());
+    for (const auto& f : frames) w.Bytes(f.data(), f.size());
+  }
+}
+
+}  // namespace
+
+std::string SerializeLoadedEpisode(const LoadedEpisode& l) {
+  Writer w;
+  Encode(l, w);
+  return w.Take();
+}
+
+bool DeserializeLoadedEpisode(std::string_view bytes, LoadedEpisode& l) {
+  Reader r(bytes);
+  uint64_t magic = 0, n = 0;
+  if (!r.U64(magic) || magic != kWireMagic || !r.Count(n, bytes.size())) return false;
+  l.defects.resize(n);
+  for (std::string& d : l.defects) {
+    if (!r.Str(d)) return false;
+  }
+  uint8_t flag = 0;
+  if (!r.U8(flag)) return false;
+  l.header_ok = flag != 0;
+  EpisodeMeta& m = l.episode.meta;
+  for (std::string* s :
+       {&m.episode_id, &m.task, &m.site, &m.station, &m.operator_id, &m.trigger.kind}) {
+    if (!r.Str(*s)) return false;
+  }
+  uint8_t stream = 0, truncated = 0, simulated = 0;
+  if (!r.I64(m.round) || !r.U8(stream) || stream > 2 || !r.F64(m.trigger.score) ||
+      !r.F64(m.trigger.threshold) || !r.I64(m.trigger.frame) || !r.U8(truncated) ||
+      !r.U8(simulated) || !r.F64(m.fps)) {
+    return false;
+  }
+  m.stream = static_cast<EpisodeStream>(stream);
+  m.truncated = truncated != 0;
+  m.simulated = simulated != 0;
+  if (!GetArray(r, l.episode.qpos) || !GetArray(r, l.episode.action) ||
+      !GetArray(r, l.episode.timestamp) || !GetArray(r, l.episode.frame_id)) {
+    return false;
+  }
+  for (int cam = 0; cam < 2; ++cam) {
+    auto& frames = cam == 0 ? l.episode.wrist : l.episode.third;
+    uint64_t h = 0, w = 0, count = 0;
+    if (!r.Count(h, kMaxImageSide) || !r.Count(w, kMaxImageSide) ||
+        !r.Count(count, kMaxEpisodeFrames)) {
+      return false;
+    }
+    l.raw_height[cam] = static_cast<int>(h);
+    l.raw_width[cam] = static_cast<int>(w);
+    frames.resize(count);
+    for (auto& f : frames) {
+      std::string_view blob;
+      if (!r.Blob(blob, kMaxWireBytes)) return false;
+      f.assign(blob.begin(), blob.end());
+      if (h != 0 && f.size() != h * w * 3) return false;
+    }
+  }
+  return r.AtEnd();
+}
+
+LoadedEpisode LoadEpisodeIsolated(std::string_view bytes, bool with_images) {
+  const IsolatedReaderHooks hooks = Hooks();
+  int fds[2];
+  if (::pipe2(fds, O_CLOEXEC) != 0) {
+    return Failed(std::string("cannot create a pipe for the HDF5 reader: ") + std::strerror(errno));
+  }
+  // Holding the HDF5 lock across fork() means no other thread is inside HDF5, so the child's
+  // copy of the library is consistent; the child then uses the lock it inherited.
+  std::unique_lock<std::mutex> lock(h5::Hdf5Mutex());
+  H5open();  // initialise the library once, here, instead of in every child
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    ::close(fds[0]);
+    const int null = ::open("/dev/null", O_WRONLY);
+    if (null >= 0) ::dup2(null, STDERR_FILENO);  // the child never prints; its parent reports
+    if (hooks.child_start) hooks.child_start();
+    bool sent = false;
+    {
+      h5::Hdf5Session session{h5::Hdf5Session::InheritedLock{}};
+      Writer w(fds[1]);
+      Encode(LoadEpisodeInProcess(bytes, with_images), w);
+      sent = w.Flush();
+    }
+    if (hooks.child_exit) hooks.child_exit();
+    ::_exit(sent ? 0 : 3);
+  }
+  lock.unlock();
+  ::close(fds[1]);
+  if (pid < 0) {
+    ::close(fds[0]);
+    return Failed(std::string("cannot start the HDF5 reader process: ") + std::strerror(errno));
+  }
+  std::string answer;
+  bool too_long = false, timed_out = false;
+  const auto deadline =
+      std::chrono::steady_clock::now() + std::chrono::milliseconds(hooks.deadline_ms);
+  char buf[1 << 16];
+  while (true) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+                          deadline - std::chrono::steady_clock::now())
+                          .count();
+    if (left <= 0) {
+      timed_out = true;
+      break;
+    }
+    pollfd p{fds[0], POLLIN, 0};
+    const int ready = ::poll(&p, 1, static_cast<int>(std::min<long long>(left, 1000)));
+    if (ready < 0 && errno == EINTR) continue;
+    if (ready <= 0) continue;
+    const ssize_t n = ::read(fds[0], buf, sizeof buf);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    if (answer.size() + static_cast<size_t>(n) > kMaxWireBytes) {
+      too_long = true;
+      break;
+    }
+    answer.append(buf, static_cast<size_t>(n));
+  }
+  ::close(fds[0]);
+  if (timed_out || too_long) ::kill(pid, SIGKILL);
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  if (timed_out) {
+    return Failed("HDF5 did not finish reading it within " +
+                  std::to_string(hooks.deadline_ms / 1000) + " s (corrupt file?)");
+  }
+  if (WIFSIGNALED(status)) {
+    return Failed("HDF5 crashed reading it (signal " + std::to_string(WTERMSIG(status)) + ", " +
+                  strsignal(WTERMSIG(status)) + "): the file is corrupt");
+  }
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+    return Failed("the HDF5 reader failed on it (exit status " +
+                  std::to_string(WIFEXITED(status) ? WEXITSTATUS(status) : -1) +
+                  "): the file is corrupt");
+  }
+  LoadedEpisode out;
+  if (too_long || !DeserializeLoadedEpisode(answer, out)) {
+    return Failed("the HDF5 reader returned a malformed answer for it");
+  }
+  return out;
+}
+
+}  // namespace hilumi::dataset
