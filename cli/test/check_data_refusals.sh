@@ -85,8 +85,8 @@ sys.exit(0 if not doc['ok'] and any(d.startswith(want) for d in doc['defects']) 
 # A manifest that is not a regular file (here a FIFO that answers differently each time it is
 # read) is a defect; the check reads it at most once and never dereferences a failed read.
 mkdir fifo && cp d/episode_*.hdf5 fifo/ && mkfifo fifo/manifest.json
-( timeout 10 sh -c 'cat d/manifest.json > fifo/manifest.json; echo "not json" > fifo/manifest.json' \
-  2>/dev/null & )
+( timeout 10 sh -c 'cat d/manifest.json > fifo/manifest.json; sleep 1
+                   echo "not json" > fifo/manifest.json' 2>/dev/null & )
 timeout 20 "$bin" dataset check fifo >out.txt 2>err.txt; rc=$?
 [ $rc -eq 1 ] || fail "dataset check with a FIFO manifest exited $rc, expected 1: $(cat err.txt)"
 grep -q "manifest.json: missing or not a regular file" out.txt ||

@@ -14,10 +14,12 @@
 #ifndef HILUMI_TESTS_FUZZ_CHILD_REPORTS_H_
 #define HILUMI_TESTS_FUZZ_CHILD_REPORTS_H_
 
+#include <sanitizer/common_interface_defs.h>
 #include <sys/mman.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <csignal>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -51,6 +53,10 @@ inline ChildState& State() {
 inline void ChildStart() {
   ::dup2(State().log_fd, STDERR_FILENO);
   ++*State().children;
+  // The child inherited libFuzzer's crash handling; without this, a contained libhdf5 crash
+  // would make the child write a crash-* artifact as if the fuzz target had crashed.
+  __sanitizer_set_death_callback(nullptr);
+  std::signal(SIGABRT, SIG_DFL);  // ASan keeps handling SEGV, BUS, FPE and ILL
 }
 
 inline void ChildExit() {
@@ -87,20 +93,19 @@ inline void InstallChildHooks(int deadline_ms) {
   std::atexit(PrintSummary);
 }
 
-// The first frame of the report section starting at `from` that is not sanitizer runtime.
+// The first frame of the report section starting at `from` that is not in this binary's
+// sanitizer runtime. Runtime frames (interceptors such as memcpy or strdup, malloc) are in
+// this binary but have no source location: "in strdup (/.../hilumi_fuzz_episode+0x108a85)".
+// hilumi's own frames carry one ("/.../hdf5_util.cc:199:25"); libraries' frames name their
+// module ("(/lib/x86_64-linux-gnu/libhdf5_serial.so.103+0x18431d)").
 inline std::string FirstRealFrame(const std::string& report, size_t from) {
   std::istringstream in(report.substr(from));
   std::string line;
   while (std::getline(in, line)) {
     if (line.find("    #") != 0) continue;
-    static const char* kRuntime[] = {" in __interceptor_", " in __asan",  " in __sanitizer",
-                                     " in __ubsan",        " in malloc ", " in calloc ",
-                                     " in realloc ",       " in free ",   " in operator new",
-                                     " in operator delete"};
-    if (std::none_of(std::begin(kRuntime), std::end(kRuntime),
-                     [&](const char* r) { return line.find(r) != std::string::npos; })) {
-      return line;
-    }
+    const bool runtime =
+        line.find("/hilumi_fuzz_") != std::string::npos && line.find("+0x") != std::string::npos;
+    if (!runtime) return line;
   }
   return "";
 }

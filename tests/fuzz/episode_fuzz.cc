@@ -12,7 +12,7 @@
 #include "hilumi/dataset/hdf5_episode.h"
 
 extern "C" int LLVMFuzzerInitialize(int* /*argc*/, char*** /*argv*/) {
-  hilumi::fuzz::InstallChildHooks(/*deadline_ms=*/10000);
+  hilumi::fuzz::InstallChildHooks(/*deadline_ms=*/3000);
   return 0;
 }
 

@@ -34,9 +34,12 @@
 // Files are byte-for-byte deterministic for the same Episode (HDF5 object
 // time tracking is off).
 // Threading: the Debian HDF5 library is not thread-safe; every call here takes
-// one process-wide lock, so calls from several threads are safe but serial.
-// While a call runs, HDF5's automatic error printing is off (errors become
-// Status); the process's own setting is restored when it returns.
+// one process-wide lock (readers hold it only while they fork), so calls from
+// several threads are safe. The reader's child runs nothing but HDF5 and the
+// serialisation of its answer, so forking from a multi-threaded process is
+// safe as long as other threads do not hold the HDF5 lock (they cannot: it is
+// private). While a call runs, HDF5's automatic error printing is off (errors
+// become Status); the process's own setting is restored when it returns.
 #ifndef HILUMI_DATASET_HDF5_EPISODE_H_
 #define HILUMI_DATASET_HDF5_EPISODE_H_
 
@@ -66,7 +69,7 @@ Status WriteEpisodeFile(const std::string& path, const Episode& episode);
 struct IsolatedReaderHooks {
   void (*child_start)() = nullptr;  // in the child, first thing (stderr is /dev/null by then)
   void (*child_exit)() = nullptr;   // in the child, after it has sent its answer
-  int deadline_ms = 120000;         // a child that takes longer is killed; the file is a defect
+  int deadline_ms = 60000;          // a child that takes longer is killed; the file is a defect
 };
 void SetIsolatedReaderHooks(const IsolatedReaderHooks& hooks);
 
