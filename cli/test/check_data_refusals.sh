@@ -96,6 +96,11 @@ grep -q "manifest.json: missing or not a regular file" out.txt ||
 mkdir h5crash && cp "$src/tests/fuzz/regressions/episode/libhdf5_h5hg_read_memcpy_overlap.hdf5" \
   h5crash/episode_000000.hdf5
 expect 1 "episode_000000.hdf5: HDF5 crashed reading it" -- "$bin" dataset check h5crash
+# A 23 KB file whose string attribute claims 3.9 GB: libhdf5's allocation fails in the reader
+# (the old reader spent 41 s and 7.6 GB of memory on it), within 20 s.
+mkdir h5huge && cp "$src/tests/fuzz/regressions/episode/libhdf5_h5t_conv_vlen_huge_malloc.hdf5" \
+  h5huge/episode_000000.hdf5
+expect 1 "@site: attribute site: read failed" -- timeout 20 "$bin" dataset check h5huge
 
 "$bin" train-reference advantage --data d --out adv.hlm --steps 50 >adv.txt 2>/dev/null ||
   fail "train failed"

@@ -4,11 +4,13 @@
 #include <hdf5.h>
 #include <poll.h>
 #include <signal.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <mutex>
 
@@ -118,6 +120,23 @@ bool GetArray(Reader& r, std::vector<T>& v) {
   v.resize(blob.size() / sizeof(T));
   if (!v.empty()) std::memcpy(v.data(), blob.data(), blob.size());
   return true;
+}
+
+// Caps the child's address space at what it has now plus `budget` bytes, so a libhdf5
+// allocation sized by a corrupt file (one asked for 3.9 GB for a 23 KB file) fails inside
+// HDF5 instead of taking the machine's memory. Relative to the current size, so it also works
+// under ASan, whose shadow memory is already mapped.
+void LimitAddressSpace(size_t budget) {
+  FILE* statm = std::fopen("/proc/self/statm", "r");
+  if (statm == nullptr) return;
+  unsigned long pages = 0;
+  const bool read = std::fscanf(statm, "%lu", &pages) == 1;
+  std::fclose(statm);
+  if (!read) return;
+  const rlim_t limit = static_cast<rlim_t>(pages) * static_cast<rlim_t>(::sysconf(_SC_PAGESIZE)) +
+                       static_cast<rlim_t>(budget);
+  const rlimit cap{limit, limit};
+  ::setrlimit(RLIMIT_AS, &cap);
 }
 
 LoadedEpisode Failed(std::string why) {
@@ -236,6 +255,8 @@ LoadedEpisode LoadEpisodeIsolated(std::string_view bytes, bool with_images) {
     const int null = ::open("/dev/null", O_WRONLY);
     if (null >= 0) ::dup2(null, STDERR_FILENO);  // the child never prints; its parent reports
     if (hooks.child_start) hooks.child_start();
+    // The child needs the episode (about the file's size) and little else.
+    LimitAddressSpace(2 * bytes.size() + (size_t{512} << 20));
     bool sent = false;
     {
       h5::Hdf5Session session{h5::Hdf5Session::InheritedLock{}};
