@@ -282,8 +282,11 @@ TEST_F(IsolatedReaderTest, ACrashWhileParsingIsADefectOfTheFileNotOfTheProcess) 
   SetIsolatedReaderHooks(hooks);
   const EpisodeInspection inspection = InspectEpisode(ValidFileBytes());
   ASSERT_EQ(inspection.defects.size(), 1u);
-  EXPECT_NE(inspection.defects[0].find("HDF5 crashed reading it (signal 11"), std::string::npos)
-      << inspection.defects[0];
+  // Plain builds see the signal; under ASan its SEGV handler turns it into exit status 1.
+  const std::string& d = inspection.defects[0];
+  EXPECT_TRUE(d.find("HDF5 crashed reading it (signal 11") != std::string::npos ||
+              d.find("the HDF5 reader failed on it (exit status 1)") != std::string::npos)
+      << d;
   EXPECT_FALSE(inspection.header.has_value());
 }
 
