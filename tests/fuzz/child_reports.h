@@ -6,11 +6,11 @@
 // harness merges them into its own after each call, so the fuzzer is guided by what the
 // child executed.
 // Sanitizer reports: the child's stderr goes to a memory file. After each call the harness
-// reads it. A report whose faulting frame and whose memory both belong to libhdf5 is a bug
-// of libhdf5, which the sandbox contains (the parent reports the file as corrupt); it is
-// counted and printed at exit (HILUMI_FUZZ_SHOW_CONTAINED=1 prints each). Any other report (hilumi
-// code, or hilumi memory misused by a library) makes the harness abort, so libFuzzer keeps the
-// input as a crash.
+// reads it. A report whose fault is in libhdf5's code, on memory that hilumi's code did not
+// allocate, is a bug of libhdf5, which the sandbox contains (the parent reports the file as
+// corrupt); it is counted and printed at exit (HILUMI_FUZZ_SHOW_CONTAINED=1 prints each). Any
+// other report (a fault in hilumi code or another library, or hilumi memory misused by
+// libhdf5) makes the harness abort, so libFuzzer keeps the input as a crash.
 #ifndef HILUMI_TESTS_FUZZ_CHILD_REPORTS_H_
 #define HILUMI_TESTS_FUZZ_CHILD_REPORTS_H_
 
@@ -28,6 +28,10 @@
 #include <string>
 
 #include "hilumi/dataset/hdf5_episode.h"
+
+#ifndef HILUMI_SOURCE_DIR
+#error "HILUMI_SOURCE_DIR (the source tree, as a string) is defined by tests/fuzz/CMakeLists.txt"
+#endif
 
 namespace hilumi::fuzz {
 
@@ -93,21 +97,57 @@ inline void InstallChildHooks(int deadline_ms) {
   std::atexit(PrintSummary);
 }
 
-// The first frame of the report section starting at `from` that is not in this binary's
-// sanitizer runtime. Runtime frames (interceptors such as memcpy or strdup, malloc) are in
-// this binary but have no source location: "in strdup (/.../hilumi_fuzz_episode+0x108a85)".
-// hilumi's own frames carry one ("/.../hdf5_util.cc:199:25"); libraries' frames name their
-// module ("(/lib/x86_64-linux-gnu/libhdf5_serial.so.103+0x18431d)").
-inline std::string FirstRealFrame(const std::string& report, size_t from) {
+// Who a frame of a sanitizer stack trace belongs to. Frames without debug information name
+// their module: "(/lib/x86_64-linux-gnu/libhdf5_serial.so.103+0x18431d)" is libhdf5's (Debian
+// ships it without debug information), other shared objects are other libraries', and this
+// binary's own (the sanitizer runtime and libFuzzer, "in strdup (/.../hilumi_fuzz_episode+0x..)")
+// and the C library's (whose memcpy fails on behalf of its caller) belong to nobody. Frames with
+// a source location are hilumi's if it is in the source tree ("/.../common/dataset/src/
+// hdf5_util.cc:199:25"), and nobody's otherwise (C++ library code inlined from /usr/include,
+// the C library symbolized by source, "string/../sysdeps/...").
+enum class FrameOwner { kNobody, kHilumi, kLibhdf5, kOtherLibrary };
+
+inline FrameOwner OwnerOf(const std::string& frame) {
+  const size_t module = frame.find(" (/");
+  if (module != std::string::npos && frame.find("+0x", module) != std::string::npos) {
+    const std::string name = frame.substr(module, frame.find("+0x", module) - module);
+    if (name.find("/libhdf5") != std::string::npos) return FrameOwner::kLibhdf5;
+    if (name.find("/libc.so") != std::string::npos) return FrameOwner::kNobody;
+    if (name.find("/hilumi_fuzz_") != std::string::npos) return FrameOwner::kNobody;
+    return FrameOwner::kOtherLibrary;
+  }
+  if (frame.find(" " HILUMI_SOURCE_DIR "/") != std::string::npos) return FrameOwner::kHilumi;
+  return FrameOwner::kNobody;
+}
+
+// The first frame with an owner in the first stack trace after `from` ("" if none).
+inline std::string FirstOwnedFrame(const std::string& report, size_t from) {
   std::istringstream in(report.substr(from));
   std::string line;
+  bool in_trace = false;
   while (std::getline(in, line)) {
-    if (line.find("    #") != 0) continue;
-    const bool runtime =
-        line.find("/hilumi_fuzz_") != std::string::npos && line.find("+0x") != std::string::npos;
-    if (!runtime) return line;
+    if (line.find("    #") != 0) {
+      if (in_trace) break;  // the trace has ended
+      continue;
+    }
+    in_trace = true;
+    if (OwnerOf(line) != FrameOwner::kNobody) return line;
   }
   return "";
+}
+
+// True for an AddressSanitizer report that libhdf5 alone is to blame for: the innermost owned
+// frame of the fault is libhdf5's, and the memory (the block ASan describes, or the stack frame)
+// was not allocated by hilumi's code. An address outside every heap block is described by the
+// nearest one, whoever owns it: libhdf5's wild reads on corrupt files have landed next to
+// libhdf5's blocks and next to libjpeg's (freed by an earlier input), so a library's block, or
+// none, is libhdf5's bug as well.
+inline bool IsContainedLibhdf5Report(const std::string& report) {
+  if (OwnerOf(FirstOwnedFrame(report, 0)) != FrameOwner::kLibhdf5) return false;
+  const size_t memory =
+      std::min(report.find("allocated by thread"), report.find("is located in stack of thread"));
+  if (memory == std::string::npos) return true;
+  return OwnerOf(FirstOwnedFrame(report, memory)) != FrameOwner::kHilumi;
 }
 
 // Before the reader calls of one input: forget the previous input's child coverage.
@@ -127,24 +167,31 @@ inline void AfterReaderCalls(size_t calls) {
   if (::pread(s.log_fd, report.data(), report.size(), 0) < 0) std::abort();
   if (::ftruncate(s.log_fd, 0) != 0) std::abort();
   ::lseek(s.log_fd, 0, SEEK_SET);
-  const size_t error = report.find("ERROR: AddressSanitizer");
-  bool contained = false;
-  if (error != std::string::npos) {
-    const std::string fault = FirstRealFrame(report, error);
-    const size_t owner = std::min(report.find("allocated by thread", error),
-                                  report.find("is located in stack of thread", error));
-    const std::string memory = owner == std::string::npos ? "" : FirstRealFrame(report, owner);
-    contained = fault.find("libhdf5") != std::string::npos &&
-                (memory.empty() || memory.find("libhdf5") != std::string::npos);
-  }
-  if (contained) {
-    ++s.contained_hdf5_reports;
-    if (std::getenv("HILUMI_FUZZ_SHOW_CONTAINED") != nullptr) {  // for triage by hand
-      const size_t summary = report.find("SUMMARY: AddressSanitizer", error);
-      std::fprintf(stderr, "hilumi fuzz: contained: %s | %s\n",
-                   report.substr(summary, report.find('\n', summary) - summary).c_str(),
-                   FirstRealFrame(report, error).c_str());
+  // One ASan report per crashed child (an input makes two reader calls); every one of them
+  // must be libhdf5's.
+  const std::string kError = "ERROR: AddressSanitizer";
+  bool all_contained = true;
+  size_t contained = 0;
+  for (size_t at = report.find(kError); at != std::string::npos;) {
+    const size_t next = report.find(kError, at + kError.size());
+    const std::string one = report.substr(at, next == std::string::npos ? next : next - at);
+    if (IsContainedLibhdf5Report(one)) {
+      ++contained;
+      if (std::getenv("HILUMI_FUZZ_SHOW_CONTAINED") != nullptr) {  // for triage by hand
+        const size_t summary = one.find("SUMMARY: AddressSanitizer");
+        std::fprintf(stderr, "hilumi fuzz: contained: %s | %s\n",
+                     summary == std::string::npos
+                         ? "(no summary)"
+                         : one.substr(summary, one.find('\n', summary) - summary).c_str(),
+                     FirstOwnedFrame(one, 0).c_str());
+      }
+    } else {
+      all_contained = false;
     }
+    at = next;
+  }
+  if (contained > 0 && all_contained) {
+    s.contained_hdf5_reports += contained;
     return;
   }
   std::fprintf(stderr, "hilumi fuzz: the reader's child process reported:\n%s\n", report.c_str());
