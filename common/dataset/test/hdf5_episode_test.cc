@@ -325,14 +325,21 @@ TEST_F(IsolatedReaderTest, WireFormatRoundTripsAndRefusesDamagedAnswers) {
   EXPECT_FALSE(DeserializeLoadedEpisode(longer, out));
 }
 
-// The input the fuzzer found: libhdf5 itself overflows a buffer reading a vlen string
-// attribute (H5HG_read). Whatever libhdf5 does with it, hilumi reports the file, no more.
-TEST_F(IsolatedReaderTest, TheLibhdf5CrashFoundByTheFuzzerIsContained) {
-  const std::string path = std::string(HILUMI_SOURCE_DIR) +
-                           "/tests/fuzz/regressions/episode/libhdf5_h5hg_read_memcpy_overlap.hdf5";
-  const std::string bytes = *ReadFileBytes(path, kMaxEpisodeFileBytes);
-  EXPECT_FALSE(InspectEpisode(bytes).defects.empty());
-  EXPECT_FALSE(ParseEpisode(bytes, "regression").ok());
+// The inputs the fuzzer found: libhdf5 itself overflows buffers, crashes or allocates
+// gigabytes on them (H5HG_read, H5MM_strdup, H5C_protect, H5T__conv_vlen, H5O attribute
+// lookup). Whatever libhdf5 does with one, hilumi reports the file, no more.
+TEST_F(IsolatedReaderTest, TheLibhdf5CrashesFoundByTheFuzzerAreContained) {
+  const std::string dir = std::string(HILUMI_SOURCE_DIR) + "/tests/fuzz/regressions/episode";
+  size_t files = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(dir)) {
+    SCOPED_TRACE(entry.path().filename().string());
+    const auto bytes = ReadFileBytes(entry.path().string(), kMaxEpisodeFileBytes);
+    ASSERT_TRUE(bytes.ok()) << bytes.status().ToString();
+    EXPECT_FALSE(InspectEpisode(*bytes).defects.empty());
+    EXPECT_FALSE(ParseEpisode(*bytes, "regression").ok());
+    ++files;
+  }
+  EXPECT_GE(files, 6u);
 }
 
 }  // namespace
