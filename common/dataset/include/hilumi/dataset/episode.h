@@ -58,8 +58,8 @@ struct EpisodeMeta {
   double fps = 30.0;       // nominal frame rate
 };
 
-// Per-frame data. Images are camera frames as encoded bytes (JPEG) exactly as
-// stored; decode with OpenCV's imdecode.
+// Per-frame data. Images are camera frames as encoded bytes (JPEG, or PNG for
+// frames stored raw) exactly as stored; decode with DecodeImage() (image.h).
 struct Episode {
   EpisodeMeta meta;
   std::vector<PoseVector> qpos;             // o_t's pose + gripper
