@@ -3,7 +3,7 @@
 # model, three base policies, one round of corrective policy segments, and a reference
 # policy trained on full perturbed demonstrations; every policy evaluated with `sim eval`.
 # Prints one line per evaluation: policy, scenes, success rate, task progress.
-# usage: tests/bench/closed_loop.sh HILUMI_BINARY WORK_DIR      (about 20 min on 2 cores)
+# usage: tests/bench/closed_loop.sh HILUMI_BINARY WORK_DIR      (under 5 min on 2 cores)
 set -euo pipefail
 bin=$1
 work=$2
