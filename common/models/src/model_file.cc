@@ -3,7 +3,8 @@
 #include <cstring>
 
 #include "hilumi/base/file_util.h"
-#include "hilumi/dataset/manifest.h"
+#include "hilumi/base/json.h"
+#include "hilumi/base/sha256.h"
 #include "hilumi/models/features.h"
 
 namespace hilumi::models {
@@ -45,15 +46,20 @@ Status WriteModelFile(const std::string& path, ModelFile& file) {
   bytes += header_text;
   PutU64(bytes, payload.size());
   bytes += payload;
-  bytes += dataset::Sha256Hex(bytes.data(), bytes.size());
+  bytes += Sha256Hex(bytes.data(), bytes.size());
+  if (bytes.size() > kMaxModelFileBytes) {
+    return InvalidArgumentError(path + ": the model would be " + std::to_string(bytes.size()) +
+                                " bytes, more than model files may have (1 GiB); it would not "
+                                "load again");
+  }
   HILUMI_RETURN_IF_ERROR(WriteFileAtomically(path, bytes));
   file.header = header;
-  file.sha256 = dataset::Sha256Hex(bytes.data(), bytes.size());
+  file.sha256 = Sha256Hex(bytes.data(), bytes.size());
   return Status::Ok();
 }
 
 Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expected_kind) {
-  HILUMI_ASSIGN_OR_RETURN(std::string bytes, ReadFileBytes(path));
+  HILUMI_ASSIGN_OR_RETURN(std::string bytes, ReadFileBytes(path, kMaxModelFileBytes));
   auto corrupt = [&](const std::string& why) {
     return DataLossError("model file " + path + " is corrupt or truncated: " + why);
   };
@@ -67,13 +73,16 @@ Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expe
   const uint64_t payload_len = GetU64(bytes, 16 + header_len);
   if (payload_len != bytes.size() - payload_at - kTrailer)
     return corrupt("payload length mismatch");
-  const std::string expected = dataset::Sha256Hex(bytes.data(), bytes.size() - kTrailer);
+  const std::string expected = Sha256Hex(bytes.data(), bytes.size() - kTrailer);
   if (bytes.compare(bytes.size() - kTrailer, kTrailer, expected) != 0) {
     return corrupt("SHA-256 mismatch");
   }
   ModelFile file;
+  auto header = ParseJson(std::string_view(bytes).substr(16, header_len), "header");
+  if (!header.ok()) return corrupt(header.status().message());
+  if (!header->is_object()) return corrupt("header: not a JSON object");
+  file.header = std::move(*header);
   try {
-    file.header = nlohmann::json::parse(bytes.substr(16, header_len));
     file.kind = file.header.at("kind").get<std::string>();
     if (file.header.at("format_version").get<int64_t>() != kFormatVersion) {
       return InvalidArgumentError("model file " + path + ": format_version " +
@@ -85,16 +94,31 @@ Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expe
       return InvalidArgumentError("model file " + path + ": trained on features '" + spec +
                                   "', this build computes '" + kFeatureSpec + "'");
     }
-    for (const auto& t : file.header.at("tensors")) {
-      const auto rows = t.at("rows").get<Eigen::Index>();
-      const auto cols = t.at("cols").get<Eigen::Index>();
-      const auto offset = t.at("offset").get<uint64_t>();
-      const uint64_t size = static_cast<uint64_t>(rows) * cols * sizeof(double);
-      if (rows < 0 || cols < 0 || offset + size > payload_len)
+    const nlohmann::json& tensors = file.header.at("tensors");
+    if (!tensors.is_array()) return corrupt("header: tensors is not an array");
+    const uint64_t max_elements = payload_len / sizeof(double);
+    for (const auto& t : tensors) {
+      const nlohmann::json& jr = t.at("rows");
+      const nlohmann::json& jc = t.at("cols");
+      const nlohmann::json& jo = t.at("offset");
+      if (!jr.is_number_unsigned() || !jc.is_number_unsigned() || !jo.is_number_unsigned()) {
+        return corrupt("tensor shape or offset is not a non-negative integer");
+      }
+      const uint64_t rows = jr.get<uint64_t>(), cols = jc.get<uint64_t>();
+      const uint64_t offset = jo.get<uint64_t>();
+      // Checked without overflow: rows * cols doubles must fit in the payload after offset.
+      if (rows > max_elements || cols > max_elements || offset > payload_len ||
+          (rows != 0 && cols > max_elements / rows) ||
+          rows * cols * sizeof(double) > payload_len - offset) {
         return corrupt("tensor out of range");
-      Matrix m(rows, cols);
-      std::memcpy(m.data(), bytes.data() + payload_at + offset, size);
-      file.tensors[t.at("name").get<std::string>()] = std::move(m);
+      }
+      const std::string name = t.at("name").get<std::string>();
+      if (file.tensors.count(name)) return corrupt("tensor '" + name + "' appears twice");
+      Matrix m(static_cast<Eigen::Index>(rows), static_cast<Eigen::Index>(cols));
+      if (m.size() > 0) {
+        std::memcpy(m.data(), bytes.data() + payload_at + offset, rows * cols * sizeof(double));
+      }
+      file.tensors[name] = std::move(m);
     }
   } catch (const nlohmann::json::exception& e) {
     return corrupt(std::string("header: ") + e.what());
@@ -107,7 +131,7 @@ Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expe
                                 " model, expected " + article(expected_kind) + expected_kind +
                                 " model");
   }
-  file.sha256 = dataset::Sha256Hex(bytes.data(), bytes.size());
+  file.sha256 = Sha256Hex(bytes.data(), bytes.size());
   return file;
 }
 

@@ -1,27 +1,24 @@
 #include "segment_files.h"
 
 #include <fcntl.h>
-#include <openssl/evp.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <memory>
 #include <vector>
 
+#include "hilumi/base/file_util.h"
+#include "hilumi/base/sha256.h"
 #include "hilumi/transport/segment_transfer.h"
 
 namespace hilumi::transport {
 namespace {
 
 Status Errno(const std::string& what, const std::string& path) {
-  const int e = errno;
-  const std::string text = what + " '" + path + "': " + std::strerror(e);
-  if (e == ENOENT) return NotFoundError(text);
-  if (e == EACCES || e == EPERM) return FailedPreconditionError(text);
-  if (e == ENOSPC || e == EDQUOT) return ResourceExhaustedError(text);
-  return UnavailableError(text);
+  return ErrnoStatus(errno, what + " '" + path + "'");
 }
 
 }  // namespace
@@ -66,28 +63,16 @@ Result<OpenFile> OpenForReading(const std::string& path) {
 }
 
 Result<std::string> Sha256OfFd(int fd, uint64_t size) {
-  std::unique_ptr<EVP_MD_CTX, decltype(&EVP_MD_CTX_free)> ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free);
-  if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1) {
-    return InternalError("SHA-256: cannot initialise OpenSSL");
-  }
+  Sha256 hasher;
   std::vector<uint8_t> buffer(1 << 20);
   uint64_t offset = 0;
   while (offset < size) {
     const size_t want = static_cast<size_t>(std::min<uint64_t>(buffer.size(), size - offset));
     HILUMI_RETURN_IF_ERROR(ReadAt(fd, buffer.data(), want, offset, "(segment)"));
-    EVP_DigestUpdate(ctx.get(), buffer.data(), want);
+    hasher.Update(buffer.data(), want);
     offset += want;
   }
-  unsigned char digest[EVP_MAX_MD_SIZE];
-  unsigned int length = 0;
-  EVP_DigestFinal_ex(ctx.get(), digest, &length);
-  static const char* kHex = "0123456789abcdef";
-  std::string hex;
-  for (unsigned int i = 0; i < length; ++i) {
-    hex += kHex[digest[i] >> 4];
-    hex += kHex[digest[i] & 15];
-  }
-  return hex;
+  return hasher.HexDigest();
 }
 
 Status ReadAt(int fd, uint8_t* data, size_t size, uint64_t offset, const std::string& path) {

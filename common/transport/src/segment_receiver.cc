@@ -41,6 +41,8 @@ using Clock = std::chrono::steady_clock;
 
 constexpr size_t kMaxMissingListed = 256;  // per ack (the lowest missing chunks)
 constexpr size_t kMaxQueuedManifests = 1024;
+constexpr size_t kMaxIndexBytes = size_t{1} << 30;  // stored.index: ~100 bytes a segment
+constexpr size_t kMaxMetaBytes = 1 << 20;           // one manifest in CDR
 
 struct Partial {
   msg::SegmentManifest manifest;
@@ -109,7 +111,7 @@ struct SegmentReceiver::State {
 
 Status SegmentReceiver::State::LoadIndex() {
   const std::string path = options.dir + "/stored.index";
-  auto bytes = ReadFileBytes(path);
+  auto bytes = ReadFileBytes(path, kMaxIndexBytes);
   if (!bytes.ok()) {
     if (bytes.status().code() == StatusCode::kNotFound) return Status::Ok();
     return bytes.status().WithContext("segment receiver index");
@@ -167,7 +169,7 @@ Partial* SegmentReceiver::State::OpenPartial(const msg::SegmentManifest& m, bool
   // A manifest on disk from before a restart: resume if it is the same upload.
   msg::SegmentManifest on_disk;
   bool resume = false;
-  if (auto meta = ReadFileBytes(base + ".meta"); meta.ok()) {
+  if (auto meta = ReadFileBytes(base + ".meta", kMaxMetaBytes); meta.ok()) {
     const std::span<const uint8_t> bytes(reinterpret_cast<const uint8_t*>(meta->data()),
                                          meta->size());
     resume = DeserializeCdr(bytes, &on_disk).ok() && SameUpload(on_disk, m);
@@ -293,8 +295,8 @@ void SegmentReceiver::State::HandleChunk(const msg::SegmentChunk& c) {
     // After a restart or an eviction the manifest on disk is enough.
     msg::SegmentManifest m;
     m.segment_id(c.segment_id());
-    if (auto meta =
-            ReadFileBytes(options.dir + "/partial/" + SegmentFileName(c.segment_id()) + ".meta");
+    if (auto meta = ReadFileBytes(
+            options.dir + "/partial/" + SegmentFileName(c.segment_id()) + ".meta", kMaxMetaBytes);
         meta.ok() &&
         DeserializeCdr(
             std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(meta->data()), meta->size()),

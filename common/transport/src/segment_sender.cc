@@ -1,7 +1,6 @@
 // SegmentSender: see segment_transfer.h. One worker thread owns every
 // transfer; Send() and the ack reader only hand it work through `inbox`.
 #include <fcntl.h>
-#include <openssl/evp.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
