@@ -23,13 +23,22 @@ fail() {
   exit 1
 }
 
-# Waits until the receiver's latest stats line shows at least $2 chunks
-# stored since it started, for at most 30 s. $1 is its log.
-wait_chunks() {
-  local log=$1 want=$2 n
+# Waits until the receiver's latest stats line shows at least $3 of field $2
+# (chunks_stored or segments_stored) since it started, for at most 30 s.
+wait_stat() {
+  local log=$1 field=$2 want=$3 n
   for _ in $(seq 1 1500); do
-    n=$(grep -o 'chunks_stored=[0-9]*' "$log" 2>/dev/null | tail -n 1 | cut -d= -f2)
+    n=$(grep -o "$field=[0-9]*" "$log" 2>/dev/null | tail -n 1 | cut -d= -f2)
     [ -n "$n" ] && [ "$n" -ge "$want" ] && return 0
+    sleep 0.02
+  done
+  return 1
+}
+
+# Waits until the sender's log has at least one ACK_STORED, for at most 30 s.
+wait_acked() {
+  for _ in $(seq 1 1500); do
+    grep -q '^stored' "$1" 2>/dev/null && return 0
     sleep 0.02
   done
   return 1
@@ -54,19 +63,20 @@ run_direction() {
     > "$slog" 2>&1 &
   local sender=$!
 
-  wait_chunks "$rlog" 8 || fail "$tag: the receiver stored no chunks in 30 s"
+  wait_stat "$rlog" segments_stored 1 || fail "$tag: the receiver stored no segment in 30 s"
   kill -0 $sender 2>/dev/null || fail "$tag: the sender finished before the receiver was killed"
   kill -9 $receiver
   wait $receiver 2>/dev/null
-  echo "receiver killed after $(grep -o 'chunks_stored=[0-9]*' "$rlog" | tail -n 1)"
+  echo "receiver killed after $(grep -o 'chunks_stored=[0-9]* segments_stored=[0-9]*' "$rlog" | tail -n 1)"
 
   "$peer" receive --dds "$to" --domain "$domain" --dir "$rdir" --store "$store" > "$rlog.2" 2>&1 &
   receiver=$!
-  wait_chunks "$rlog.2" 8 || fail "$tag: the restarted receiver stored no chunks in 30 s"
-  kill -0 $sender 2>/dev/null || fail "$tag: the sender finished before it was killed"
+  wait_acked "$slog" || fail "$tag: the sender heard no ACK_STORED in 30 s"
+  [ "$(grep -c '^stored' "$slog")" -lt 6 ] || fail "$tag: the sender finished before it was killed"
   kill -9 $sender
   wait $sender 2>/dev/null
   echo "sender killed; it had heard $(grep -c '^stored' "$slog") of 6 acks"
+  [ "$(grep -c '^stored' "$slog")" -lt 6 ] || fail "$tag: the sender finished before it was killed"
 
   "$peer" send --dds "$from" --domain "$domain" --files "$work/files" --prefix "$tag/" \
     --timeout 120 > "$slog.2" 2>&1
@@ -86,8 +96,10 @@ run_direction() {
   [ "$(echo "$ids" | wc -l)" -eq 6 ] || fail "$tag: stored.index has $(echo "$ids" | wc -l) lines"
   dup=$(echo "$ids" | uniq -d)
   [ -z "$dup" ] || fail "$tag: stored.index names $dup twice"
-  [ "$(sort "$store/handled.log" | uniq | wc -l)" -eq 6 ] &&
-    [ "$(wc -l < "$store/handled.log")" -eq 6 ] || fail "$tag: handled.log is not 6 distinct ids"
+  [ "$(grep -c '^linked ' "$store/handled.log")" -eq 6 ] &&
+    [ "$(grep '^linked ' "$store/handled.log" | sort -u | wc -l)" -eq 6 ] ||
+    fail "$tag: the handler did not link 6 distinct segments once each"
+  echo "handler calls: $(grep -c '^linked ' "$store/handled.log") linked, $(grep -c '^again ' "$store/handled.log") again"
   [ -z "$(ls -A "$rdir/partial")" ] || fail "$tag: partial files left: $(ls "$rdir/partial")"
   echo "$tag: 6 segments stored once each, bytes identical"
 }

@@ -3,8 +3,9 @@
 //
 //   hilumi_segment_peer receive --dds cyclonedds --domain 140 --dir R --store S
 //     Runs a SegmentReceiver in R. Its handler hard-links each complete
-//     segment into S (idempotent: a segment already in S is not linked or
-//     counted again) and appends "<id>" to S/handled.log when it links.
+//     segment into S (idempotent: a segment already in S is not linked
+//     again) and appends "linked <id>" or "again <id>" to S/handled.log on
+//     every call.
 //     Prints "stats chunks_stored=<n> segments_stored=<n>" every 20 ms until
 //     SIGTERM / SIGINT (or SIGKILL, which is the point).
 //
@@ -74,19 +75,22 @@ int Receive(const std::string& dds, uint32_t domain, const std::string& dir,
       [store](const msg::SegmentManifest& m, const std::string& path) -> Result<uint32_t> {
         const fs::path to = fs::path(store) / FileName(m.segment_id());
         std::error_code e;
-        if (!fs::exists(to, e)) {
+        // Every call is logged ("linked" the first time, "again" after), so
+        // the test sees a handler called twice for one upload.
+        const bool again = fs::exists(to, e);
+        if (!again) {
           fs::create_hard_link(path, to, e);
           if (e) return InternalError("cannot link " + to.string() + ": " + e.message());
-          const std::string line = m.segment_id() + "\n";
-          const int fd = ::open((store + "/handled.log").c_str(),
-                                O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-          if (fd < 0 ||
-              ::write(fd, line.data(), line.size()) != static_cast<ssize_t>(line.size())) {
-            return InternalError("cannot append to handled.log");
-          }
-          ::fdatasync(fd);
-          ::close(fd);
         }
+        const std::string line = (again ? "again " : "linked ") + m.segment_id() + "\n";
+        const int fd = ::open((store + "/handled.log").c_str(),
+                              O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+        if (fd < 0 || ::write(fd, line.data(), line.size()) != static_cast<ssize_t>(line.size())) {
+          if (fd >= 0) ::close(fd);
+          return InternalError("cannot append to handled.log");
+        }
+        ::fdatasync(fd);
+        ::close(fd);
         return static_cast<uint32_t>(m.byte_size() / 4096);
       });
   if (!receiver.ok()) {

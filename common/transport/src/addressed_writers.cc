@@ -86,6 +86,10 @@ Result<std::shared_ptr<AddressedWriters::Entry>> AddressedWriters::GetOrCreate(
     evicted = victim->second;
     entries_.erase(victim);
     evicted_.fetch_add(1);
+    {
+      std::lock_guard<std::mutex> entry_lock(evicted->mutex);
+      failed_.fetch_add(evicted->waiting.size());  // its queued samples go with it: counted
+    }
   }
   auto entry = std::make_shared<Entry>();
   entry->last_used = Clock::now();
@@ -187,8 +191,9 @@ void AddressedWriters::Flush(const std::shared_ptr<Entry>& entry) {
       expired_.fetch_add(1);
       continue;
     }
-    // A failure here has nobody to tell: the request's own deadline reports it.
-    (void)entry->writer->WriteBytes(w.bytes);
+    // A failure here has nobody to tell but the counter: the request's own
+    // deadline reports it to its sender.
+    if (!entry->writer->WriteBytes(w.bytes).ok()) failed_.fetch_add(1);
   }
 }
 
@@ -242,6 +247,7 @@ AddressedWriters::Stats AddressedWriters::stats() const {
   }
   s.expired = expired_.load();
   s.evicted = evicted_.load();
+  s.failed = failed_.load();
   s.swept = swept_.load();
   return s;
 }

@@ -340,9 +340,13 @@ void SegmentReceiver::State::Commit() {
     // Data first, then the journal that says it is there.
     if (!SyncData(p->data_fd, p->base + ".data").ok()) continue;
     const auto bytes = p->unsynced.size() * sizeof(uint32_t);
+    const off_t before = ::lseek(p->journal_fd, 0, SEEK_END);
     if (::write(p->journal_fd, p->unsynced.data(), bytes) != static_cast<ssize_t>(bytes) ||
         !SyncData(p->journal_fd, p->base + ".journal").ok()) {
-      continue;  // the next commit retries; nothing is acked before it is durable
+      // The next commit retries; nothing is acked before it is durable. A
+      // short write is cut off first, so later entries stay aligned.
+      if (before >= 0) (void)!::ftruncate(p->journal_fd, before);
+      continue;
     }
     for (uint32_t c : p->unsynced) {
       if (!p->durable[c]) {

@@ -208,19 +208,24 @@ TEST_P(TransportBehaviour, WriterOfDeletedParticipantIsReportedLost) {
 }
 
 // Camera frames at 30 Hz: best effort, two 60 KB images each (fragmented on
-// the wire). Every frame is either received or counted lost from the frame
-// index gaps. On an idle loopback nearly all arrive; the test only asks for
-// half, because the reader keeps one frame (KEEP_LAST 1) and a CI machine
-// busy with other tests may not run the executor within 33 ms. Rates are
-// measured by the benchmark, not here.
-TEST_P(TransportBehaviour, LargeBestEffortFramesAt30HzArriveOrAreCountedLost) {
+// the wire). What arrives is intact (both images, every byte), in order and
+// without duplicates, and at least half of the frames arrive. On an idle
+// loopback nearly all do; the test only asks for half because a CI machine
+// busy with other tests (or a sanitizer build) may not run the executor for
+// longer than the reader's 4 frames last. The frames lost (index gaps) are
+// recorded as a property, not checked; loss rates are measured by the
+// benchmark, not here.
+TEST_P(TransportBehaviour, LargeBestEffortFramesAt30HzArriveIntactAndInOrder) {
   auto a = SideA(5), b = SideB(5);
   std::mutex mu;
   std::vector<uint64_t> frames;
+  int damaged = 0;
+  const std::vector<uint8_t> wrist(60000, 0x5a), third(60000, 0xa5);
   auto sub = b->CreateSubscriber<msg::Observation>(
       topics::kObservation, {.on_sample = [&](const msg::Observation& o, const SampleInfo&) {
         std::lock_guard<std::mutex> lock(mu);
         frames.push_back(o.id().frame());
+        damaged += o.wrist().data() != wrist || o.third().data() != third;
       }});
   ASSERT_TRUE(sub.ok());
   auto pub = a->CreatePublisher<msg::Observation>(topics::kObservation);
@@ -228,8 +233,8 @@ TEST_P(TransportBehaviour, LargeBestEffortFramesAt30HzArriveOrAreCountedLost) {
   ASSERT_TRUE(
       WaitFor([&] { return (*pub)->MatchedReaders() == 1 && (*sub)->MatchedWriters() == 1; }));
   msg::Observation o;
-  o.wrist().data(std::vector<uint8_t>(60000, 0x5a));
-  o.third().data(std::vector<uint8_t>(60000, 0xa5));
+  o.wrist().data(wrist);
+  o.third().data(third);
   constexpr uint64_t kFrames = 60;
   auto next = std::chrono::steady_clock::now();
   for (uint64_t f = 0; f < kFrames; ++f) {
@@ -252,7 +257,7 @@ TEST_P(TransportBehaviour, LargeBestEffortFramesAt30HzArriveOrAreCountedLost) {
     first = false;
   }
   lost += frames.empty() ? kFrames : kFrames - 1 - last;
-  EXPECT_EQ(frames.size() + lost, kFrames);
+  EXPECT_EQ(damaged, 0);
   EXPECT_GE(frames.size(), kFrames / 2) << "lost " << lost << " of " << kFrames;
   RecordProperty("frames_lost", static_cast<int>(lost));
 }
@@ -467,8 +472,8 @@ TEST_P(TransportBehaviour, DestroyingRequesterFailsPendingRequestsOnce) {
   std::atomic<int> callbacks{0};
   std::atomic<int> code{-1};
   client->Send(Request(), "nobody", 60s, [&](Result<msg::PolicySamples> r) {
+    code = static_cast<int>(r.status().code());  // before the count the test waits on
     ++callbacks;
-    code = static_cast<int>(r.status().code());
   });
   client.reset();
   EXPECT_EQ(callbacks.load(), 1);  // before the destructor returned
@@ -566,8 +571,8 @@ TEST_P(TransportBehaviour, ReplyForAnotherIncarnationIsNotTaken) {
   std::atomic<int> callbacks{0};
   std::atomic<int> code{-1};
   client->Send(Request(), "srv", 1500ms, [&](Result<msg::PolicySamples> r) {
+    code = static_cast<int>(r.status().code());  // before the count the test waits on
     ++callbacks;
-    code = static_cast<int>(r.status().code());
   });
   auto header_future = seen.get_future();
   ASSERT_EQ(header_future.wait_for(10s), std::future_status::ready);

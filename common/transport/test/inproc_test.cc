@@ -7,6 +7,7 @@
 #include <atomic>
 #include <future>
 #include <mutex>
+#include <thread>
 #include <vector>
 
 #include "hilumi/transport/participant.h"
@@ -156,6 +157,24 @@ TEST(EndpointIdTest, PartitionWildcardsAndEmptyIdsAreRefused) {
   EXPECT_EQ(ServerPartition(""), "hilumi.any");
   EXPECT_EQ(ServerPartition("srv-1"), "hilumi.server.srv-1");
   EXPECT_EQ(ReplyPartition(0xabc), "hilumi.reply.0000000000000abc");
+}
+
+// A null callback or a timeout the clock cannot hold is refused, not a crash
+// (bad_function_call on the executor) or an overflowed deadline.
+TEST_F(InProcessTest, RequesterRefusesANullCallbackAndAHugeTimeout) {
+  using PolicyRequester = Requester<msg::PolicyRequest, msg::PolicySamples>;
+  auto p = Join();
+  auto r = PolicyRequester::Create(*p, {"st-1", topics::kPolicyRequest, topics::kPolicySamples});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  (*r)->Send(msg::PolicyRequest(), "", std::chrono::milliseconds(100), nullptr);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // past its would-be deadline
+  EXPECT_EQ((*r)->pending(), 0u);
+  const auto huge = (*r)->Call(msg::PolicyRequest(), "", std::chrono::milliseconds::max());
+  EXPECT_EQ(huge.status().code(), StatusCode::kInvalidArgument) << huge.status().ToString();
+  std::promise<StatusCode> code;
+  (*r)->Send(msg::PolicyRequest(), "", std::chrono::hours(25),
+             [&](Result<msg::PolicySamples> res) { code.set_value(res.status().code()); });
+  EXPECT_EQ(code.get_future().get(), StatusCode::kInvalidArgument);
 }
 
 }  // namespace

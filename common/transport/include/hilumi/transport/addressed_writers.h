@@ -58,6 +58,7 @@ class AddressedWriters final : public ParticipantService {
     size_t waiting = 0;    // samples waiting for a first matched reader
     uint64_t expired = 0;  // samples dropped: no reader matched before their deadline
     uint64_t evicted = 0;  // writers deleted to stay within max_writers
+    uint64_t failed = 0;   // queued samples whose write failed, or lost with an evicted writer
     uint64_t swept = 0;    // idle writers deleted
   };
 
@@ -112,7 +113,7 @@ class AddressedWriters final : public ParticipantService {
   mutable std::mutex mutex_;  // guards entries_ and closed_
   std::map<std::string, std::shared_ptr<Entry>> entries_;
   bool closed_ = false;
-  std::atomic<uint64_t> expired_{0}, evicted_{0}, swept_{0};
+  std::atomic<uint64_t> expired_{0}, evicted_{0}, swept_{0}, failed_{0};
 };
 
 }  // namespace hilumi::transport

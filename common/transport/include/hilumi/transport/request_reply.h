@@ -359,16 +359,27 @@ class Requester {
   Requester& operator=(const Requester&) = delete;
   ~Requester() { router_->CloseOwner(owner_); }
 
+  // Longest timeout Send() and Call() accept (one day; longer ones are
+  // refused with INVALID_ARGUMENT rather than overflowing the clock).
+  static constexpr std::chrono::milliseconds kMaxTimeout{24 * 3600 * 1000};
+
   // Sends `request` to `target_server` ("" = any server) and calls `callback`
-  // exactly once (see the contract above). Returns the request id.
+  // exactly once (see the contract above). Returns the request id. A null
+  // callback is a programming error: the request is not sent (there would be
+  // nobody to tell its outcome).
   uint64_t Send(Req request, const std::string& target_server, std::chrono::milliseconds timeout,
                 Callback callback) {
     const std::string what =
         std::string(msg::MessageTraits<Req>::kShortName) + " to server '" + target_server + "'";
     Status bad =
-        timeout.count() <= 0
-            ? InvalidArgumentError("timeout must be > 0 ms, got " + std::to_string(timeout.count()))
+        timeout.count() <= 0 || timeout > kMaxTimeout
+            ? InvalidArgumentError("timeout must be 1.." + std::to_string(kMaxTimeout.count()) +
+                                   " ms, got " + std::to_string(timeout.count()))
             : Status::Ok();
+    if (!callback) {
+      callback = [](Result<Rep>) {};
+      bad = InvalidArgumentError(what + ": no callback");
+    }
     if (bad.ok() && !target_server.empty()) bad = ValidateEndpointId(target_server, "server id");
     const auto deadline = Executor::Clock::now() + timeout;
     const uint64_t id = router_->Register(owner_, options_.client_id, options_.max_pending,
@@ -394,6 +405,10 @@ class Requester {
       return FailedPreconditionError(
           "Requester::Call() from a callback of the same participant would wait for a reply "
           "that only this thread can deliver; use Send() with a callback");
+    }
+    if (timeout.count() <= 0 || timeout > kMaxTimeout) {
+      return InvalidArgumentError("timeout must be 1.." + std::to_string(kMaxTimeout.count()) +
+                                  " ms, got " + std::to_string(timeout.count()));
     }
     auto done = std::make_shared<std::promise<Result<Rep>>>();
     auto future = done->get_future();

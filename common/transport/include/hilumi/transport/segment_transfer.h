@@ -86,8 +86,10 @@ class SegmentSender {
 
   // Uploads the file at `path` as the segment `manifest` describes (its
   // segment_id and metadata; byte_size, sha256, chunk_count, chunk_size and
-  // reply_to are filled in here). `done` is called exactly once. A segment
-  // id already queued is refused (ALREADY_EXISTS) without a callback.
+  // reply_to are filled in here). When Send() returns OK, `done` is called
+  // exactly once. When it returns an error (INVALID_ARGUMENT for a bad id or
+  // no callback, ALREADY_EXISTS for an id already queued, RESOURCE_EXHAUSTED
+  // past max_transfers) nothing was queued and `done` is never called.
   [[nodiscard]] Status Send(msg::SegmentManifest manifest, const std::string& path, Done done);
 
   Stats stats() const;
