@@ -160,7 +160,15 @@ Status AddressedWriters::Publish(const std::string& partition, const OutgoingSam
   HILUMI_ASSIGN_OR_RETURN(std::shared_ptr<Entry> entry, GetOrCreate(partition));
   // The caller holds the participant, so Close() (which deletes the writer)
   // cannot run during this write.
-  if (entry->ready.load()) return entry->writer->Write(sample);
+  if (entry->ready.load()) {
+    Status written = entry->writer->Write(sample);
+    // A reliable history still full after max_blocking_time: measured with
+    // Fast DDS when a reader's process left and came back in the same
+    // process, its history never drained again. A new writer starts empty
+    // (and probes its readers first); the next Publish makes it.
+    if (written.code() == StatusCode::kUnavailable) Retire(partition, entry);
+    return written;
+  }
   Waiting waiting;
   waiting.bytes.resize(sample.max_size);
   const size_t n = sample.write(sample.context, waiting.bytes.data(), waiting.bytes.size());
@@ -195,6 +203,20 @@ void AddressedWriters::Flush(const std::shared_ptr<Entry>& entry) {
     // deadline reports it to its sender.
     if (!entry->writer->WriteBytes(w.bytes).ok()) failed_.fetch_add(1);
   }
+}
+
+void AddressedWriters::Retire(const std::string& partition, const std::shared_ptr<Entry>& entry) {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = entries_.find(partition);
+    if (it == entries_.end() || it->second != entry) return;  // already replaced
+    entries_.erase(it);
+    retired_.fetch_add(1);
+  }
+  std::lock_guard<std::mutex> lock(entry->mutex);
+  failed_.fetch_add(entry->waiting.size());
+  entry->waiting.clear();
+  // The writer goes with the last reference to the entry (this caller's).
 }
 
 void AddressedWriters::Sweep() {
@@ -248,6 +270,7 @@ AddressedWriters::Stats AddressedWriters::stats() const {
   s.expired = expired_.load();
   s.evicted = evicted_.load();
   s.failed = failed_.load();
+  s.retired = retired_.load();
   s.swept = swept_.load();
   return s;
 }

@@ -16,7 +16,10 @@
 //
 // Writers unused for `idle_ms` whose readers are gone (a client process that
 // ended) are deleted by a sweep every few seconds; at most `max_writers` exist
-// (the least recently used goes first).
+// (the least recently used goes first). A writer whose reliable write fails
+// on a full history (UNAVAILABLE) is replaced by a new one on the next
+// Publish (measured: a Fast DDS writer whose reader's participant left and
+// came back in the same process never drained its history again).
 //
 // Ownership: a service of its ParticipantCore (core.h), one per topic.
 // Threading: all methods are thread-safe. Publish() may block like a DDS
@@ -59,6 +62,7 @@ class AddressedWriters final : public ParticipantService {
     uint64_t expired = 0;  // samples dropped: no reader matched before their deadline
     uint64_t evicted = 0;  // writers deleted to stay within max_writers
     uint64_t failed = 0;   // queued samples whose write failed, or lost with an evicted writer
+    uint64_t retired = 0;  // writers replaced because a write failed on a full history
     uint64_t swept = 0;    // idle writers deleted
   };
 
@@ -105,6 +109,9 @@ class AddressedWriters final : public ParticipantService {
   void PollProbe(const std::weak_ptr<Entry>& weak_entry);
   void PostStartProbe(const std::weak_ptr<Entry>& weak_entry);
   void Sweep();
+  // Drops the writer of `partition` if it is still `entry` (a write on it
+  // failed on a full history); its waiting samples are counted failed.
+  void Retire(const std::string& partition, const std::shared_ptr<Entry>& entry);
   void ScheduleSweep();
 
   ParticipantCore* participant_;
@@ -113,7 +120,7 @@ class AddressedWriters final : public ParticipantService {
   mutable std::mutex mutex_;  // guards entries_ and closed_
   std::map<std::string, std::shared_ptr<Entry>> entries_;
   bool closed_ = false;
-  std::atomic<uint64_t> expired_{0}, evicted_{0}, swept_{0}, failed_{0};
+  std::atomic<uint64_t> expired_{0}, evicted_{0}, swept_{0}, failed_{0}, retired_{0};
 };
 
 }  // namespace hilumi::transport
