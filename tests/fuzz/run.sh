@@ -16,15 +16,19 @@ scratch=$(mktemp -d /tmp/hilumi-fuzz.XXXXXX)
 for target in "${targets[@]}"; do
   bin="$build/tests/fuzz/hilumi_fuzz_$target"
   [ -x "$bin" ] || { echo "fuzz: $bin not built (cmake --preset fuzz && cmake --build build-fuzz)"; exit 2; }
-  mapfile -t inputs < <(find "$here/corpus/$target" "$here/regressions/$target" -type f | sort)
+  # Regression inputs exist only for targets that once failed (git keeps no
+  # empty directory), so a missing one is not an error.
+  dirs=("$here/corpus/$target")
+  [ -d "$here/regressions/$target" ] && dirs+=("$here/regressions/$target")
+  mapfile -t inputs < <(find "${dirs[@]}" -type f | sort)
   mkdir -p "$scratch/$target"
   echo "==> $target: ${#inputs[@]} seed and regression inputs"
   "$bin" -artifact_prefix="$scratch/$target/" "${inputs[@]}" > "$scratch/$target.replay.log" 2>&1 ||
     { tail -40 "$scratch/$target.replay.log"; echo "fuzz: $target failed on a checked-in input"; exit 1; }
   echo "==> $target: fuzzing for $seconds s"
   if ! "$bin" -max_total_time="$seconds" -timeout=60 -rss_limit_mb=2048 -print_final_stats=1 \
-      -artifact_prefix="$scratch/$target/" "$scratch/$target" "$here/corpus/$target" \
-      "$here/regressions/$target" > "$scratch/$target.log" 2>&1; then
+      -artifact_prefix="$scratch/$target/" "$scratch/$target" "${dirs[@]}" \
+      > "$scratch/$target.log" 2>&1; then
     tail -60 "$scratch/$target.log"
     echo "fuzz: $target found a problem; inputs in $scratch/$target/"
     exit 1
