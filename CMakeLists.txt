@@ -65,6 +65,8 @@ function(hilumi_add_gtest name)
   cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gtest_main)
+  # hilumi/testing/temp_dir.h: per-process temporary paths (ctest runs cases in parallel).
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/common/base/testing)
   hilumi_strict_warnings(${name})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS "unit:${name}")
 endfunction()

@@ -6,12 +6,13 @@
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
 
+#include "hilumi/testing/temp_dir.h"
+
 namespace hilumi::cli {
 namespace {
 
 TEST(Plot, WritesAPngWithOnePanelPerSeries) {
-  const std::string path =
-      (std::filesystem::temp_directory_path() / "hilumi_plot_test.png").string();
+  const std::string path = hilumi::testing::TempPath("plot_test.png");
   std::vector<double> a = {0.1, 0.2, NAN, 0.4, 0.3}, b = {NAN, NAN, 0.5, 0.1, 0.2};
   ASSERT_TRUE(WritePlot(path, "t", {{"a", a, 0.25, "tau", {3}}, {"b", b, 0.2, "tau", {}}}).ok());
   const cv::Mat img = cv::imread(path);

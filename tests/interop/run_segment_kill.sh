@@ -8,7 +8,9 @@
 # store is byte-identical to its source, the receiver's stored.index and the
 # handler's handled.log name each segment exactly once, and no partial files
 # are left. A transfer that finishes before a kill lands fails the test (the
-# kill would have proved nothing).
+# kill would have proved nothing): so the first sender hands its files over
+# 300 ms apart (--gap-ms), which makes its run last at least 1.5 s on any
+# machine, while the first segment is stored within tens of milliseconds.
 #
 # Usage: run_segment_kill.sh PEER_BINARY DOMAIN   (uses DOMAIN and DOMAIN+1)
 set -u
@@ -60,7 +62,7 @@ run_direction() {
   "$peer" receive --dds "$to" --domain "$domain" --dir "$rdir" --store "$store" > "$rlog" 2>&1 &
   local receiver=$!
   "$peer" send --dds "$from" --domain "$domain" --files "$work/files" --prefix "$tag/" \
-    > "$slog" 2>&1 &
+    --gap-ms 300 > "$slog" 2>&1 &
   local sender=$!
 
   wait_stat "$rlog" segments_stored 1 || fail "$tag: the receiver stored no segment in 30 s"

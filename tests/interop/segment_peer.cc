@@ -12,7 +12,10 @@
 //   hilumi_segment_peer send --dds fastdds --domain 140 --files F [--prefix p/]
 //     Sends every regular file in F, sorted by name, as segment "<prefix><name>"
 //     and prints "stored <id> frames=<n>" for each. Exit 0 when all are stored,
-//     1 on any other answer. With --bench it prints one CSV line at the end:
+//     1 on any other answer. --gap-ms N waits N ms after handing each file to
+//     the sender before the next, so a whole run lasts at least (files-1)*N ms
+//     however fast the link is (the kill test needs the run still going when
+//     it kills a side). With --bench it prints one CSV line at the end:
 //     "bench,<bytes>,<seconds>,<MB/s>,<chunks_sent>,<chunks_resent>,<publish_errors>".
 #include <fcntl.h>
 #include <unistd.h>
@@ -111,7 +114,7 @@ int Receive(const std::string& dds, uint32_t domain, const std::string& dir,
 }
 
 int Send(const std::string& dds, uint32_t domain, const std::string& files,
-         const std::string& prefix, bool bench, int timeout_s,
+         const std::string& prefix, bool bench, int timeout_s, int gap_ms,
          transport::SegmentSender::Options options) {
   auto participant = Join(dds, domain, "segment-sender");
   if (!participant.ok()) {
@@ -137,6 +140,9 @@ int Send(const std::string& dds, uint32_t domain, const std::string& files,
   std::promise<void> all;
   const auto start = std::chrono::steady_clock::now();
   for (const fs::path& path : paths) {
+    if (gap_ms > 0 && &path != &paths.front()) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(gap_ms));
+    }
     msg::SegmentManifest m;
     m.segment_id(prefix + path.filename().string());
     m.site("site-a");
@@ -187,6 +193,7 @@ int main(int argc, char** argv) {
   uint32_t domain = 0;
   bool bench = false;
   int timeout_s = 120;
+  int gap_ms = 0;
   hilumi::transport::SegmentSender::Options options;
   uint32_t chunk_kib = options.chunk_size / 1024;
   auto* receive = app.add_subcommand("receive", "run a receiver until SIGTERM");
@@ -200,11 +207,13 @@ int main(int argc, char** argv) {
   send->add_option("--files", files, "directory of files to send")->required();
   send->add_option("--prefix", prefix, "segment id prefix");
   send->add_option("--timeout", timeout_s, "seconds to wait for every ack");
+  send->add_option("--gap-ms", gap_ms, "pause between handing files to the sender (default 0)")
+      ->check(CLI::Range(0, 60000));
   send->add_flag("--bench", bench, "print a CSV line with the transfer rate");
   send->add_option("--chunk-kib", chunk_kib, "chunk size in KiB (default 64)");
   send->add_option("--window", options.window, "chunks in flight (default 32)");
   CLI11_PARSE(app, argc, argv);
   if (*receive) return hilumi::interop::Receive(dds, domain, dir, store);
   options.chunk_size = chunk_kib * 1024;
-  return hilumi::interop::Send(dds, domain, files, prefix, bench, timeout_s, options);
+  return hilumi::interop::Send(dds, domain, files, prefix, bench, timeout_s, gap_ms, options);
 }

@@ -9,16 +9,15 @@
 #include <filesystem>
 #include <fstream>
 
+#include "hilumi/testing/temp_dir.h"
+
 namespace hilumi {
 namespace {
 
 namespace fs = std::filesystem;
 
 std::string FreshDir(const std::string& name) {
-  const fs::path dir = fs::temp_directory_path() / ("hilumi_file_util_test_" + name);
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir.string();
+  return hilumi::testing::FreshTempDir("file_util_test_" + name);
 }
 
 std::string ReadPlain(const std::string& path) {

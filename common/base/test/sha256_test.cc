@@ -5,6 +5,7 @@
 #include <filesystem>
 
 #include "hilumi/base/file_util.h"
+#include "hilumi/testing/temp_dir.h"
 
 namespace hilumi {
 namespace {
@@ -24,7 +25,7 @@ TEST(Sha256, IncrementalUpdatesEqualOneShot) {
 }
 
 TEST(Sha256, FileHashEqualsHashOfItsBytesAcrossBlockBoundaries) {
-  const std::string path = (std::filesystem::temp_directory_path() / "hilumi_sha_file").string();
+  const std::string path = hilumi::testing::TempPath("sha_file");
   std::string data;
   for (int i = 0; i < 200000; ++i) data += static_cast<char>(i * 31);  // > 3 read blocks
   ASSERT_TRUE(WriteFileAtomically(path, data).ok());

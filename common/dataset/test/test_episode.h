@@ -9,6 +9,7 @@
 #include <string>
 
 #include "hilumi/dataset/episode.h"
+#include "hilumi/testing/temp_dir.h"
 
 namespace hilumi::dataset::testing {
 
@@ -41,10 +42,7 @@ inline Episode MakeTestEpisode(const std::string& id, size_t frames) {
 
 // A fresh empty directory under the test temp dir.
 inline std::string FreshDir(const std::string& name) {
-  auto dir = std::filesystem::temp_directory_path() / ("hilumi_dataset_test_" + name);
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
-  return dir.string();
+  return hilumi::testing::FreshTempDir("dataset_test_" + name);
 }
 
 }  // namespace hilumi::dataset::testing

@@ -5,12 +5,13 @@
 #include <filesystem>
 
 #include "hilumi/base/file_util.h"
+#include "hilumi/testing/temp_dir.h"
 
 namespace hilumi::models {
 namespace {
 
 std::string TempPath(const std::string& name) {
-  return (std::filesystem::temp_directory_path() / ("hilumi_model_test_" + name)).string();
+  return hilumi::testing::TempPath("model_test_" + name);
 }
 
 ModelFile Sample() {

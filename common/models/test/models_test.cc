@@ -12,6 +12,7 @@
 #include "hilumi/models/model_file.h"
 #include "hilumi/models/reference_policy.h"
 #include "hilumi/sim/episodes.h"
+#include "hilumi/testing/temp_dir.h"
 
 namespace hilumi::models {
 namespace {
@@ -36,7 +37,7 @@ std::vector<const EpisodeData*> Ptrs(const std::vector<EpisodeData>& v) {
 }
 
 std::string TempPath(const std::string& name) {
-  return (std::filesystem::temp_directory_path() / ("hilumi_models_test_" + name)).string();
+  return hilumi::testing::TempPath("models_test_" + name);
 }
 
 // Shared, trained once: 8 demos, a short advantage run.
