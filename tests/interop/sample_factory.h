@@ -143,14 +143,15 @@ class Factory {
     s.host(Str());
     s.backend(Str());
     s.state(Enum<msg::ServerState>(3));
-    s.policy_version(Str());
-    s.advantage_version(Str());
+    s.policy_versions({Str(), Str()});
+    s.advantage_versions({Str()});
     s.queue_depth(U32());
     s.capacity(U32());
     s.max_batch(U32());
     s.mean_latency_ms(Real());
     s.stamp_ns(I64());
     s.metrics_url(Str());
+    s.heartbeat_ms(U32());
   }
   void Fill(msg::StationStatus& s) {
     s.station_key(Str());

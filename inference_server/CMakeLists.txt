@@ -1,0 +1,22 @@
+# The inference server pool: backends (reference, openpi, onnx, synthetic), the
+# server (validation, micro-batching, status, hot-swap, HTTP metrics) and the
+# pool client that stations use (server choice, budgets, failover).
+find_package(yaml-cpp REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs dnn)
+
+add_library(hilumi_inference
+  src/validate.cc
+  src/backend_registry.cc
+  src/synthetic_backend.cc
+  src/reference_backend.cc)
+target_include_directories(hilumi_inference PUBLIC include)
+target_link_libraries(hilumi_inference
+  PUBLIC hilumi_base hilumi_config hilumi_transport hilumi_msg yaml-cpp
+  PRIVATE hilumi_models hilumi_dataset opencv_core opencv_imgproc opencv_imgcodecs)
+hilumi_strict_warnings(hilumi_inference)
+
+if(HILUMI_BUILD_TESTS)
+  hilumi_add_gtest(hilumi_inference_test
+    SOURCES test/validate_test.cc
+    LIBS hilumi_inference opencv_core opencv_imgproc opencv_imgcodecs)
+endif()
