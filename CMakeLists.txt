@@ -73,6 +73,7 @@ endfunction()
 
 add_subdirectory(common/base)
 add_subdirectory(common/config)
+add_subdirectory(common/metrics)
 add_subdirectory(common/math)
 if(HILUMI_BUILD_TRANSPORT)
   include(cmake/HilumiIdl.cmake)
