@@ -8,15 +8,17 @@ add_library(hilumi_inference
   src/validate.cc
   src/backend_registry.cc
   src/synthetic_backend.cc
-  src/reference_backend.cc)
+  src/reference_backend.cc
+  src/server.cc
+  src/pool_client.cc)
 target_include_directories(hilumi_inference PUBLIC include)
 target_link_libraries(hilumi_inference
-  PUBLIC hilumi_base hilumi_config hilumi_transport hilumi_msg yaml-cpp
+  PUBLIC hilumi_base hilumi_config hilumi_transport hilumi_msg hilumi_metrics yaml-cpp
   PRIVATE hilumi_models hilumi_dataset opencv_core opencv_imgproc opencv_imgcodecs)
 hilumi_strict_warnings(hilumi_inference)
 
 if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_inference_test
-    SOURCES test/validate_test.cc
+    SOURCES test/validate_test.cc test/pool_test.cc
     LIBS hilumi_inference opencv_core opencv_imgproc opencv_imgcodecs)
 endif()
