@@ -15,6 +15,10 @@ target_link_libraries(hilumi_inference
   PRIVATE hilumi_models hilumi_dataset opencv_core opencv_imgproc opencv_imgcodecs)
 hilumi_strict_warnings(hilumi_inference)
 
+# The onnx backend: user models run by OpenCV DNN (docs/onnx.md).
+target_sources(hilumi_inference PRIVATE src/onnx_backend.cc src/onnx_graph_info.cc)
+target_link_libraries(hilumi_inference PRIVATE opencv_dnn)
+
 if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_inference_test
     SOURCES test/validate_test.cc

@@ -16,6 +16,7 @@ struct Entry {
 
 const std::vector<Entry>& Registry() {
   static const std::vector<Entry> entries = {
+      {"onnx", internal::CreateOnnxBackend},
       {"reference", internal::CreateReferenceBackend},
       {"synthetic", internal::CreateSyntheticBackend},
   };

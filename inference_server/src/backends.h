@@ -14,6 +14,7 @@ namespace hilumi::inference::internal {
 
 Result<std::unique_ptr<Backend>> CreateSyntheticBackend(const YAML::Node& config);
 Result<std::unique_ptr<Backend>> CreateReferenceBackend(const YAML::Node& config);
+Result<std::unique_ptr<Backend>> CreateOnnxBackend(const YAML::Node& config);
 
 }  // namespace hilumi::inference::internal
 
