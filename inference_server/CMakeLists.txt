@@ -23,4 +23,10 @@ if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_inference_test
     SOURCES test/validate_test.cc
     LIBS hilumi_inference opencv_core opencv_imgproc opencv_imgcodecs)
+
+  # The onnx backend's tests build their models with Debian's python3-onnx at run time.
+  target_sources(hilumi_inference_test PRIVATE test/onnx_backend_test.cc)
+  target_compile_definitions(hilumi_inference_test PRIVATE
+    HILUMI_PYTHON="/usr/bin/python3"
+    HILUMI_ONNX_MODEL_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/test/make_onnx_models.py")
 endif()
