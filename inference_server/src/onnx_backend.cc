@@ -477,8 +477,10 @@ void OnnxPolicyModel::Impl::RunPass(std::span<const Pending> group,
   for (const Pending& p : group) {
     const uint64_t key = FrameKey(options.seed, p.request->observation().id());
     for (uint32_t n = 0; n < p.request->num_samples(); ++n, ++row) {
-      std::memcpy(Row(blobs[0], loaded.inputs[0], row), p.wrist.data(), p.wrist.size() * 4);
-      std::memcpy(Row(blobs[1], loaded.inputs[1], row), p.third.data(), p.third.size() * 4);
+      std::memcpy(Row(blobs[0], loaded.inputs[0], row), p.wrist.data(),
+                  p.wrist.size() * sizeof(float));
+      std::memcpy(Row(blobs[1], loaded.inputs[1], row), p.third.data(),
+                  p.third.size() * sizeof(float));
       std::memcpy(Row(blobs[2], loaded.inputs[2], row), p.state, sizeof p.state);
       NoiseDraws(key, n, Row(blobs[3], noise, row), noise.per_row);
     }
@@ -624,7 +626,7 @@ void OnnxAdvantageScorer::Impl::RunPass(std::span<const Pending> group,
       for (int cam = 0; cam < 2; ++cam) {
         const std::vector<float>& planes = p.images[2 * i + cam];
         std::memcpy(Row(blobs[3 * i + cam], loaded.inputs[3 * i + cam], r), planes.data(),
-                    planes.size() * 4);
+                    planes.size() * sizeof(float));
       }
       std::memcpy(Row(blobs[3 * i + 2], loaded.inputs[3 * i + 2], r), p.states[i],
                   sizeof p.states[i]);

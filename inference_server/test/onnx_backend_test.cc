@@ -478,6 +478,16 @@ TEST_F(OnnxPolicyTest, MissingFileIsNotFoundAndNonOnnxBytesAreDataLoss) {
   ExpectLoadRefused(not_onnx.status(), StatusCode::kDataLoss, {"not an ONNX model"});
 }
 
+TEST_F(OnnxPolicyTest, FileCutInHalfIsDataLoss) {
+  auto bytes = ReadFileBytes(Path("policy.onnx"), 1 << 20);
+  ASSERT_TRUE(bytes.ok());
+  std::ofstream(Path("half.onnx"), std::ios::binary) << bytes->substr(0, bytes->size() / 2);
+
+  auto model = OnnxPolicyModel::Load(Spec("half.onnx"), Options());
+
+  ExpectLoadRefused(model.status(), StatusCode::kDataLoss, {"malformed protobuf"});
+}
+
 // ------------------------------------------------------------------------- advantage
 
 TEST_F(OnnxAdvantageTest, ScoresOfABatchEqualNumpyWithin1e4FromOneForwardPass) {
