@@ -17,8 +17,18 @@ target_link_libraries(hilumi_inference
   PRIVATE hilumi_models hilumi_dataset opencv_core opencv_imgproc opencv_imgcodecs)
 hilumi_strict_warnings(hilumi_inference)
 
+# The onnx backend: user models run by OpenCV DNN (docs/onnx.md).
+target_sources(hilumi_inference PRIVATE src/onnx_backend.cc src/onnx_graph_info.cc)
+target_link_libraries(hilumi_inference PRIVATE opencv_dnn)
+
 if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_inference_test
     SOURCES test/validate_test.cc test/pool_test.cc
     LIBS hilumi_inference opencv_core opencv_imgproc opencv_imgcodecs)
+
+  # The onnx backend's tests build their models with Debian's python3-onnx at run time.
+  target_sources(hilumi_inference_test PRIVATE test/onnx_backend_test.cc)
+  target_compile_definitions(hilumi_inference_test PRIVATE
+    HILUMI_PYTHON="/usr/bin/python3"
+    HILUMI_ONNX_MODEL_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/test/make_onnx_models.py")
 endif()
