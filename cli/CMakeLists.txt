@@ -7,6 +7,11 @@ target_link_libraries(hilumi_cli_lib
          CLI11::CLI11
   PRIVATE opencv_core opencv_imgproc opencv_imgcodecs)
 hilumi_strict_warnings(hilumi_cli_lib)
+if(HILUMI_BUILD_TRANSPORT)
+  target_sources(hilumi_cli_lib PRIVATE pool_commands.cc)
+  target_link_libraries(hilumi_cli_lib PUBLIC hilumi_inference hilumi_config)
+  target_compile_definitions(hilumi_cli_lib PUBLIC HILUMI_WITH_TRANSPORT)
+endif()
 
 add_executable(hilumi main.cc)
 target_link_libraries(hilumi PRIVATE hilumi_cli_lib CLI11::CLI11)

@@ -28,8 +28,6 @@ const std::vector<Planned> kPlanned = {
      "the demo issue"},
     {"station", "run an operator station: camera + pose sources, detectors, spool, upload",
      "the station issue"},
-    {"serve", "run an inference server (reference | openpi | onnx | synthetic backend)",
-     "the inference server issue"},
     {"coordinator", "run the round coordinator (budgets, leases, ledger, datasets)",
      "the coordinator issue"},
     {"admin", "plan, start, pause, resume, abort and inspect rounds (--json for scripts)",
@@ -107,6 +105,9 @@ int main(int argc, char** argv) {
   hilumi::cli::AddSimCommands(app, commands);
   hilumi::cli::AddDatasetCommands(app, commands);
   hilumi::cli::AddTrainCommands(app, commands);
+#ifdef HILUMI_WITH_TRANSPORT
+  hilumi::cli::AddPoolCommands(app, commands);
+#endif
 
   std::vector<CLI::App*> planned;
   for (const Planned& p : kPlanned) {

@@ -10,10 +10,11 @@ add_library(hilumi_inference
   src/synthetic_backend.cc
   src/reference_backend.cc
   src/server.cc
-  src/pool_client.cc)
+  src/pool_client.cc
+  src/observation.cc)
 target_include_directories(hilumi_inference PUBLIC include)
 target_link_libraries(hilumi_inference
-  PUBLIC hilumi_base hilumi_config hilumi_transport hilumi_msg hilumi_metrics yaml-cpp
+  PUBLIC hilumi_base hilumi_config hilumi_transport hilumi_msg hilumi_metrics hilumi_dataset yaml-cpp
   PRIVATE hilumi_models hilumi_dataset opencv_core opencv_imgproc opencv_imgcodecs)
 hilumi_strict_warnings(hilumi_inference)
 

@@ -12,6 +12,7 @@
 #include "backends.h"
 #include "hilumi/base/sha256.h"
 #include "hilumi/config/yaml.h"
+#include "hilumi/inference/observation.h"
 #include "hilumi/models/advantage_model.h"
 #include "hilumi/models/features.h"
 #include "hilumi/models/reference_policy.h"
@@ -19,28 +20,8 @@
 namespace hilumi::inference::internal {
 namespace {
 
-dataset::PoseVector ToPose(const msg::ActionPose& p) {
-  return {static_cast<float>(p.position().x()),    static_cast<float>(p.position().y()),
-          static_cast<float>(p.position().z()),    static_cast<float>(p.orientation().w()),
-          static_cast<float>(p.orientation().x()), static_cast<float>(p.orientation().y()),
-          static_cast<float>(p.orientation().z()), static_cast<float>(p.gripper())};
-}
-
-msg::ActionPose FromPose(const dataset::PoseVector& v) {
-  msg::ActionPose p;
-  p.position().x(v[0]);
-  p.position().y(v[1]);
-  p.position().z(v[2]);
-  p.orientation().w(v[3]);
-  p.orientation().x(v[4]);
-  p.orientation().y(v[5]);
-  p.orientation().z(v[6]);
-  p.gripper(v[7]);
-  return p;
-}
-
 Result<Eigen::VectorXd> Features(const msg::Observation& o) {
-  return models::ObservationFeatures(o.wrist().data(), o.third().data(), ToPose(o.state()));
+  return models::ObservationFeatures(o.wrist().data(), o.third().data(), PoseFromMsg(o.state()));
 }
 
 uint64_t FrameSeed(uint64_t seed, const msg::FrameId& id) {
@@ -84,11 +65,11 @@ class ReferencePolicyModel final : public PolicyModel {
     HILUMI_ASSIGN_OR_RETURN(Eigen::VectorXd features, Features(r.observation()));
     HILUMI_ASSIGN_OR_RETURN(
         std::vector<models::PoseChunk> chunks,
-        policy_.Sample(features, ToPose(r.observation().state()), r.prompt(), r.num_samples(),
+        policy_.Sample(features, PoseFromMsg(r.observation().state()), r.prompt(), r.num_samples(),
                        FrameSeed(seed_, r.observation().id())));
     std::vector<msg::ActionChunk> result(chunks.size());
     for (size_t k = 0; k < chunks.size(); ++k) {
-      for (const dataset::PoseVector& v : chunks[k]) result[k].actions().push_back(FromPose(v));
+      for (const dataset::PoseVector& v : chunks[k]) result[k].actions().push_back(PoseToMsg(v));
     }
     return result;
   }

@@ -189,9 +189,9 @@ Status Server::Impl::SetUpMetrics() {
   HILUMI_ASSIGN_OR_RETURN(retired_, metrics_.AddCounter("hilumi_server_model_retired_total",
                                                         "Model versions dropped after a swap"));
   HILUMI_ASSIGN_OR_RETURN(latency_ms_,
-                          metrics_.AddHistogram("hilumi_server_latency_ms",
-                                                "Receive to reply, milliseconds, answered requests",
-                                                metrics::LatencyBucketsMs()));
+                          metrics_.AddHistogram("hilumi_server_latency_seconds",
+                                                "Receive to reply of answered requests",
+                                                metrics::LatencyBucketsSeconds()));
   HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackGauge(
       "hilumi_server_serving", "1 while the server serves, 0 while loading or draining", {},
       [this] {
@@ -218,12 +218,11 @@ Status Server::Impl::SetUpLane(Lane<Req, Rep>& lane, msg::ModelKind kind) {
   HILUMI_ASSIGN_OR_RETURN(lane.causes.internal, counter("internal"));
   HILUMI_ASSIGN_OR_RETURN(
       lane.queue_ms,
-      metrics_.AddHistogram("hilumi_server_queue_ms", "Time in the server queue, milliseconds",
-                            metrics::LatencyBucketsMs(), k));
+      metrics_.AddHistogram("hilumi_server_queue_seconds", "Time in the server queue",
+                            metrics::LatencyBucketsSeconds(), k));
   HILUMI_ASSIGN_OR_RETURN(
-      lane.model_ms,
-      metrics_.AddHistogram("hilumi_server_model_ms", "Time of one model call, milliseconds",
-                            metrics::LatencyBucketsMs(), k));
+      lane.model_ms, metrics_.AddHistogram("hilumi_server_model_seconds", "Time of one model call",
+                                           metrics::LatencyBucketsSeconds(), k));
   HILUMI_ASSIGN_OR_RETURN(
       lane.batch_size, metrics_.AddHistogram("hilumi_server_batch_size", "Requests per model call",
                                              {1, 2, 4, 8, 16, 32, 64}, k));
@@ -249,11 +248,12 @@ Status Server::Impl::SetUpLane(Lane<Req, Rep>& lane, msg::ModelKind kind) {
   const metrics::Labels kc = {{"kind", KindName(kind)}};
   auto* replier = lane.replier.get();
   HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackGauge(
-      "hilumi_server_rejected_full", "Requests answered RESOURCE_EXHAUSTED (capacity reached)", kc,
+      "hilumi_server_rejected_full_requests",
+      "Requests answered RESOURCE_EXHAUSTED since start (capacity reached)", kc,
       [replier] { return static_cast<double>(replier->stats().rejected_full); }));
   HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackGauge(
-      "hilumi_server_expired_on_arrival",
-      "Requests whose budget had ended when they arrived (dropped unanswered)", kc,
+      "hilumi_server_expired_on_arrival_requests",
+      "Requests whose budget had ended when they arrived, since start (dropped unanswered)", kc,
       [replier] { return static_cast<double>(replier->stats().expired); }));
   lane.worker = std::thread([this, &lane] { Work(lane); });
   return Status::Ok();
@@ -442,12 +442,12 @@ void Server::Impl::RunBatch(Lane<Req, Rep>& lane, std::vector<typename Lane<Req,
   lane.call_started_ns.store(0);
   const double model_ms = MsSince(start);
   lane.batches->Increment();
-  lane.model_ms->Observe(model_ms);
+  lane.model_ms->Observe(model_ms / 1000.0);
   lane.batch_size->Observe(static_cast<double>(batch.size()));
   for (size_t i = 0; i < live.size(); ++i) {
     auto& job = *live[i];
     const double queue_ms = std::chrono::duration<double, std::milli>(start - job.enqueued).count();
-    lane.queue_ms->Observe(queue_ms);
+    lane.queue_ms->Observe(queue_ms / 1000.0);
     if (i >= results.size()) {
       lane.causes.internal->Increment();
       (void)job.handle.Fail(msg::REPLY_INTERNAL, "the backend returned too few results");
@@ -475,7 +475,7 @@ void Server::Impl::RunBatch(Lane<Req, Rep>& lane, std::vector<typename Lane<Req,
     const double total = MsSince(job.enqueued);
     if (job.handle.Send(std::move(reply)).ok()) {
       lane.causes.ok->Increment();
-      latency_ms_->Observe(total);
+      latency_ms_->Observe(total / 1000.0);
       mean_latency_ms_.store(0.9 * mean_latency_ms_.load() + 0.1 * total);
     } else {
       lane.causes.expired->Increment();

@@ -112,8 +112,8 @@ class MetricsRegistry {
   std::map<std::string, Family> families_;
 };
 
-// Standard latency buckets in milliseconds (0.1 ms .. 10 s).
-std::vector<double> LatencyBucketsMs();
+// Standard latency buckets in seconds (Prometheus base unit), 0.1 ms .. 10 s.
+std::vector<double> LatencyBucketsSeconds();
 
 }  // namespace hilumi::metrics
 
