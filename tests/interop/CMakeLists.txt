@@ -36,3 +36,19 @@ add_test(NAME interop.segment_transfer_survives_kill_9_of_either_side
          WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
 set_tests_properties(interop.segment_transfer_survives_kill_9_of_either_side PROPERTIES
                      TIMEOUT 300 LABELS interop)
+
+# The inference server pool across processes and vendors: a server killed with
+# SIGKILL mid-run (domains 120-123), a model version hot-swapped mid-run
+# (domains 124-127). Each runs 4 vendor combinations of 6 s.
+add_executable(hilumi_pool_driver pool_driver.cc)
+target_link_libraries(hilumi_pool_driver PRIVATE hilumi_inference CLI11::CLI11)
+hilumi_strict_warnings(hilumi_pool_driver)
+add_test(NAME interop.pool_survives_a_server_killed_mid_run
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_pool.sh $<TARGET_FILE:hilumi>
+                 $<TARGET_FILE:hilumi_pool_driver> failover 120)
+add_test(NAME interop.pool_hot_swaps_a_model_version_without_a_failed_request
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_pool.sh $<TARGET_FILE:hilumi>
+                 $<TARGET_FILE:hilumi_pool_driver> hotswap 124)
+set_tests_properties(interop.pool_survives_a_server_killed_mid_run
+                     interop.pool_hot_swaps_a_model_version_without_a_failed_request
+                     PROPERTIES TIMEOUT 240 LABELS interop RUN_SERIAL TRUE)
