@@ -350,8 +350,8 @@ void AddPoolCommands(CLI::App& root, Commands& out) {
 
   auto* query = root.add_subcommand(
       "query",
-      "Send one request built from a recorded episode frame to the pool and print the\n"
-      "answer and its timings (like openpi's simple client; for checking a server by hand).");
+      "policy | advantage: one request from a recorded episode frame to the pool, answer\n"
+      "and timings printed (like openpi's simple client; for checking a server by hand).");
   query->require_subcommand(1);
   for (msg::ModelKind kind : {msg::MODEL_POLICY, msg::MODEL_ADVANTAGE}) {
     auto qf = std::make_shared<QueryFlags>();

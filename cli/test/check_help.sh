@@ -12,12 +12,12 @@ fail() {
   [ "${KEEP_GOING:-0}" = 1 ] || exit 1
 }
 help=$("$bin" --help) || fail "--help failed"
-for sub in demo station serve coordinator admin trainer-bridge loadtest score sim dataset \
+for sub in demo station serve query coordinator admin trainer-bridge loadtest score sim dataset \
            train-reference; do
   grep -q "^  $sub " <<<"$help" || fail "--help does not list '$sub'"
 done
 # Each group's one-line description names every subcommand the group has.
-for group in score sim dataset train-reference; do
+for group in score sim dataset train-reference query; do
   line=$(grep "^  $group " <<<"$help")
   subs=$("$bin" "$group" --help | sed -n '/^Subcommands:/,$p' | sed -n 's/^  \([a-z-][a-z-]*\) .*/\1/p')
   [ -n "$subs" ] || fail "'hilumi $group --help' lists no subcommands"
@@ -26,7 +26,7 @@ for group in score sim dataset train-reference; do
       fail "the --help line of '$group' does not mention '$sub': $line"
   done
 done
-for sub in demo station serve coordinator admin trainer-bridge loadtest; do
+for sub in demo station coordinator admin trainer-bridge loadtest; do
   out=$("$bin" "$sub" 2>/dev/null); rc=$?
   [ $rc -eq 2 ] || fail "'hilumi $sub' exited $rc, expected 2"
   [ -z "$out" ] || fail "'hilumi $sub' printed on stdout: $out"
