@@ -3,20 +3,29 @@
 # pool client that stations use (server choice, budgets, failover).
 find_package(yaml-cpp REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs dnn)
+# openpi backend: msgpack-c for the wire format. Debian's msgpack-cxx installs
+# msgpack-config.cmake under cmake/msgpackc-cxx/ and names its target msgpackc-cxx.
+find_package(msgpack CONFIG REQUIRED)
 
 add_library(hilumi_inference
   src/validate.cc
   src/backend_registry.cc
   src/synthetic_backend.cc
-  src/reference_backend.cc)
+  src/reference_backend.cc
+  src/openpi_protocol.cc
+  src/msgpack_numpy.cc)
 target_include_directories(hilumi_inference PUBLIC include)
 target_link_libraries(hilumi_inference
   PUBLIC hilumi_base hilumi_config hilumi_transport hilumi_msg yaml-cpp
-  PRIVATE hilumi_models hilumi_dataset opencv_core opencv_imgproc opencv_imgcodecs)
+  PRIVATE hilumi_models hilumi_dataset opencv_core opencv_imgproc opencv_imgcodecs
+          msgpackc-cxx)
 hilumi_strict_warnings(hilumi_inference)
 
 if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_inference_test
     SOURCES test/validate_test.cc
-    LIBS hilumi_inference opencv_core opencv_imgproc opencv_imgcodecs)
+            test/openpi_protocol_test.cc
+    LIBS hilumi_inference opencv_core opencv_imgproc opencv_imgcodecs msgpackc-cxx)
+  # The openpi tests include the internal codec (src/).
+  target_include_directories(hilumi_inference_test PRIVATE src)
 endif()
