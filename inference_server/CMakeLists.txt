@@ -3,8 +3,10 @@
 # pool client that stations use (server choice, budgets, failover).
 find_package(yaml-cpp REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs dnn)
-# openpi backend: msgpack-c for the wire format. Debian's msgpack-cxx installs
-# msgpack-config.cmake under cmake/msgpackc-cxx/ and names its target msgpackc-cxx.
+# openpi backend: Boost.Beast (header-only) for the websocket client, msgpack-c
+# for the wire format. Debian's msgpack-cxx installs msgpack-config.cmake under
+# cmake/msgpackc-cxx/ and names its target msgpackc-cxx.
+find_package(Boost 1.74 REQUIRED)
 find_package(msgpack CONFIG REQUIRED)
 
 add_library(hilumi_inference
@@ -12,20 +14,26 @@ add_library(hilumi_inference
   src/backend_registry.cc
   src/synthetic_backend.cc
   src/reference_backend.cc
+  src/openpi_backend.cc
+  src/openpi_client.cc
   src/openpi_protocol.cc
   src/msgpack_numpy.cc)
 target_include_directories(hilumi_inference PUBLIC include)
 target_link_libraries(hilumi_inference
   PUBLIC hilumi_base hilumi_config hilumi_transport hilumi_msg yaml-cpp
   PRIVATE hilumi_models hilumi_dataset opencv_core opencv_imgproc opencv_imgcodecs
-          msgpackc-cxx)
+          Boost::headers msgpackc-cxx Threads::Threads)
 hilumi_strict_warnings(hilumi_inference)
 
 if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_inference_test
     SOURCES test/validate_test.cc
             test/openpi_protocol_test.cc
+            test/openpi_backend_test.cc
     LIBS hilumi_inference opencv_core opencv_imgproc opencv_imgcodecs msgpackc-cxx)
-  # The openpi tests include the internal codec (src/).
+  # The openpi tests: unit tests of the internal codec (src/), and the stand-in
+  # openpi server that openpi_backend_test.cc starts.
   target_include_directories(hilumi_inference_test PRIVATE src)
+  target_compile_definitions(hilumi_inference_test PRIVATE
+    HILUMI_OPENPI_STANDIN="${PROJECT_SOURCE_DIR}/tests/interop/openpi_standin.py")
 endif()

@@ -17,6 +17,7 @@ struct Entry {
 const std::vector<Entry>& Registry() {
   static const std::vector<Entry> entries = {
       {"reference", internal::CreateReferenceBackend},
+      {"openpi", internal::CreateOpenpiBackend},
       {"synthetic", internal::CreateSyntheticBackend},
   };
   return entries;

@@ -14,6 +14,8 @@ namespace hilumi::inference::internal {
 
 Result<std::unique_ptr<Backend>> CreateSyntheticBackend(const YAML::Node& config);
 Result<std::unique_ptr<Backend>> CreateReferenceBackend(const YAML::Node& config);
+// hilumi/inference/openpi_backend.h documents its config.
+Result<std::unique_ptr<Backend>> CreateOpenpiBackend(const YAML::Node& config);
 
 }  // namespace hilumi::inference::internal
 
