@@ -52,6 +52,8 @@ struct NdArray {
 };
 
 // One numpy scalar (np.generic): its dtype and the value Python's item() gives.
+// msgpack has one kind of non-negative integer, so such a value reads back as
+// uint64_t whatever its dtype; negative ones read as int64_t.
 struct NpGeneric {
   std::string dtype;
   std::variant<bool, int64_t, uint64_t, double> value;

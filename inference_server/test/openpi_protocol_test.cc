@@ -164,6 +164,17 @@ TEST(OpenpiMsgpackNumpy, RoundTripKeepsDtypeShapeAndBytesOfEverySupportedDtype) 
   }
 }
 
+TEST(OpenpiMsgpackNumpy, NpGenericRoundTripKeepsDtypeAndValueOfEachKind) {
+  const mn::NpGeneric cases[] = {
+      {"<f8", -1.25}, {"<i4", int64_t{-40000}}, {"<u8", uint64_t{1} << 63}, {"|b1", false}};
+  for (const mn::NpGeneric& in : cases) {
+    auto out = ReadScalar(Packed([&](mn::Packer& p) { mn::PackNpGeneric(p, in); }));
+    ASSERT_TRUE(out.ok()) << in.dtype << ": " << out.status().ToString();
+    EXPECT_EQ(out->dtype, in.dtype);
+    EXPECT_EQ(out->value, in.value) << in.dtype;
+  }
+}
+
 TEST(OpenpiMsgpackNumpy, ToDoublesConvertsHalfSignedUnsignedBoolAndByteOrder) {
   auto values = [](const char* dtype, std::string data) {
     return *mn::ToDoubles(mn::NdArray{dtype, {}, std::move(data)});
