@@ -24,6 +24,12 @@ target_link_libraries(hilumi_inference
   PRIVATE hilumi_models hilumi_dataset opencv_core opencv_imgproc opencv_imgcodecs
           Boost::headers msgpackc-cxx Threads::Threads)
 hilumi_strict_warnings(hilumi_inference)
+if(HILUMI_SANITIZE MATCHES "thread" AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  # GCC's -Wtsan flags the atomic_thread_fence inside Asio's handler calls (TSan
+  # does not model fences). Each connection's io_context runs on one thread and
+  # hand-offs between threads go through mutexes, so nothing relies on them.
+  set_source_files_properties(src/openpi_client.cc PROPERTIES COMPILE_OPTIONS -Wno-tsan)
+endif()
 
 if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_inference_test
