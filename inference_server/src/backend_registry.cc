@@ -18,6 +18,7 @@ const std::vector<Entry>& Registry() {
   static const std::vector<Entry> entries = {
       {"onnx", internal::CreateOnnxBackend},
       {"reference", internal::CreateReferenceBackend},
+      {"openpi", internal::CreateOpenpiBackend},
       {"synthetic", internal::CreateSyntheticBackend},
   };
   return entries;
