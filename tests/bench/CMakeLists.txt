@@ -24,6 +24,14 @@ add_executable(hilumi_raw_cyclone_bench transport/raw_cyclone_bench.cc)
 target_link_libraries(hilumi_raw_cyclone_bench PRIVATE hilumi_msg_cyclone_c CLI11::CLI11
                       Threads::Threads)
 hilumi_strict_warnings(hilumi_raw_cyclone_bench)
+# The inference pool benchmark's client (tests/bench/run_pool_bench.sh).
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+add_executable(hilumi_pool_bench pool_bench.cc)
+target_include_directories(hilumi_pool_bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(hilumi_pool_bench PRIVATE hilumi_inference CLI11::CLI11 opencv_core
+                      opencv_imgproc opencv_imgcodecs)
+hilumi_strict_warnings(hilumi_pool_bench)
+
 # Vendor headers trip -Wshadow/-Wextra; they are not ours to fix.
 set_source_files_properties(transport/raw_fastdds_bench.cc transport/raw_cyclone_bench.cc
   PROPERTIES COMPILE_OPTIONS "-Wno-shadow;-Wno-unused-parameter;-Wno-missing-field-initializers")
