@@ -279,8 +279,15 @@ TEST_P(TransportBehaviour, SubscriberDestroyedInsideItsOwnCallbackStopsCleanly) 
   auto pub = a->CreatePublisher<msg::OperatorEvent>(topics::kOperatorEvent);
   ASSERT_TRUE(pub.ok());
   ASSERT_TRUE(WaitFor([&] { return (*pub)->MatchedReaders() == 1 && sub->MatchedWriters() == 1; }));
+  // Publish until the first sample has arrived (what the test is about is the
+  // destruction inside the callback, not how soon a just-matched reader of the
+  // other vendor takes its first sample), then a few more that must not arrive.
+  auto first = destroyed.get_future();
+  for (int i = 0; i < 200 && first.wait_for(50ms) != std::future_status::ready; ++i) {
+    ASSERT_TRUE((*pub)->Publish(msg::OperatorEvent()).ok());
+  }
+  ASSERT_EQ(first.wait_for(0s), std::future_status::ready) << "no sample in 10 s";
   for (int i = 0; i < 5; ++i) ASSERT_TRUE((*pub)->Publish(msg::OperatorEvent()).ok());
-  ASSERT_EQ(destroyed.get_future().wait_for(10s), std::future_status::ready);
   std::this_thread::sleep_for(100ms);
   EXPECT_EQ(calls.load(), 1);
 }
