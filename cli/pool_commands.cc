@@ -10,6 +10,7 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <thread>
 
 #include "command.h"
 #include "hilumi/config/yaml.h"
@@ -53,6 +54,7 @@ struct ServeFlags {
   DdsFlags dds;
   std::string policy_model, policy_version, advantage_model, advantage_version;
   int http_port = 0;
+  bool http_port_given = false;
   bool no_follow = false;
 };
 
@@ -73,7 +75,9 @@ Status ReadServeConfig(const YAML::Node& root, inference::ServerOptions& o, YAML
   HILUMI_RETURN_IF_ERROR(config::Get(s, "http_port", &o.http_port, "server"));
   HILUMI_RETURN_IF_ERROR(config::Get(s, "http_address", &o.http_address, "server"));
   HILUMI_RETURN_IF_ERROR(config::Get(s, "host", &o.host, "server"));
-  *backend = root["backend"];
+  // A const node's missing key is an invalid node, and assigning one throws:
+  // test for the key first (a config without `backend:` is the normal case).
+  if (root.IsMap() && root["backend"]) *backend = root["backend"];
   const YAML::Node models = root["models"];
   if (models && !models.IsNull()) {
     if (!models.IsSequence()) return InvalidArgumentError("config: models must be a list");
@@ -107,7 +111,7 @@ std::string Join(const std::vector<std::string>& v) {
 int RunServe(const ServeFlags& f) {
   inference::ServerOptions o;
   o.server_id = f.server_id;
-  o.http_port = f.http_port;
+  o.http_port = f.http_port;  // the flag's default; a config's server.http_port overrides it
   o.follow_announcements = !f.no_follow;
   YAML::Node backend_config;
   if (!f.config.empty()) {
@@ -116,6 +120,7 @@ int RunServe(const ServeFlags& f) {
     const Status s = ReadServeConfig(*root, o, &backend_config);
     if (!s.ok()) return Fail("serve", s.WithContext(f.config));
   }
+  if (f.http_port_given) o.http_port = f.http_port;  // the flag wins over the config
   if (!f.policy_model.empty() || !f.policy_version.empty()) {
     o.models.push_back({f.policy_version.empty() ? "policy" : f.policy_version, msg::MODEL_POLICY,
                         f.policy_model, ""});
@@ -137,6 +142,11 @@ int RunServe(const ServeFlags& f) {
   auto server = inference::Server::Create(**participant, std::move(*backend), o);
   if (!server.ok()) return Fail("serve", server.status());
   auto st = (*server)->stats();
+  if (st.policy_versions.empty() && st.advantage_versions.empty()) {
+    std::printf("note: no model loaded yet; waiting for a hilumi/model_version announcement for "
+                "backend %s (or give --policy-version / --advantage-version / models:)\n",
+                f.backend.c_str());
+  }
   std::printf("serving %s backend=%s dds=%s domain=%u policy=[%s] advantage=[%s] metrics=%s\n",
               f.server_id.c_str(), f.backend.c_str(), f.dds.dds.c_str(), f.dds.domain,
               Join(st.policy_versions).c_str(), Join(st.advantage_versions).c_str(),
@@ -162,6 +172,15 @@ int RunServe(const ServeFlags& f) {
   }
   std::printf("draining %s\n", f.server_id.c_str());
   std::fflush(stdout);
+  // A running model call cannot be interrupted; do not wait for it for ever.
+  std::thread watchdog([] {
+    std::this_thread::sleep_for(std::chrono::seconds(10));
+    std::fprintf(stderr, "hilumi serve: a model call still runs 10 s after the stop signal; "
+                         "exiting without waiting for it\n");
+    std::fflush(stdout);
+    std::_Exit(kExitProblem);
+  });
+  watchdog.detach();
   (*server)->Drain(5000);
   st = (*server)->stats();
   std::printf("stopped %s answered=%llu\n", f.server_id.c_str(),
@@ -340,13 +359,18 @@ void AddPoolCommands(CLI::App& root, Commands& out) {
   serve->add_option("--advantage-model", sf->advantage_model, "advantage model to load (uri)");
   serve->add_option("--advantage-version", sf->advantage_version,
                     "its version id (default \"advantage\")");
-  serve
-      ->add_option("--http-port", sf->http_port,
-                   "port of /metrics and /healthz (0 = any free port, -1 = off)")
-      ->check(CLI::Range(-1, 65535))
-      ->capture_default_str();
+  CLI::Option* http =
+      serve
+          ->add_option("--http-port", sf->http_port,
+                       "port of /metrics and /healthz (0 = any free port, -1 = off; "
+                       "overrides server.http_port)")
+          ->check(CLI::Range(-1, 65535))
+          ->capture_default_str();
   serve->add_flag("--no-follow", sf->no_follow, "ignore model-version announcements");
-  out.push_back({serve, [sf] { return RunServe(*sf); }});
+  out.push_back({serve, [sf, http] {
+                   sf->http_port_given = http->count() > 0;
+                   return RunServe(*sf);
+                 }});
 
   auto* query = root.add_subcommand(
       "query",

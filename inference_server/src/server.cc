@@ -45,7 +45,8 @@ const char* KindName(msg::ModelKind kind) {
   return kind == msg::MODEL_POLICY ? "policy" : "advantage";
 }
 
-// The reply codes counted per cause, with their metric label.
+// Replies counted per reply code (hilumi_server_requests_total{kind,code}),
+// and refusals per cause (hilumi_server_refused_total{kind,cause}).
 struct Causes {
   metrics::Counter* ok;
   metrics::Counter* invalid;
@@ -53,6 +54,13 @@ struct Causes {
   metrics::Counter* unavailable;
   metrics::Counter* expired;
   metrics::Counter* internal;
+  // causes
+  metrics::Counter* validation;        // ValidatePolicyRequest / ValidateAdvantageRequest
+  metrics::Counter* backend_input;     // the backend found the input bad (e.g. a corrupt JPEG)
+  metrics::Counter* not_loaded;        // nothing of the kind loaded yet
+  metrics::Counter* draining;          // the server drains
+  metrics::Counter* expired_in_queue;  // budget ended before a worker took it
+  metrics::Counter* backend_error;     // the backend failed
 };
 
 }  // namespace
@@ -216,6 +224,17 @@ Status Server::Impl::SetUpLane(Lane<Req, Rep>& lane, msg::ModelKind kind) {
   HILUMI_ASSIGN_OR_RETURN(lane.causes.unavailable, counter("unavailable"));
   HILUMI_ASSIGN_OR_RETURN(lane.causes.expired, counter("deadline_exceeded"));
   HILUMI_ASSIGN_OR_RETURN(lane.causes.internal, counter("internal"));
+  auto cause = [&](const char* c) {
+    return metrics_.AddCounter("hilumi_server_refused_total",
+                               "Requests not answered with a result, per kind and cause",
+                               {{"kind", KindName(kind)}, {"cause", c}});
+  };
+  HILUMI_ASSIGN_OR_RETURN(lane.causes.validation, cause("validation"));
+  HILUMI_ASSIGN_OR_RETURN(lane.causes.backend_input, cause("bad_input"));
+  HILUMI_ASSIGN_OR_RETURN(lane.causes.not_loaded, cause("not_loaded"));
+  HILUMI_ASSIGN_OR_RETURN(lane.causes.draining, cause("draining"));
+  HILUMI_ASSIGN_OR_RETURN(lane.causes.expired_in_queue, cause("expired_in_queue"));
+  HILUMI_ASSIGN_OR_RETURN(lane.causes.backend_error, cause("backend_error"));
   HILUMI_ASSIGN_OR_RETURN(
       lane.queue_ms,
       metrics_.AddHistogram("hilumi_server_queue_seconds", "Time in the server queue",
@@ -247,13 +266,13 @@ Status Server::Impl::SetUpLane(Lane<Req, Rep>& lane, msg::ModelKind kind) {
           })));
   const metrics::Labels kc = {{"kind", KindName(kind)}};
   auto* replier = lane.replier.get();
-  HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackGauge(
-      "hilumi_server_rejected_full_requests",
-      "Requests answered RESOURCE_EXHAUSTED since start (capacity reached)", kc,
+  HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackCounter(
+      "hilumi_server_rejected_full_total",
+      "Requests answered RESOURCE_EXHAUSTED (capacity reached)", kc,
       [replier] { return static_cast<double>(replier->stats().rejected_full); }));
-  HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackGauge(
-      "hilumi_server_expired_on_arrival_requests",
-      "Requests whose budget had ended when they arrived, since start (dropped unanswered)", kc,
+  HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackCounter(
+      "hilumi_server_expired_on_arrival_total",
+      "Requests whose budget had ended when they arrived (dropped: the requester gave up)", kc,
       [replier] { return static_cast<double>(replier->stats().expired); }));
   lane.worker = std::thread([this, &lane] { Work(lane); });
   return Status::Ok();
@@ -279,6 +298,11 @@ Status Server::Impl::Start() {
         http_, metrics::HttpEndpoint::Create(
                    {options_.http_address, options_.http_port}, metrics_, [this]() -> Status {
                      if (draining_) return UnavailableError("draining");
+                     if (Hung()) {
+                       return UnavailableError(
+                           "hung: a model call has run for more than " +
+                           std::to_string(static_cast<int>(options_.hang_after_ms)) + " ms");
+                     }
                      if (!Serves(msg::MODEL_POLICY) && !Serves(msg::MODEL_ADVANTAGE)) {
                        return UnavailableError("loading: no model version to serve yet");
                      }
@@ -332,6 +356,7 @@ void Server::Impl::OnRequest(Lane<Req, Rep>& lane, const Req& request,
   const char* kind = KindName(lane.kind);
   if (draining_) {
     lane.causes.unavailable->Increment();
+    lane.causes.draining->Increment();
     (void)handle.Fail(msg::REPLY_UNAVAILABLE, "server " + options_.server_id + " is draining");
     return;
   }
@@ -343,6 +368,7 @@ void Server::Impl::OnRequest(Lane<Req, Rep>& lane, const Req& request,
   }
   if (!valid.ok()) {
     lane.causes.invalid->Increment();
+    lane.causes.validation->Increment();
     (void)handle.Fail(msg::REPLY_INVALID_ARGUMENT, valid.message());
     return;
   }
@@ -351,6 +377,7 @@ void Server::Impl::OnRequest(Lane<Req, Rep>& lane, const Req& request,
     const std::vector<std::string> served = Versions(lane.kind);
     if (served.empty()) {
       lane.causes.unavailable->Increment();
+      lane.causes.not_loaded->Increment();
       (void)handle.Fail(msg::REPLY_UNAVAILABLE,
                         "server " + options_.server_id + " has no " + kind + " model loaded yet");
       return;
@@ -422,6 +449,7 @@ void Server::Impl::RunBatch(Lane<Req, Rep>& lane, std::vector<typename Lane<Req,
   for (auto& j : jobs) {
     if (j.handle.deadline() <= start) {
       lane.causes.expired->Increment();
+      lane.causes.expired_in_queue->Increment();
       (void)j.handle.Fail(msg::REPLY_DEADLINE_EXCEEDED, "budget ended in the server queue");
     } else {
       live.push_back(&j);
@@ -450,6 +478,7 @@ void Server::Impl::RunBatch(Lane<Req, Rep>& lane, std::vector<typename Lane<Req,
     lane.queue_ms->Observe(queue_ms / 1000.0);
     if (i >= results.size()) {
       lane.causes.internal->Increment();
+      lane.causes.backend_error->Increment();
       (void)job.handle.Fail(msg::REPLY_INTERNAL, "the backend returned too few results");
       continue;
     }
@@ -457,6 +486,7 @@ void Server::Impl::RunBatch(Lane<Req, Rep>& lane, std::vector<typename Lane<Req,
     if (!result.ok()) {
       const bool bad_input = result.status().code() == StatusCode::kInvalidArgument;
       (bad_input ? lane.causes.invalid : lane.causes.internal)->Increment();
+      (bad_input ? lane.causes.backend_input : lane.causes.backend_error)->Increment();
       (void)job.handle.Fail(bad_input ? msg::REPLY_INVALID_ARGUMENT : msg::REPLY_INTERNAL,
                             result.status().message());
       continue;
@@ -571,7 +601,8 @@ void Server::Impl::RetireOld() {
       for (const auto& o : models_) {
         if (o->spec.kind != m.spec.kind) continue;
         ++same_kind;
-        newer = newer || (o->order > m.order && o->task == m.task);
+        // A model loaded at start has no task (""): any newer version of its kind replaces it.
+        newer = newer || (o->order > m.order && (o->task == m.task || m.task.empty()));
       }
       const bool unused = now - m.last_used_ns.load() > idle;
       if (newer && (unused || same_kind > 4)) {

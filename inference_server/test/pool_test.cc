@@ -185,6 +185,9 @@ TEST_F(PoolTest, BadRequestsAreRefusedWithTheReasonAndCountedPerCause) {
       metrics.find("hilumi_server_requests_total{kind=\"policy\",code=\"invalid_argument\"} 1"),
       std::string::npos)
       << metrics;
+  EXPECT_NE(metrics.find("hilumi_server_refused_total{kind=\"policy\",cause=\"validation\"} 1"),
+            std::string::npos)
+      << metrics;
 }
 
 TEST_F(PoolTest, AnAnnouncedVersionIsServedNextToTheOldOneThenTheOldIsDropped) {
@@ -203,6 +206,7 @@ TEST_F(PoolTest, AnAnnouncedVersionIsServedNextToTheOldOneThenTheOldIsDropped) {
   mv.kind(msg::MODEL_POLICY);
   mv.backend("synthetic");
   mv.round(2);
+  mv.task("stack-cube");  // v1, loaded at start, has no task: v2 still replaces it
   ASSERT_TRUE((*announcer)->Publish(mv).ok());
   // While v2 loads and after, v1 keeps being answered.
   for (int i = 0; i < 5; ++i) {

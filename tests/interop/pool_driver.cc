@@ -1,6 +1,5 @@
 // Simulated stations against a pool of `hilumi serve` processes, for the
-// failover and hot-swap tests (run_pool_failover.sh, run_pool_hotswap.sh)
-// and the pool benchmark.
+// failover and hot-swap tests (run_pool.sh).
 //
 //   hilumi_pool_driver --dds fastdds --domain 120 --stations 8 --seconds 6
 //       [--rate-hz 10] [--budget-ms 1500] [--servers 2] [--announce-at 2 --announce v2]
@@ -39,8 +38,8 @@ namespace {
 using namespace std::chrono_literals;
 using Clock = std::chrono::steady_clock;
 
-msg::PolicyRequest Request(const std::string& site, const std::string& station, uint64_t frame,
-                           const std::string& version) {
+msg::PolicyRequest Request(const std::string& site, const std::string& station, int index,
+                           uint64_t frame, const std::string& version) {
   msg::PolicyRequest r;
   auto& o = r.observation();
   o.id().site(site);
@@ -55,7 +54,8 @@ msg::PolicyRequest Request(const std::string& site, const std::string& station, 
     img->height(224);
     img->data(std::vector<uint8_t>(20000, static_cast<uint8_t>(frame)));  // ~a 224x224 JPEG
   }
-  o.state().position().x(0.001 * static_cast<double>(frame % 1000));
+  // Different for every station and frame: an answer to another request shows.
+  o.state().position().x(0.1 * index + 0.0001 * static_cast<double>(frame % 1000));
   o.state().orientation().w(1.0);
   o.state().gripper(0.5);
   r.prompt("stack the red cube on the blue cube Advantage: positive");
@@ -130,7 +130,7 @@ int Run(const std::string& dds, uint32_t domain, int stations, double seconds, d
         if (announced && !(*directory)->Serving(msg::MODEL_POLICY, announce).empty()) {
           version = announce;
         }
-        auto r = Request(site, station, frame, version);
+        auto r = Request(site, station, i, frame, version);
         const double x = r.observation().state().position().x();
         std::promise<inference::PolicyOutcome> done;
         clients[i]->SamplePolicy(r, std::chrono::milliseconds(budget_ms),
@@ -141,7 +141,8 @@ int Run(const std::string& dds, uint32_t domain, int stations, double seconds, d
         totals.ms.push_back(o.metrics.total_ms);
         if (o.metrics.attempts > 1) ++totals.failed_over;
         if (o.metrics.attempts > 2) ++totals.three_attempts;
-        if (o.metrics.total_ms > budget_ms + 20) ++totals.over_budget;  // executor slack
+        // 20 ms of slack: the callback runs on the executor after the deadline timer.
+        if (o.metrics.total_ms > budget_ms + 20) ++totals.over_budget;
         if (!o.result.ok()) {
           ++totals.failed;
           if (totals.errors.size() < 10) totals.errors.push_back(o.result.status().ToString());

@@ -2,10 +2,12 @@
 # The server pool across processes and vendors: two `hilumi serve` processes
 # (synthetic backend) and 8 simulated stations in one driver process
 # (pool_driver.cc), for each vendor combination below.
-#   failover: one server is killed with SIGKILL 2 s into a 6 s run. Passes
+#   failover: one server is killed with SIGKILL 2.5 s after both serve, in a
+#     6 s run. Passes
 #     when the driver says every request was answered OK within its budget
 #     in at most 2 attempts, by the version it asked for, with its own
-#     samples; and some request did fail over (the kill hit traffic).
+#     samples; some request did fail over (the kill hit traffic); and the
+#     driver's directory declared exactly one server lost.
 #   hotswap: policy version v2 is announced 2 s into the run; the servers
 #     load it (200 ms) next to v1 and the stations switch. Passes when no
 #     request failed, every reply names the version it asked for, and both
@@ -67,6 +69,7 @@ run_combo() {
     local moved
     moved=$(grep -o 'failed_over=[0-9]*' "$work/driver.log" | cut -d= -f2)
     [ "${moved:-0}" -ge 1 ] || fail "$tag: no request failed over; the kill proved nothing"
+    grep -q "lost_servers=1$" "$work/driver.log" || fail "$tag: the killed server was not declared lost"
   else
     grep -q "^version v1 " "$work/driver.log" || fail "$tag: no reply from v1"
     grep -q "^version v2 " "$work/driver.log" || fail "$tag: no reply from v2"

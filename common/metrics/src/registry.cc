@@ -145,6 +145,15 @@ Status MetricsRegistry::AddCallbackGauge(const std::string& name, const std::str
   return Status::Ok();
 }
 
+Status MetricsRegistry::AddCallbackCounter(const std::string& name, const std::string& help,
+                                           const Labels& labels, std::function<double()> read) {
+  HILUMI_ASSIGN_OR_RETURN(Series * s, Find(name, help, Type::kCounter, labels));
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (s->counter || s->read) return InvalidArgumentError("counter " + name + " already exists");
+  s->read = std::move(read);
+  return Status::Ok();
+}
+
 Result<Histogram*> MetricsRegistry::AddHistogram(const std::string& name, const std::string& help,
                                                  std::vector<double> upper_bounds,
                                                  const Labels& labels) {

@@ -52,6 +52,16 @@ TEST(Registry, HistogramBucketsAreCumulativeWithInfSumAndCount) {
             "lat_ms_bucket{le=\"+Inf\"} 4\nlat_ms_sum 56.5\nlat_ms_count 4\n");
 }
 
+TEST(Registry, CallbackCounterIsReadAtRenderAndMustEndInTotal) {
+  MetricsRegistry m;
+  uint64_t n = 1;
+  EXPECT_FALSE(m.AddCallbackCounter("dropped", "d", {}, [&] { return n; }).ok());
+  ASSERT_TRUE(m.AddCallbackCounter("dropped_total", "d", {}, [&] { return n; }).ok());
+  n = 5;
+  const std::string text = m.Render();
+  EXPECT_NE(text.find("# TYPE dropped_total counter\ndropped_total 5\n"), std::string::npos) << text;
+}
+
 TEST(Registry, CallbackGaugeIsReadAtRender) {
   MetricsRegistry m;
   double depth = 2;

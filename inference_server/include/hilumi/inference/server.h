@@ -51,9 +51,15 @@ struct ServerOptions {
   std::string host;                  // shown in the status ("" = this host's name)
   size_t capacity = 64;              // unanswered requests at most; more are RESOURCE_EXHAUSTED
   size_t max_batch = 8;              // requests per model call
-  double batch_wait_ms = 2.0;        // the first request of a batch waits this long for more
-  uint32_t heartbeat_ms = 200;       // status period; clients call a server lost after 3 missed
-  double hang_after_ms = 2000;       // a model call longer than this stops the heartbeat
+  // How long the first request of a batch waits for more. 0: no waiting;
+  // requests that arrive during a model call still form the next batch
+  // (docs/inference-server.md has the measurement behind the default).
+  double batch_wait_ms = 0.0;
+  uint32_t heartbeat_ms = 100;  // status period; clients call a server lost after 3 missed
+  // A model call longer than this stops the heartbeat (and /healthz says hung):
+  // with the defaults a hung server is lost to clients within 0.6 + 0.3 s.
+  // Raise it for backends whose calls are slower (openpi: N calls per request).
+  double hang_after_ms = 600;
   double retire_after_ms = 10000;    // an older version unused this long is dropped
   bool follow_announcements = true;  // load versions announced on hilumi/model_version
   std::vector<ModelSpec> models;     // loaded before serving starts
