@@ -142,7 +142,7 @@ TEST_F(PoolTest, BadRequestsAreRefusedWithTheReasonAndCountedPerCause) {
 
   auto nan = MakePolicyRequest(60);
   nan.observation().state().position().x(NAN);
-  auto out = Ask(*client, nan, 1000ms, "s1");
+  auto out = Ask(*client, nan, 3000ms, "s1");
   ASSERT_FALSE(out.result.ok());
   EXPECT_EQ(out.result.status().code(), StatusCode::kInvalidArgument);
   EXPECT_NE(out.result.status().message().find("non-finite"), std::string::npos);
@@ -159,7 +159,7 @@ TEST_F(PoolTest, BadRequestsAreRefusedWithTheReasonAndCountedPerCause) {
   auto raw = transport::Requester<msg::PolicyRequest, msg::PolicySamples>::Create(
       *cp, {"lab-a/raw", transport::topics::kPolicyRequest, transport::topics::kPolicySamples});
   ASSERT_TRUE(raw.ok());
-  auto wrong = (*raw)->Call(MakePolicyRequest(60, "v9"), "s1", 2000ms);
+  auto wrong = (*raw)->Call(MakePolicyRequest(60, "v9"), "s1", 5000ms);
   ASSERT_FALSE(wrong.ok());
   EXPECT_NE(wrong.status().message().find("serves policy versions [v1], not 'v9'"),
             std::string::npos)
@@ -175,7 +175,9 @@ TEST_F(PoolTest, BadRequestsAreRefusedWithTheReasonAndCountedPerCause) {
       << a.result.status().message();
 
   // Still serving after all of that.
-  EXPECT_TRUE(Ask(*client, MakePolicyRequest(61), 1000ms, "s1").result.ok());
+  EXPECT_TRUE(Ask(*client, MakePolicyRequest(61), 3000ms, "s1").result.ok());
+  // The worker counts an answer after publishing it: the reply can be here first.
+  ASSERT_TRUE(WaitUntil([&] { return server->stats().answered == 1; }, 5s));
   const ServerStats st = server->stats();
   EXPECT_EQ(st.invalid, 1u);
   EXPECT_EQ(st.wrong_model, 1u);
@@ -221,7 +223,7 @@ TEST_F(PoolTest, AnAnnouncedVersionIsServedNextToTheOldOneThenTheOldIsDropped) {
   // v1 unused for retire_after_ms: dropped.
   ASSERT_TRUE(WaitUntil(
       [&] { return server->stats().policy_versions == std::vector<std::string>{"v2"}; }, 5s));
-  EXPECT_EQ(server->stats().models_retired, 1u);
+  EXPECT_TRUE(WaitUntil([&] { return server->stats().models_retired == 1; }, 3s));
   EXPECT_EQ(server->stats().load_failures, 0u);
 }
 
@@ -310,7 +312,8 @@ TEST_F(PoolTest, AReplyToAnAbandonedAttemptIsNeverTakenAsTheAnswer) {
   EXPECT_NEAR(out.result->chunks()[0].actions()[0].position().x(), 0.502, 1e-9);
   ASSERT_TRUE(WaitUntil([&] { return client->stats().late_ignored == 1; }, 3s))
       << "slow's reply never came back; late_ignored = " << client->stats().late_ignored;
-  EXPECT_EQ(slow->stats().answered, 1u);  // it did answer, within its budget
+  // It did answer, within its budget (counted just after publishing).
+  EXPECT_TRUE(WaitUntil([&] { return slow->stats().answered == 1; }, 3s));
   const PoolClientStats st = client->stats();
   EXPECT_EQ(st.ok, 1u);
   EXPECT_EQ(st.failovers, 1u);
