@@ -143,9 +143,10 @@ int RunServe(const ServeFlags& f) {
   if (!server.ok()) return Fail("serve", server.status());
   auto st = (*server)->stats();
   if (st.policy_versions.empty() && st.advantage_versions.empty()) {
-    std::printf("note: no model loaded yet; waiting for a hilumi/model_version announcement for "
-                "backend %s (or give --policy-version / --advantage-version / models:)\n",
-                f.backend.c_str());
+    std::printf(
+        "note: no model loaded yet; waiting for a hilumi/model_version announcement for "
+        "backend %s (or give --policy-version / --advantage-version / models:)\n",
+        f.backend.c_str());
   }
   std::printf("serving %s backend=%s dds=%s domain=%u policy=[%s] advantage=[%s] metrics=%s\n",
               f.server_id.c_str(), f.backend.c_str(), f.dds.dds.c_str(), f.dds.domain,
@@ -175,8 +176,9 @@ int RunServe(const ServeFlags& f) {
   // A running model call cannot be interrupted; do not wait for it for ever.
   std::thread watchdog([] {
     std::this_thread::sleep_for(std::chrono::seconds(10));
-    std::fprintf(stderr, "hilumi serve: a model call still runs 10 s after the stop signal; "
-                         "exiting without waiting for it\n");
+    std::fprintf(stderr,
+                 "hilumi serve: a model call still runs 10 s after the stop signal; "
+                 "exiting without waiting for it\n");
     std::fflush(stdout);
     std::_Exit(kExitProblem);
   });
@@ -239,10 +241,15 @@ int RunQuery(const QueryFlags& f, msg::ModelKind kind) {
   auto client = inference::PoolClient::Create(
       **participant, {.client_id = "admin/query", .max_attempts = 2}, nullptr);
   if (!client.ok()) return Fail(what, client.status());
+  const auto started = std::chrono::steady_clock::now();
   auto version = PickVersion((*client)->directory(), kind, f);
   if (!version.ok()) return Fail(what, version.status());
   const std::string instruction = f.prompt.empty() ? episode->meta.task : f.prompt;
-  const auto budget = std::chrono::milliseconds(f.timeout_ms);
+  // One budget for discovery and the answer.
+  const auto budget = std::max(std::chrono::milliseconds(1),
+                               std::chrono::milliseconds(f.timeout_ms) -
+                                   std::chrono::duration_cast<std::chrono::milliseconds>(
+                                       std::chrono::steady_clock::now() - started));
   nlohmann::json out;
   inference::CallMetrics metrics;
   Status status;

@@ -451,6 +451,8 @@ class PoolClient::Impl : public std::enable_shared_from_this<PoolClient::Impl> {
 
   template <typename Req, typename Rep>
   void Expire(uint64_t id);
+  template <typename Req, typename Rep>
+  Status NoServer(const Call<Req, Rep>& call) const;
 
   transport::Participant& participant_;
   PoolClientOptions options_;
@@ -488,9 +490,15 @@ void PoolClient::Impl::Submit(msg::ModelKind kind, Req request, std::chrono::mil
                              ? InvalidArgumentError("budget must be > 0 ms")
                              : ResourceExhaustedError(std::to_string(options_.max_in_flight) +
                                                       " requests of this client already wait");
-      ++stats_.failed;
-      auto c = call;
-      participant_.executor().Post([c, why] { c->done(Outcome<Rep>{why, c->metrics}); });
+      // Answered from the executor like every other outcome, through the
+      // calls table, so that a client destroyed first still answers it once.
+      call->last_error = why;
+      calls.emplace(call->id, call);
+      std::weak_ptr<Impl> weak = weak_from_this();
+      const uint64_t id = call->id;
+      call->park_timer = participant_.executor().ScheduleAt(Clock::now(), [weak, id] {
+        if (auto self = weak.lock()) self->Expire<Req, Rep>(id);
+      });
       return;
     }
     calls.emplace(call->id, call);
@@ -505,6 +513,7 @@ std::function<void()> PoolClient::Impl::Advance(const std::shared_ptr<Call<Req, 
   const auto now = Clock::now();
   const int max_attempts = call->target.empty() ? options_.max_attempts : 1;
   if (call->attempt >= max_attempts || now + std::chrono::milliseconds(2) >= call->deadline) {
+    if (call->attempt == 0 && call->last_error.ok()) return Finish<Req, Rep>(call, NoServer(*call));
     Status why = call->last_error.ok() ? DeadlineExceededError("budget ended") : call->last_error;
     return Finish<Req, Rep>(
         call, why.WithContext("after " + std::to_string(call->attempt) + " attempt(s)"));
@@ -639,6 +648,25 @@ void PoolClient::Impl::RetryParked() {
   }
 }
 
+// Why a call that never found a server ends: what it asked for, what was seen.
+template <typename Req, typename Rep>
+Status PoolClient::Impl::NoServer(const Call<Req, Rep>& call) const {
+  std::string seen;
+  for (const auto& v : directory_->Servers()) {
+    seen += (seen.empty() ? "" : "; ") + v.status.server_id() + (v.alive ? "" : " (lost)") + " [";
+    const auto& versions =
+        call.kind == msg::MODEL_POLICY ? v.status.policy_versions() : v.status.advantage_versions();
+    for (size_t i = 0; i < versions.size(); ++i) seen += (i ? ", " : "") + versions[i];
+    seen += "]";
+  }
+  const std::string kind = call.kind == msg::MODEL_POLICY ? "policy" : "advantage";
+  const std::string what =
+      call.target.empty() ? "no server serves " : "server '" + call.target + "' does not serve ";
+  return DeadlineExceededError(
+      what + kind + " version '" + call.request.model_version() +
+      "'; waited the whole budget (servers: " + (seen.empty() ? "none" : seen) + ")");
+}
+
 template <typename Req, typename Rep>
 void PoolClient::Impl::Expire(uint64_t id) {
   std::function<void()> after;
@@ -649,24 +677,7 @@ void PoolClient::Impl::Expire(uint64_t id) {
     if (it == calls.end() || !it->second->server.empty()) return;
     auto call = it->second;
     call->park_timer = 0;
-    std::string seen;
-    for (const auto& v : directory_->Servers()) {
-      seen += (seen.empty() ? "" : "; ") + v.status.server_id() + (v.alive ? "" : " (lost)") + " [";
-      const auto& versions = call->kind == msg::MODEL_POLICY ? v.status.policy_versions()
-                                                             : v.status.advantage_versions();
-      for (size_t i = 0; i < versions.size(); ++i) seen += (i ? ", " : "") + versions[i];
-      seen += "]";
-    }
-    const std::string kind = call->kind == msg::MODEL_POLICY ? "policy" : "advantage";
-    const std::string what = call->target.empty() ? "no server serves "
-                                                  : "server '" + call->target + "' does not serve ";
-    Status why =
-        call->last_error.ok()
-            ? DeadlineExceededError(
-                  what + kind + " version '" + call->request.model_version() +
-                  "'; waited the whole budget (servers: " + (seen.empty() ? "none" : seen) + ")")
-            : call->last_error;
-    after = Finish<Req, Rep>(call, why);
+    after = Finish<Req, Rep>(call, call->last_error.ok() ? NoServer(*call) : call->last_error);
   }
   if (after) after();
 }

@@ -33,6 +33,11 @@ uint64_t FrameSeed(uint64_t seed, const msg::FrameId& id) {
 }
 
 Status CheckArtifact(const ModelSpec& spec) {
+  if (spec.uri.empty()) {
+    return InvalidArgumentError("model " + spec.version +
+                                ": no model file given (--policy-model / --advantage-model, or "
+                                "models[].uri in the config)");
+  }
   if (spec.sha256.empty()) return Status::Ok();
   HILUMI_ASSIGN_OR_RETURN(std::string actual, Sha256File(spec.uri));
   if (actual != spec.sha256) {

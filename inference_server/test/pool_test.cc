@@ -335,17 +335,28 @@ TEST_F(PoolTest, ARequestWaitsWithinItsBudgetForAServerToAppear) {
 }
 
 TEST_F(PoolTest, DestroyingTheClientAnswersEveryOpenRequestOnce) {
+  // Two requests with an attempt in a slow server's model call, two waiting
+  // for a version nobody serves, one refused at once (budget 0).
+  auto sp = Join();
+  auto server = Serve(*sp, "slow", "latency_ms: 400");
   auto cp = Join();
   auto client = Client(*cp);
+  ASSERT_TRUE(client->directory().WaitFor(msg::MODEL_POLICY, "v1", 1, 5s));
   std::atomic<int> calls{0};
-  for (int i = 0; i < 3; ++i) {
-    client->SamplePolicy(MakePolicyRequest(60 + i), 10000ms, [&](PolicyOutcome out) {
-      EXPECT_EQ(out.result.status().code(), StatusCode::kUnavailable);
-      ++calls;
-    });
-  }
+  auto count = [&](PolicyOutcome out) {
+    EXPECT_FALSE(out.result.ok());
+    ++calls;
+  };
+  client->SamplePolicy(MakePolicyRequest(60), 10000ms, count);
+  client->SamplePolicy(MakePolicyRequest(61), 10000ms, count);
+  client->SamplePolicy(MakePolicyRequest(62, "v9"), 10000ms, count);
+  client->SamplePolicy(MakePolicyRequest(63, "v9"), 10000ms, count);
+  client->SamplePolicy(MakePolicyRequest(64), 0ms, count);
+  std::this_thread::sleep_for(100ms);  // the first two are in the model call
   client.reset();
-  EXPECT_EQ(calls.load(), 3);
+  EXPECT_EQ(calls.load(), 5);
+  std::this_thread::sleep_for(600ms);  // the slow server's replies arrive: nobody is called
+  EXPECT_EQ(calls.load(), 5);
 }
 
 }  // namespace
