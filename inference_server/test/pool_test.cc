@@ -195,7 +195,7 @@ TEST_F(PoolTest, BadRequestsAreRefusedWithTheReasonAndCountedPerCause) {
 TEST_F(PoolTest, AnAnnouncedVersionIsServedNextToTheOldOneThenTheOldIsDropped) {
   auto sp = Join();
   ServerOptions o;
-  o.retire_after_ms = 300;
+  o.retire_after_ms = 2000;  // long enough for the v1 requests below on a slow (TSan) build
   o.heartbeat_ms = 50;
   auto server = Serve(*sp, "s1", "load_ms: 50", o);
   auto cp = Join();

@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
-# Builds the base, math and transport unit tests with ASan + UBSan and with
-# TSan (the `asan` and `tsan` presets) and runs them; any sanitizer report
-# fails the run. TSan hides reports only through tsan.supp, which names the
-# vendor DDS libraries and nothing else (see its comments).
+# Builds the base, config, metrics, math, transport and inference unit tests
+# with ASan + UBSan and with TSan (the `asan` and `tsan` presets) and runs
+# them; any sanitizer report fails the run. TSan hides reports only through
+# tsan.supp, which names uninstrumented vendor libraries (DDS, OpenCV's GDAL
+# and TBB) and nothing else (see its comments).
 #
 # Usage: tests/sanitizers/run.sh [asan|tsan]...   (default: both)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-targets=(hilumi_base_test hilumi_math_test hilumi_transport_test)
-labels='unit:hilumi_(base|math|transport)_test'
+targets=(hilumi_base_test hilumi_config_test hilumi_metrics_test hilumi_math_test
+         hilumi_transport_test hilumi_inference_test)
+labels='unit:hilumi_(base|config|metrics|math|transport|inference)_test'
 supp="$PWD/tests/sanitizers/tsan.supp"
 for preset in "${@:-asan tsan}"; do
   for p in $preset; do
