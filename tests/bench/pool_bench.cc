@@ -56,7 +56,8 @@ void Print(const std::string& mode, const std::string& label, uint32_t n, std::v
   std::sort(us.begin(), us.end());
   auto pct = [&](double q) {
     if (us.empty()) return -1.0;
-    const size_t rank = std::clamp<size_t>(static_cast<size_t>(q * us.size() + 0.999999), 1, us.size());
+    const size_t rank =
+        std::clamp<size_t>(static_cast<size_t>(q * us.size() + 0.999999), 1, us.size());
     return us[rank - 1];
   };
   std::printf("pool_rtt,%s,%s,%u,%zu,%.1f,%.1f,%.1f,%.1f,%d\n", mode.c_str(), label.c_str(), n,
@@ -70,7 +71,8 @@ int RunPool(const std::string& dds, uint32_t domain, uint32_t n, int count, int 
   po.domain_id = domain;
   auto participant = hilumi::transport::Participant::Create(po);
   if (!participant.ok()) return 2;
-  auto client = inference::PoolClient::Create(**participant, {.client_id = "bench/client"}, nullptr);
+  auto client =
+      inference::PoolClient::Create(**participant, {.client_id = "bench/client"}, nullptr);
   if (!client.ok()) return 2;
   if (!(*client)->directory().WaitFor(msg::MODEL_POLICY, "r3", 1, 20s)) {
     std::fprintf(stderr, "pool bench: no server serves r3\n");
@@ -83,7 +85,8 @@ int RunPool(const std::string& dds, uint32_t domain, uint32_t n, int count, int 
     r.observation().id().frame(static_cast<uint64_t>(i));
     std::promise<inference::PolicyOutcome> done;
     const auto start = Clock::now();
-    (*client)->SamplePolicy(r, 2000ms, [&](inference::PolicyOutcome o) { done.set_value(std::move(o)); });
+    (*client)->SamplePolicy(r, 2000ms,
+                            [&](inference::PolicyOutcome o) { done.set_value(std::move(o)); });
     auto o = done.get_future().get();
     const double t = std::chrono::duration<double, std::micro>(Clock::now() - start).count();
     if (i < warmup) continue;
@@ -122,7 +125,8 @@ int RunOpenpi(const std::string& url, uint32_t connections, uint32_t n, int coun
     if (i < warmup) continue;
     if (out.size() != 1 || !out[0].ok() || out[0]->size() != n) {
       ++failed;
-      if (!out.empty() && !out[0].ok()) std::fprintf(stderr, "%s\n", out[0].status().ToString().c_str());
+      if (!out.empty() && !out[0].ok())
+        std::fprintf(stderr, "%s\n", out[0].status().ToString().c_str());
       continue;
     }
     us.push_back(t);

@@ -59,7 +59,8 @@ TEST(Registry, CallbackCounterIsReadAtRenderAndMustEndInTotal) {
   ASSERT_TRUE(m.AddCallbackCounter("dropped_total", "d", {}, [&] { return n; }).ok());
   n = 5;
   const std::string text = m.Render();
-  EXPECT_NE(text.find("# TYPE dropped_total counter\ndropped_total 5\n"), std::string::npos) << text;
+  EXPECT_NE(text.find("# TYPE dropped_total counter\ndropped_total 5\n"), std::string::npos)
+      << text;
 }
 
 TEST(Registry, CallbackGaugeIsReadAtRender) {

@@ -47,10 +47,10 @@
 namespace hilumi::inference {
 
 struct ServerOptions {
-  std::string server_id;             // unique in the pool; DDS partition rules (ValidateEndpointId)
-  std::string host;                  // shown in the status ("" = this host's name)
-  size_t capacity = 64;              // unanswered requests at most; more are RESOURCE_EXHAUSTED
-  size_t max_batch = 8;              // requests per model call
+  std::string server_id;  // unique in the pool; DDS partition rules (ValidateEndpointId)
+  std::string host;       // shown in the status ("" = this host's name)
+  size_t capacity = 64;   // unanswered requests at most; more are RESOURCE_EXHAUSTED
+  size_t max_batch = 8;   // requests per model call
   // How long the first request of a batch waits for more. 0: no waiting;
   // requests that arrive during a model call still form the next batch
   // (docs/inference-server.md has the measurement behind the default).

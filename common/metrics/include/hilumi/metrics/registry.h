@@ -86,8 +86,8 @@ class MetricsRegistry {
   Result<Histogram*> AddHistogram(const std::string& name, const std::string& help,
                                   std::vector<double> upper_bounds, const Labels& labels = {});
   // A counter kept elsewhere (e.g. by the transport), read by `read` at each Render.
-  Status AddCallbackCounter(const std::string& name, const std::string& help,
-                            const Labels& labels, std::function<double()> read);
+  Status AddCallbackCounter(const std::string& name, const std::string& help, const Labels& labels,
+                            std::function<double()> read);
   // A gauge whose value is read by `read` at each Render (e.g. a queue depth).
   Status AddCallbackGauge(const std::string& name, const std::string& help, const Labels& labels,
                           std::function<double()> read);
