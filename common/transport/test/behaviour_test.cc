@@ -120,17 +120,24 @@ TEST_P(TransportBehaviour, TypedSampleWithTwoLargeImagesArrivesIntact) {
   o.id().station("st-1");
   o.wrist().data(std::vector<uint8_t>(60000, 0x5a));
   o.third().data(std::vector<uint8_t>(60000, 0xa5));
-  ASSERT_TRUE((*pub)->Publish(o).ok());
-  ASSERT_TRUE(WaitFor([&] {
+  // Published until one arrives: a volatile Cyclone reader skips what a Fast
+  // DDS writer sends before it has synchronised with the writer, even after
+  // both report the match (seen under sanitizers in CI).
+  auto arrived = [&] {
     std::lock_guard<std::mutex> lock(mu);
     return !got.empty();
-  }));
+  };
+  for (int i = 0; i < 200 && !arrived(); ++i) {
+    ASSERT_TRUE((*pub)->Publish(o).ok());
+    WaitFor(arrived, 50ms);
+  }
+  ASSERT_TRUE(arrived()) << "nothing arrived in 10 s";
   {
     std::lock_guard<std::mutex> lock(mu);
     EXPECT_EQ(got[0], o);
   }
   // Counted once its handler returned, so it may lag the callback a little.
-  EXPECT_TRUE(WaitFor([&] { return (*sub)->stats().samples == 1u; }));
+  EXPECT_TRUE(WaitFor([&] { return (*sub)->stats().samples >= 1u; }));
 }
 
 TEST_P(TransportBehaviour, CallbacksRunOnTheExecutorNeverInsidePublish) {
@@ -147,9 +154,14 @@ TEST_P(TransportBehaviour, CallbacksRunOnTheExecutorNeverInsidePublish) {
   ASSERT_TRUE(pub.ok());
   ASSERT_TRUE(
       WaitFor([&] { return (*pub)->MatchedReaders() == 1 && (*sub)->MatchedWriters() == 1; }));
-  for (int i = 0; i < 10; ++i) ASSERT_TRUE((*pub)->Publish(msg::OperatorEvent()).ok());
-  ASSERT_TRUE(WaitFor([&] { return total.load() == 10; }));
-  EXPECT_EQ(on_executor.load(), 10);
+  // Rounds of 10 until 10 have arrived (see TypedSampleWithTwoLargeImages...).
+  for (int round = 0; round < 20 && total.load() < 10; ++round) {
+    for (int i = 0; i < 10; ++i) ASSERT_TRUE((*pub)->Publish(msg::OperatorEvent()).ok());
+    WaitFor([&] { return total.load() >= 10; }, 500ms);
+  }
+  ASSERT_GE(total.load(), 10);
+  std::this_thread::sleep_for(100ms);
+  EXPECT_EQ(on_executor.load(), total.load());
 }
 
 TEST_P(TransportBehaviour, UndecodableSampleGoesToOnInvalidNotOnSample) {
@@ -167,10 +179,17 @@ TEST_P(TransportBehaviour, UndecodableSampleGoesToOnInvalidNotOnSample) {
   ASSERT_TRUE(
       WaitFor([&] { return (*raw)->MatchedReaders() == 1 && (*sub)->MatchedWriters() == 1; }));
   const std::vector<uint8_t> garbage = {0, 1, 0, 0, 0xff, 0xff, 0xff, 0x7f};
-  ASSERT_TRUE((*raw)->WriteBytes(garbage).ok());
-  ASSERT_TRUE(WaitFor([&] { return bad.load() == 1; }));
+  // Written until one arrives: a volatile Cyclone reader skips what a Fast DDS
+  // writer sends before the reader has synchronised with it, even after both
+  // report the match (seen under TSan in CI); that is not what this tests.
+  for (int i = 0; i < 200 && bad.load() == 0; ++i) {
+    ASSERT_TRUE((*raw)->WriteBytes(garbage).ok());
+    WaitFor([&] { return bad.load() > 0; }, 50ms);
+  }
+  ASSERT_GT(bad.load(), 0) << "no garbage sample arrived in 10 s";
+  std::this_thread::sleep_for(100ms);  // the rest in flight
   EXPECT_EQ(good.load(), 0);
-  EXPECT_EQ((*sub)->stats().invalid, 1u);
+  EXPECT_EQ((*sub)->stats().invalid, static_cast<uint64_t>(bad.load()));
 }
 
 TEST_P(TransportBehaviour, LateJoinerGetsTransientLocalState) {
