@@ -37,6 +37,7 @@
 #include "hilumi/base/sha256.h"
 #include "hilumi/config/yaml.h"
 #include "hilumi/dataset/image.h"
+#include "hilumi/inference/observation.h"
 #include "onnx_graph_info.h"
 
 namespace hilumi::inference {
@@ -330,10 +331,8 @@ Result<std::vector<float>> Planes(const msg::Image& image, const BoundInput& in,
 }
 
 void StateRow(const msg::ActionPose& p, float* out) {
-  const double v[kPose] = {p.position().x(),    p.position().y(),    p.position().z(),
-                           p.orientation().w(), p.orientation().x(), p.orientation().y(),
-                           p.orientation().z(), p.gripper()};
-  for (int i = 0; i < kPose; ++i) out[i] = static_cast<float>(v[i]);
+  const dataset::PoseVector v = PoseFromMsg(p);
+  std::copy(v.begin(), v.end(), out);
 }
 
 // The dummy rows of the load-time pass: black frames, identity pose, gripper half open.

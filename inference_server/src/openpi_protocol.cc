@@ -9,6 +9,7 @@
 #include <opencv2/imgproc.hpp>
 #include <string>
 
+#include "hilumi/inference/observation.h"
 #include "msgpack_numpy.h"
 
 namespace hilumi::inference::internal {
@@ -45,11 +46,7 @@ Result<std::string> CameraPixels(const msg::Image& image, const std::string& nam
 }
 
 std::string StateBytes(const msg::ActionPose& s) {
-  const std::array<float, 8> v = {
-      static_cast<float>(s.position().x()),    static_cast<float>(s.position().y()),
-      static_cast<float>(s.position().z()),    static_cast<float>(s.orientation().w()),
-      static_cast<float>(s.orientation().x()), static_cast<float>(s.orientation().y()),
-      static_cast<float>(s.orientation().z()), static_cast<float>(s.gripper())};
+  const dataset::PoseVector v = PoseFromMsg(s);
   std::string out(sizeof(v), '\0');
   std::memcpy(out.data(), v.data(), sizeof(v));  // little-endian host: numpy "<f4"
   return out;
