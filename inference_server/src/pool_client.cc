@@ -448,6 +448,11 @@ class PoolClient::Impl : public std::enable_shared_from_this<PoolClient::Impl> {
 
   void OnServerLost(const std::string& server);
   void RetryParked();
+  // Advances every call of `kind` whose current server is `server` ("" = the
+  // parked ones); `lost` says the server was lost (mutex_ held).
+  template <typename Req, typename Rep>
+  void AdvanceOn(Kind<Req, Rep>& kind, const std::string& server, bool lost,
+                 std::vector<std::function<void()>>& afters);
 
   template <typename Req, typename Rep>
   void Expire(uint64_t id);
@@ -597,28 +602,28 @@ void PoolClient::Impl::OnAttempt(uint64_t id, int attempt, const std::string& se
   if (after) after();
 }
 
+template <typename Req, typename Rep>
+void PoolClient::Impl::AdvanceOn(Kind<Req, Rep>& kind, const std::string& server, bool lost,
+                                 std::vector<std::function<void()>>& afters) {
+  std::vector<std::shared_ptr<Call<Req, Rep>>> moved;
+  for (auto& [id, call] : kind.calls) {
+    if (call->server == server) moved.push_back(call);
+  }
+  for (auto& call : moved) {
+    if (lost) {
+      call->last_error = UnavailableError("server '" + server + "' was lost");
+      call->metrics.failover = "server '" + server + "' lost";
+    }
+    afters.push_back(Advance<Req, Rep>(call, lost));
+  }
+}
+
 void PoolClient::Impl::OnServerLost(const std::string& server) {
   std::vector<std::function<void()>> afters;
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    std::vector<std::shared_ptr<Call<msg::PolicyRequest, msg::PolicySamples>>> p;
-    for (auto& [id, call] : policy_.calls) {
-      if (call->server == server) p.push_back(call);
-    }
-    for (auto& call : p) {
-      call->last_error = UnavailableError("server '" + server + "' was lost");
-      call->metrics.failover = "server '" + server + "' lost";
-      afters.push_back(Advance<msg::PolicyRequest, msg::PolicySamples>(call, true));
-    }
-    std::vector<std::shared_ptr<Call<msg::AdvantageRequest, msg::AdvantageScore>>> a;
-    for (auto& [id, call] : advantage_.calls) {
-      if (call->server == server) a.push_back(call);
-    }
-    for (auto& call : a) {
-      call->last_error = UnavailableError("server '" + server + "' was lost");
-      call->metrics.failover = "server '" + server + "' lost";
-      afters.push_back(Advance<msg::AdvantageRequest, msg::AdvantageScore>(call, true));
-    }
+    AdvanceOn(policy_, server, true, afters);
+    AdvanceOn(advantage_, server, true, afters);
   }
   for (auto& f : afters) {
     if (f) f();
@@ -629,26 +634,14 @@ void PoolClient::Impl::RetryParked() {
   std::vector<std::function<void()>> afters;
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    std::vector<std::shared_ptr<Call<msg::PolicyRequest, msg::PolicySamples>>> p;
-    for (auto& [id, call] : policy_.calls) {
-      if (call->server.empty()) p.push_back(call);
-    }
-    for (auto& call : p)
-      afters.push_back(Advance<msg::PolicyRequest, msg::PolicySamples>(call, false));
-    std::vector<std::shared_ptr<Call<msg::AdvantageRequest, msg::AdvantageScore>>> a;
-    for (auto& [id, call] : advantage_.calls) {
-      if (call->server.empty()) a.push_back(call);
-    }
-    for (auto& call : a) {
-      afters.push_back(Advance<msg::AdvantageRequest, msg::AdvantageScore>(call, false));
-    }
+    AdvanceOn(policy_, "", false, afters);  // parked calls have no server
+    AdvanceOn(advantage_, "", false, afters);
   }
   for (auto& f : afters) {
     if (f) f();
   }
 }
 
-// Why a call that never found a server ends: what it asked for, what was seen.
 template <typename Req, typename Rep>
 Status PoolClient::Impl::NoServer(const Call<Req, Rep>& call) const {
   std::string seen;
