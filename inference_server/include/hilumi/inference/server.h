@@ -57,7 +57,7 @@ struct ServerOptions {
   double batch_wait_ms = 0.0;
   uint32_t heartbeat_ms = 100;  // status period; clients call a server lost after 3 missed
   // A model call longer than this stops the heartbeat (and /healthz says hung):
-  // with the defaults a hung server is lost to clients within 0.6 + 0.3 s.
+  // with the defaults a hung server is lost to clients after 0.6 + 0.3 s (by arithmetic).
   // Raise it for backends whose calls are slower (openpi: N calls per request).
   double hang_after_ms = 600;
   double retire_after_ms = 10000;    // an older version unused this long is dropped
