@@ -1,6 +1,8 @@
 // Client side of the pool benchmark (run_pool_bench.sh): times sequential
 // requests, one at a time, and prints one CSV line
 //   pool_rtt,<mode>,<label>,<n>,<count>,<p50_us>,<p90_us>,<p99_us>,<max_us>,<failed>
+// (mode pool also prints server_queue and server_model lines: the queue_ms
+// and model_ms the replies carry, in the same fields)
 //
 //   hilumi_pool_bench pool --dds fastdds --domain 233 --n 10 --count 1000
 //     PoolClient -> a `hilumi serve` process (version "r3"), the request of
@@ -78,10 +80,15 @@ int RunPool(const std::string& dds, uint32_t domain, uint32_t n, int count, int 
     std::fprintf(stderr, "pool bench: no server serves r3\n");
     return 2;
   }
-  std::vector<double> us;
+  std::vector<double> us, queue_us, model_us;
   int failed = 0;
+  // Built once: encoding two JPEGs takes over a millisecond of CPU, and doing
+  // it between round trips (as this benchmark first did) lets the other core
+  // fall idle, which on this VM more than doubled the measured round trip.
+  // The raw programs also send one prepared request back-to-back.
+  const msg::PolicyRequest base = Request(n);
   for (int i = 0; i < warmup + count; ++i) {
-    msg::PolicyRequest r = Request(n);
+    msg::PolicyRequest r = base;
     r.observation().id().frame(static_cast<uint64_t>(i));
     std::promise<inference::PolicyOutcome> done;
     const auto start = Clock::now();
@@ -95,8 +102,14 @@ int RunPool(const std::string& dds, uint32_t domain, uint32_t n, int count, int 
       continue;
     }
     us.push_back(t);
+    queue_us.push_back(o.result->queue_ms() * 1000.0);
+    model_us.push_back(o.result->model_ms() * 1000.0);
   }
   Print("pool", dds, n, us, failed);
+  // What the server says of its own share: time in its queue (executor hand-
+  // over to the lane worker included) and in the model call.
+  Print("server_queue", dds, n, queue_us, 0);
+  Print("server_model", dds, n, model_us, 0);
   return failed == 0 ? 0 : 1;
 }
 

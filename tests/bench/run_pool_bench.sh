@@ -19,12 +19,14 @@
 # Usage: tests/bench/run_pool_bench.sh [BUILD_DIR]   (default: build)
 # Environment: COUNT (timed round trips per cell, 1000), NCOUNT (timed
 #   N-sample runs per cell, 100), MODEL_MS (model time per call, 20),
+#   REPEAT (interleaved runs of the round-trip cells, 3; medians shown),
 #   DOMAIN0 (first DDS domain, 220; uses DOMAIN0..DOMAIN0+5).
 set -u
 build=${1:-build}
 COUNT=${COUNT:-1000}
 NCOUNT=${NCOUNT:-100}
 MODEL_MS=${MODEL_MS:-20}
+REPEAT=${REPEAT:-3}
 DOMAIN0=${DOMAIN0:-220}
 bin=$build/tests/bench
 hilumi=$build/hilumi
@@ -49,26 +51,35 @@ stop() { kill -TERM "$1" 2>/dev/null; wait "$1" 2>/dev/null; }
 for dds in fastdds cyclonedds; do
   raw=$bin/hilumi_raw_fastdds_bench
   [ $dds = cyclonedds ] && raw=$bin/hilumi_raw_cyclone_bench
-  echo "== $dds: raw DDS ping-pong, jpeg20k payload, $COUNT round trips" >&2
-  $raw --role replier --domain $domain --payload jpeg20k --lifetime 300 2>> "$work/raw.log" &
-  rp=$!
-  line=$($raw --role requester --domain $domain --payload jpeg20k --rate max --count "$COUNT" \
-    2>> "$work/raw.log" | grep '^rtt,')
-  stop $rp
-  p50=$(echo "$line" | cut -d, -f12); p99=$(echo "$line" | cut -d, -f14)
-  echo "raw,$dds,10,$p50,$p99" >> "$results"
-  domain=$((domain + 1))
+  # The round-trip cells, raw then hilumi, REPEAT times interleaved: the
+  # table shows the median of the runs' p50s and of their p99s.
+  for rep in $(seq 1 "$REPEAT"); do
+    echo "== $dds ($rep/$REPEAT): raw DDS ping-pong, jpeg20k payload, $COUNT round trips" >&2
+    $raw --role replier --domain $domain --payload jpeg20k --lifetime 300 2>> "$work/raw.log" &
+    rp=$!
+    line=$($raw --role requester --domain $domain --payload jpeg20k --rate max --count "$COUNT" \
+      2>> "$work/raw.log" | grep '^rtt,')
+    stop $rp
+    p50=$(echo "$line" | cut -d, -f12); p99=$(echo "$line" | cut -d, -f14)
+    echo "raw,$dds,10,$p50,$p99" >> "$results"
 
-  echo "== $dds: hilumi pool, synthetic backend with 0 ms model time" >&2
-  serve $dds $domain 0
-  line=$($bin/hilumi_pool_bench pool --dds $dds --domain $domain --n 10 --count "$COUNT" | grep '^pool_rtt,')
-  stop $server
-  echo "pool0,$dds,10,$(echo "$line" | cut -d, -f6),$(echo "$line" | cut -d, -f8)" >> "$results"
-  domain=$((domain + 1))
+    echo "== $dds ($rep/$REPEAT): hilumi pool, synthetic backend with 0 ms model time" >&2
+    serve $dds $((domain + 1)) 0
+    out=$($bin/hilumi_pool_bench pool --dds $dds --domain $((domain + 1)) --n 10 --count "$COUNT")
+    stop $server
+    line=$(echo "$out" | grep '^pool_rtt,pool,')
+    echo "pool0,$dds,10,$(echo "$line" | cut -d, -f6),$(echo "$line" | cut -d, -f8)" >> "$results"
+    for part in server_queue server_model; do
+      line=$(echo "$out" | grep "^pool_rtt,$part,")
+      echo "$part,$dds,10,$(echo "$line" | cut -d, -f6),$(echo "$line" | cut -d, -f8)" >> "$results"
+    done
+  done
+  domain=$((domain + 2))
 
   echo "== $dds: hilumi pool, N = 10 in one model call of $MODEL_MS ms" >&2
   serve $dds $domain "$MODEL_MS"
-  line=$($bin/hilumi_pool_bench pool --dds $dds --domain $domain --n 10 --count "$NCOUNT" | grep '^pool_rtt,')
+  line=$($bin/hilumi_pool_bench pool --dds $dds --domain $domain --n 10 --count "$NCOUNT" |
+    grep '^pool_rtt,pool,')
   stop $server
   echo "poolN,$dds,10,$(echo "$line" | cut -d, -f6),$(echo "$line" | cut -d, -f8)" >> "$results"
   domain=$((domain + 1))
@@ -87,15 +98,23 @@ echo "openpi1,websocket,10,$(echo "$line" | cut -d, -f6),$(echo "$line" | cut -d
 stop $sp
 
 /usr/bin/python3 - "$results" "$MODEL_MS" <<'PY'
-import csv, sys
-rows = {(r[0], r[1]): (float(r[3]), float(r[4])) for r in csv.reader(open(sys.argv[1]))}
+import csv, statistics, sys
+runs = {}
+for r in csv.reader(open(sys.argv[1])):
+    runs.setdefault((r[0], r[1]), []).append((float(r[3]), float(r[4])))
+# One row per cell: the median p50 and the median p99 over its runs.
+rows = {k: (statistics.median(p for p, _ in v), statistics.median(q for _, q in v))
+        for k, v in runs.items()}
 ms = sys.argv[2]
-print("| vendor | raw DDS ping-pong p50 / p99 (ms) | hilumi pool, 0 ms model p50 / p99 (ms) | ratio p50 | goal |")
-print("|---|---|---|---|---|")
+print("| vendor | raw DDS ping-pong p50 / p99 (ms) | hilumi pool, 0 ms model p50 / p99 (ms) "
+      "| ratio p50 / p99 | of it in the server's queue + model, p50 (ms) | goal p50 <= 2x |")
+print("|---|---|---|---|---|---|")
 for dds in ("fastdds", "cyclonedds"):
     raw, pool = rows[("raw", dds)], rows[("pool0", dds)]
+    server = rows[("server_queue", dds)][0] + rows[("server_model", dds)][0]
+    met = "met" if pool[0] <= 2 * raw[0] else "**not met**"
     print(f"| {dds} | {raw[0]/1e3:.2f} / {raw[1]/1e3:.2f} | {pool[0]/1e3:.2f} / {pool[1]/1e3:.2f} | "
-          f"{pool[0]/raw[0]:.2f}x | <= 2x |")
+          f"{pool[0]/raw[0]:.2f}x / {pool[1]/raw[1]:.2f}x | {server/1e3:.3f} | {met} |")
 print()
 base = rows[("openpi1", "websocket")]
 print(f"| N = 10 samples, {ms} ms model time per call | p50 / p99 (ms) | ratio p50 to openpi-style | goal |")
@@ -103,5 +122,6 @@ print("|---|---|---|---|")
 print(f"| openpi-style websocket + msgpack, 1 sample per call, 1 connection | {base[0]/1e3:.1f} / {base[1]/1e3:.1f} | 1 | |")
 for dds in ("fastdds", "cyclonedds"):
     p = rows[("poolN", dds)]
-    print(f"| hilumi pool on {dds}, N in one model call | {p[0]/1e3:.1f} / {p[1]/1e3:.1f} | {p[0]/base[0]:.2f}x | <= 0.5x |")
+    met = "met" if p[0] <= 0.5 * base[0] else "**not met**"
+    print(f"| hilumi pool on {dds}, N in one model call | {p[0]/1e3:.1f} / {p[1]/1e3:.1f} | {p[0]/base[0]:.2f}x | <= 0.5x: {met} |")
 PY
