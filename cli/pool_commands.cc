@@ -65,7 +65,7 @@ Status ReadServeConfig(const YAML::Node& root, inference::ServerOptions& o, YAML
   HILUMI_RETURN_IF_ERROR(
       config::OnlyKeys(s, "server",
                        {"capacity", "max_batch", "batch_wait_ms", "heartbeat_ms", "hang_after_ms",
-                        "retire_after_ms", "http_port", "http_address", "host"}));
+                        "retire_after_ms", "http_port", "http_address", "host", "id_check_ms"}));
   HILUMI_RETURN_IF_ERROR(config::Get(s, "capacity", &o.capacity, "server"));
   HILUMI_RETURN_IF_ERROR(config::Get(s, "max_batch", &o.max_batch, "server"));
   HILUMI_RETURN_IF_ERROR(config::Get(s, "batch_wait_ms", &o.batch_wait_ms, "server"));
@@ -75,6 +75,7 @@ Status ReadServeConfig(const YAML::Node& root, inference::ServerOptions& o, YAML
   HILUMI_RETURN_IF_ERROR(config::Get(s, "http_port", &o.http_port, "server"));
   HILUMI_RETURN_IF_ERROR(config::Get(s, "http_address", &o.http_address, "server"));
   HILUMI_RETURN_IF_ERROR(config::Get(s, "host", &o.host, "server"));
+  HILUMI_RETURN_IF_ERROR(config::Get(s, "id_check_ms", &o.id_check_ms, "server"));
   // A const node's missing key is an invalid node, and assigning one throws:
   // test for the key first (a config without `backend:` is the normal case).
   if (root.IsMap() && root["backend"]) *backend = root["backend"];

@@ -3,8 +3,9 @@
 # a synthetic server from a config file without a backend section, its
 # /healthz and /metrics (checked by promtool, Prometheus's own linter),
 # `query policy` and `query advantage` against it with --json, SIGTERM
-# draining; and refusals: unknown config key, unknown backend, missing
-# model file, o_{t-K} before the episode start.
+# draining; a second server under the same id refused while the first
+# serves, and accepted once the first drains; and refusals: unknown config
+# key, unknown backend, missing model file, o_{t-K} before the episode start.
 # Usage: check_serve.sh HILUMI WORKDIR
 set -u
 bin=$1
@@ -50,11 +51,30 @@ grep -q '"advantage":0.5' "$work/adv.json" || fail "query advantage: $(cat "$wor
 [ $? -eq 2 ] && grep -q 'o_{t-K} does not exist' "$work/err.txt" ||
   fail "query advantage before frame K: $(cat "$work/err.txt")"
 
+# A second server under the same id is refused, and leaves the first alone.
+"$bin" serve --backend synthetic --server-id check-1 --domain 128 --policy-version v1 \
+  > /dev/null 2> "$work/err.txt"
+[ $? -eq 2 ] && grep -q "server id 'check-1' is in use by a server that is serving" "$work/err.txt" ||
+  fail "a duplicate server id: $(cat "$work/err.txt")"
+"$bin" query policy --episode "$episode" --frame 61 --domain 128 --server check-1 > /dev/null ||
+  fail "the first server stopped answering after a duplicate was refused"
+
 kill -TERM $server
+# A server started under the id of one that is draining waits for it.
+"$bin" serve --backend synthetic --server-id check-1 --domain 128 --policy-version v1 \
+  --http-port -1 > "$work/serve2.log" 2>&1 &
+second=$!
 wait $server
 rc=$?
 [ $rc -eq 0 ] || fail "serve exited $rc on SIGTERM"
-grep -q '^stopped check-1 answered=2' "$work/serve.log" || fail "serve did not report its drain"
+grep -q '^stopped check-1 answered=3' "$work/serve.log" || fail "serve did not report its drain"
+for _ in $(seq 1 300); do grep -q '^serving' "$work/serve2.log" && break; sleep 0.05; done
+grep -q '^serving check-1' "$work/serve2.log" ||
+  fail "a server under a draining server's id did not start: $(cat "$work/serve2.log")"
+"$bin" query policy --episode "$episode" --frame 62 --domain 128 --server check-1 > /dev/null ||
+  fail "the restarted server did not answer"
+kill -TERM $second
+wait $second
 
 printf 'server:\n  capacty: 4\n' > "$work/typo.yaml"
 "$bin" serve --backend synthetic --server-id x --domain 128 --config "$work/typo.yaml" \

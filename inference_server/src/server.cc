@@ -12,6 +12,8 @@
 #include <deque>
 #include <map>
 #include <mutex>
+#include <optional>
+#include <set>
 #include <thread>
 
 #include "hilumi/metrics/http_endpoint.h"
@@ -74,6 +76,7 @@ class Server::Impl {
 
   ~Impl() {
     Drain(5000);
+    peers_.reset();  // its callbacks use the members below it
     // No handler runs after a replier's destructor; then nothing is queued any more.
     policy_.replier.reset();
     advantage_.replier.reset();
@@ -147,6 +150,9 @@ class Server::Impl {
   std::vector<std::string> Versions(msg::ModelKind kind) const;
   std::shared_ptr<Loaded> Find(msg::ModelKind kind, const std::string& version) const;
   bool Serves(msg::ModelKind kind) const;
+  Status WatchId();
+  Status WaitIdFree(Clock::time_point watch_started);
+  void OnPeerStatus(const msg::ServerStatus& s, const transport::SampleInfo& info);
 
   transport::Participant& participant_;
   std::unique_ptr<Backend> backend_;
@@ -174,6 +180,14 @@ class Server::Impl {
   std::thread loader_;
 
   std::unique_ptr<transport::Publisher<msg::ServerStatus>> status_pub_;
+  // Other servers' status, watched for one that uses this server's id.
+  std::unique_ptr<transport::Subscriber<msg::ServerStatus>> peers_;
+  std::mutex peers_mutex_;
+  std::condition_variable peers_wake_;
+  std::optional<transport::WriterId> own_writer_;  // set once status_pub_ exists
+  std::optional<msg::ServerStatus> twin_;          // the last foreign status with our id
+  std::set<std::string> reported_twins_;           // writers warned about while serving
+  metrics::Counter* twin_seen_ = nullptr;
   std::unique_ptr<transport::Subscriber<msg::ModelVersion>> announcements_;
   std::mutex heartbeat_mutex_;
   std::condition_variable heartbeat_wake_;
@@ -289,10 +303,23 @@ Status Server::Impl::Start() {
   if (options_.heartbeat_ms < 10 || options_.heartbeat_ms > 10000) {
     return InvalidArgumentError("server: heartbeat_ms must be 10..10000");
   }
+  if (!(options_.id_check_ms >= 0 && options_.id_check_ms <= 60000)) {
+    return InvalidArgumentError("server: id_check_ms must be 0..60000");
+  }
   HILUMI_RETURN_IF_ERROR(SetUpMetrics());
+  // Nothing is published under this id before it is known to be free:
+  // another server's status instance has the same key, and clients would
+  // take our LOADING for its state. The models load while the check runs.
+  const auto watch_started = Clock::now();
+  HILUMI_RETURN_IF_ERROR(WatchId());
   for (const ModelSpec& spec : options_.models) HILUMI_RETURN_IF_ERROR(Load(spec, ""));
+  HILUMI_RETURN_IF_ERROR(WaitIdFree(watch_started));
   HILUMI_ASSIGN_OR_RETURN(status_pub_,
                           participant_.CreatePublisher<msg::ServerStatus>(topics::kServerStatus));
+  {
+    std::lock_guard<std::mutex> lock(peers_mutex_);
+    own_writer_ = status_pub_->id();
+  }
   if (options_.http_port >= 0) {
     HILUMI_ASSIGN_OR_RETURN(
         http_, metrics::HttpEndpoint::Create(
@@ -322,6 +349,71 @@ Status Server::Impl::Start() {
                                                 topics::kModelVersion, cb));
   }
   return Status::Ok();
+}
+
+Status Server::Impl::WatchId() {
+  HILUMI_ASSIGN_OR_RETURN(
+      twin_seen_, metrics_.AddCounter("hilumi_server_duplicate_id_total",
+                                      "Status samples of another server that uses this id"));
+  transport::SubscriberCallbacks<msg::ServerStatus> cb;
+  cb.on_sample = [this](const msg::ServerStatus& s, const transport::SampleInfo& info) {
+    OnPeerStatus(s, info);
+  };
+  cb.on_instance_gone = [this](const msg::ServerStatus& last, transport::InstanceState) {
+    if (last.server_id() != options_.server_id) return;
+    std::lock_guard<std::mutex> lock(peers_mutex_);
+    if (!own_writer_) twin_.reset();  // before we publish, this instance is only the other's
+    peers_wake_.notify_all();
+  };
+  HILUMI_ASSIGN_OR_RETURN(
+      peers_, participant_.CreateSubscriber<msg::ServerStatus>(topics::kServerStatus, cb));
+  return Status::Ok();
+}
+
+void Server::Impl::OnPeerStatus(const msg::ServerStatus& s, const transport::SampleInfo& info) {
+  if (s.server_id() != options_.server_id) return;
+  std::lock_guard<std::mutex> lock(peers_mutex_);
+  if (own_writer_ && info.writer == *own_writer_) return;
+  twin_seen_->Increment();
+  twin_ = s;
+  peers_wake_.notify_all();
+  // Found while serving (both started within one check window, or discovery
+  // was slower than it): both now answer requests addressed to this id. Said
+  // once per foreign writer; the operator has to stop one of them.
+  if (own_writer_ && reported_twins_.insert(info.writer.ToString()).second) {
+    std::fprintf(stderr,
+                 "[%s] another server uses this id (host %s, backend %s, %s): requests to '%s' "
+                 "reach both; stop one of them\n",
+                 options_.server_id.c_str(), s.host().c_str(), s.backend().c_str(),
+                 s.metrics_url().empty() ? "no metrics URL" : s.metrics_url().c_str(),
+                 options_.server_id.c_str());
+  }
+}
+
+Status Server::Impl::WaitIdFree(Clock::time_point watch_started) {
+  const auto window = std::chrono::duration_cast<Clock::duration>(
+      std::chrono::duration<double, std::milli>(options_.id_check_ms));
+  // A twin that is draining is waited for, up to this long, so that a
+  // server can be restarted under its id while the old process finishes.
+  const auto drain_allowance = std::chrono::seconds(10);
+  std::unique_lock<std::mutex> lock(peers_mutex_);
+  while (true) {
+    const auto now = Clock::now();
+    if (twin_ && twin_->state() != msg::SERVER_DRAINING) break;
+    if (twin_ && now >= watch_started + window + drain_allowance) break;
+    if (!twin_ && now >= watch_started + window) return Status::Ok();
+    peers_wake_.wait_until(lock, twin_ ? watch_started + window + drain_allowance
+                                       : watch_started + window);
+  }
+  const msg::ServerStatus& t = *twin_;
+  const char* state = t.state() == msg::SERVER_DRAINING ? "still draining"
+                      : t.state() == msg::SERVER_LOADING ? "loading"
+                                                         : "serving";
+  return AlreadyExistsError(
+      "server id '" + options_.server_id + "' is in use by a server that is " + state +
+      " (host " + t.host() + ", backend " + t.backend() +
+      (t.metrics_url().empty() ? "" : ", " + t.metrics_url()) +
+      "): stop that one or give this one another --server-id");
 }
 
 bool Server::Impl::Serves(msg::ModelKind kind) const {

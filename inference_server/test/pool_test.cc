@@ -52,6 +52,8 @@ class PoolTest : public ::testing::Test {
         CreateBackend("synthetic", YAML::Load(backend_yaml.empty() ? "{}" : backend_yaml));
     EXPECT_TRUE(backend.ok()) << backend.status().ToString();
     o.server_id = id;
+    // The in-process bus hands a new subscriber the existing status at once.
+    o.id_check_ms = 20;
     if (o.models.empty()) {
       o.models = {{"v1", msg::MODEL_POLICY, "", ""}, {"a1", msg::MODEL_ADVANTAGE, "", ""}};
     }
@@ -357,6 +359,39 @@ TEST_F(PoolTest, DestroyingTheClientAnswersEveryOpenRequestOnce) {
   EXPECT_EQ(calls.load(), 5);
   std::this_thread::sleep_for(600ms);  // the slow server's replies arrive: nobody is called
   EXPECT_EQ(calls.load(), 5);
+}
+
+TEST_F(PoolTest, ASecondServerUnderAnIdInUseIsRefusedAndTheFirstKeepsServing) {
+  auto sp = Join();
+  auto first = Serve(*sp, "s1", "");
+  auto cp = Join();
+  auto client = Client(*cp);
+  ASSERT_TRUE(client->directory().WaitFor(msg::MODEL_POLICY, "v1", 1, 5s));
+  {
+    auto other = Join();
+    auto backend = CreateBackend("synthetic", YAML::Load("{}"));
+    ASSERT_TRUE(backend.ok());
+    ServerOptions o;
+    o.server_id = "s1";
+    o.id_check_ms = 200;
+    o.models = {{"v2", msg::MODEL_POLICY, "", ""}};
+    auto twin = Server::Create(*other, std::move(*backend), o);
+    ASSERT_FALSE(twin.ok());
+    EXPECT_EQ(twin.status().code(), StatusCode::kAlreadyExists);
+    EXPECT_NE(twin.status().message().find("server id 's1' is in use by a server that is serving"),
+              std::string::npos)
+        << twin.status().message();
+  }
+  // The refused server published nothing under the id: the first one's
+  // status instance is intact, its version is still listed, and it answers.
+  std::this_thread::sleep_for(300ms);  // > 3 heartbeats: a lost server would show
+  const auto views = client->directory().Serving(msg::MODEL_POLICY, "v1");
+  ASSERT_EQ(views.size(), 1u);
+  EXPECT_EQ(views[0].status.server_id(), "s1");
+  EXPECT_TRUE(client->directory().Serving(msg::MODEL_POLICY, "v2").empty());
+  const auto out = Ask(*client, MakePolicyRequest(60), 2000ms, "s1");
+  ASSERT_TRUE(out.result.ok()) << out.result.status().ToString();
+  EXPECT_EQ(out.result->model_version(), "v1");
 }
 
 }  // namespace

@@ -62,6 +62,11 @@ struct ServerOptions {
   double hang_after_ms = 600;
   double retire_after_ms = 10000;    // an older version unused this long is dropped
   bool follow_announcements = true;  // load versions announced on hilumi/model_version
+  // Before publishing anything, the server listens this long for another
+  // server's status with the same id and refuses to start if one is there
+  // (one that is draining is waited for, up to 10 s more). Long enough for
+  // DDS discovery on a LAN; 0 skips the check (in-process tests).
+  double id_check_ms = 1000;
   std::vector<ModelSpec> models;     // loaded before serving starts
   int http_port = -1;                // /metrics and /healthz: -1 = off, 0 = any free port
   std::string http_address = "127.0.0.1";
