@@ -19,9 +19,11 @@
 #include <memory>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "backends.h"
+#include "openpi_client.h"
 #include "hilumi/base/json.h"
 #include "hilumi/config/yaml.h"
 #include "hilumi/testing/temp_dir.h"
@@ -322,6 +324,110 @@ TEST(OpenpiBackend, ServerGoneIsUnavailableAtOnceAndServedAgainAfterItComesBack)
   ExpectError(gone.status(), StatusCode::kUnavailable, "Connection refused");
   EXPECT_LT(seconds, 1.0);
   EXPECT_TRUE(served.ok()) << served.status().ToString();
+}
+
+// The wait an OpenpiConnection announces when it refuses to reconnect yet
+// ("not reconnecting for another N ms after: ..."), -1 if the status is not that.
+int64_t AnnouncedWaitMs(const Status& s) {
+  const std::string marker = "not reconnecting for another ";
+  const size_t at = s.message().find(marker);
+  if (s.code() != StatusCode::kUnavailable || at == std::string::npos) return -1;
+  return std::stoll(s.message().substr(at + marker.size()));
+}
+
+// Accepts TCP connections on a loopback port and closes each at once (a
+// websocket handshake against it fails), counting them.
+class CountingListener {
+ public:
+  CountingListener() {
+    fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    EXPECT_EQ(::bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof(a)), 0);
+    EXPECT_EQ(::listen(fd_, 16), 0);
+    socklen_t len = sizeof(a);
+    ::getsockname(fd_, reinterpret_cast<sockaddr*>(&a), &len);
+    port_ = ntohs(a.sin_port);
+  }
+  ~CountingListener() { ::close(fd_); }
+  int port() const { return port_; }
+  // Accepts and closes what is waiting now; returns the total so far.
+  int Drain() {
+    pollfd p{fd_, POLLIN, 0};
+    while (::poll(&p, 1, 50) > 0) {
+      const int c = ::accept(fd_, nullptr, nullptr);
+      if (c < 0) break;
+      ::close(c);
+      ++accepted_;
+    }
+    return accepted_;
+  }
+
+ private:
+  int fd_ = -1;
+  int port_ = 0;
+  int accepted_ = 0;
+};
+
+TEST(OpenpiConnection, FailedOpensBackOffDoublingUpToTheMaximumAndARefusedOpenMakesNoAttempt) {
+  CountingListener listener;
+  internal::ConnectionOptions o;
+  o.server = *internal::ParseWsUrl("ws://127.0.0.1:" + std::to_string(listener.port()));
+  o.connect_timeout = std::chrono::milliseconds(150);  // shorter than every wait below
+  o.reconnect_initial = std::chrono::milliseconds(400);
+  o.reconnect_max = std::chrono::milliseconds(1000);
+  internal::OpenpiConnection c(o);
+
+  // Each failed open is followed by a refusal that names the wait, and the
+  // refusal is not a connection attempt. The waits: 400, 800, then 1000 (max).
+  const int64_t expected[] = {400, 800, 1000, 1000};
+  int attempts = 0;
+  for (int64_t wait : expected) {
+    SCOPED_TRACE("after failed open " + std::to_string(attempts + 1));
+    // Nothing answers the handshake, so the open fails after connect_timeout;
+    // from the second round on, Open() first sleeps out the rest of the
+    // previous wait (it is less than connect_timeout away).
+    const Status failed = c.Open();
+    EXPECT_FALSE(failed.ok());
+    EXPECT_EQ(AnnouncedWaitMs(failed), -1) << failed.ToString();  // a real attempt
+    EXPECT_EQ(listener.Drain(), ++attempts);
+    const Status refused = c.Open();
+    const int64_t announced = AnnouncedWaitMs(refused);
+    EXPECT_LE(announced, wait) << refused.ToString();
+    EXPECT_GT(announced, wait - 150) << refused.ToString();  // more than connect_timeout left
+    EXPECT_EQ(listener.Drain(), attempts);
+    // Sleep to within connect_timeout of the next attempt: the next Open()
+    // then waits the rest and tries.
+    std::this_thread::sleep_for(std::chrono::milliseconds(announced - 100));
+  }
+}
+
+TEST(OpenpiConnection, ASuccessfulOpenResetsTheBackoff) {
+  const int port = UnusedPort();
+  internal::ConnectionOptions o;
+  o.server = *internal::ParseWsUrl("ws://127.0.0.1:" + std::to_string(port));
+  o.connect_timeout = std::chrono::milliseconds(2000);
+  o.reconnect_initial = std::chrono::milliseconds(300);
+  o.reconnect_max = std::chrono::milliseconds(5000);
+  internal::OpenpiConnection c(o);
+  // Three refused opens (nothing listens): the next wait would be 2400 ms.
+  for (int i = 0; i < 3; ++i) EXPECT_FALSE(c.Open().ok());
+  auto server = StandIn::Start({"--port", std::to_string(port)});
+  ASSERT_TRUE(server);
+  const Status opened = c.Open();  // waits out 1200 ms (within connect_timeout), then opens
+  ASSERT_TRUE(opened.ok()) << opened.ToString();
+  server->Kill();
+  c.Close();
+  EXPECT_FALSE(c.Open().ok());  // refused again: the first failure since the success
+  // Reset, the wait before the next attempt is 300 ms, which Open() sleeps
+  // out and then tries. Without the reset it would be 2400 ms, more than
+  // connect_timeout, and Open() would refuse at once.
+  const auto start = Clock::now();
+  EXPECT_FALSE(c.Open().ok());
+  const double waited_ms = Seconds(start) * 1000;
+  EXPECT_GE(waited_ms, 290);
+  EXPECT_LT(waited_ms, 1200);  // not the 2400 ms the doubling would have reached
 }
 
 TEST(OpenpiBackend, StoppedServerIsDeadlineExceededWithinTheRequestTimeout) {
