@@ -402,18 +402,18 @@ Status Server::Impl::WaitIdFree(Clock::time_point watch_started) {
     if (twin_ && twin_->state() != msg::SERVER_DRAINING) break;
     if (twin_ && now >= watch_started + window + drain_allowance) break;
     if (!twin_ && now >= watch_started + window) return Status::Ok();
-    peers_wake_.wait_until(lock, twin_ ? watch_started + window + drain_allowance
-                                       : watch_started + window);
+    peers_wake_.wait_until(
+        lock, twin_ ? watch_started + window + drain_allowance : watch_started + window);
   }
   const msg::ServerStatus& t = *twin_;
-  const char* state = t.state() == msg::SERVER_DRAINING ? "still draining"
+  const char* state = t.state() == msg::SERVER_DRAINING  ? "still draining"
                       : t.state() == msg::SERVER_LOADING ? "loading"
                                                          : "serving";
-  return AlreadyExistsError(
-      "server id '" + options_.server_id + "' is in use by a server that is " + state +
-      " (host " + t.host() + ", backend " + t.backend() +
-      (t.metrics_url().empty() ? "" : ", " + t.metrics_url()) +
-      "): stop that one or give this one another --server-id");
+  return AlreadyExistsError("server id '" + options_.server_id +
+                            "' is in use by a server that is " + state + " (host " + t.host() +
+                            ", backend " + t.backend() +
+                            (t.metrics_url().empty() ? "" : ", " + t.metrics_url()) +
+                            "): stop that one or give this one another --server-id");
 }
 
 bool Server::Impl::Serves(msg::ModelKind kind) const {

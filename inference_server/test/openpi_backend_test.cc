@@ -23,10 +23,10 @@
 #include <vector>
 
 #include "backends.h"
-#include "openpi_client.h"
 #include "hilumi/base/json.h"
 #include "hilumi/config/yaml.h"
 #include "hilumi/testing/temp_dir.h"
+#include "openpi_client.h"
 #include "test_requests.h"
 
 namespace hilumi::inference {
