@@ -1,0 +1,20 @@
+# The coordinator: the ledger of rounds, budgets, leases and segments
+# (SQLite), and, on top of it, the coordinator service and admin tools.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3)
+
+add_library(hilumi_coordinator
+  src/sqlite.cc
+  src/ledger.cc)
+target_include_directories(hilumi_coordinator PUBLIC include)
+target_link_libraries(hilumi_coordinator
+  PUBLIC hilumi_base hilumi_dataset
+  PRIVATE PkgConfig::SQLITE3)
+hilumi_strict_warnings(hilumi_coordinator)
+
+if(HILUMI_BUILD_TESTS)
+  hilumi_add_gtest(hilumi_coordinator_test
+    SOURCES test/ledger_test.cc
+    LIBS hilumi_coordinator PkgConfig::SQLITE3)
+  target_include_directories(hilumi_coordinator_test PRIVATE src)
+endif()
