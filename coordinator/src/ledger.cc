@@ -57,6 +57,8 @@ CREATE TABLE shares(
   site TEXT NOT NULL REFERENCES sites(name),
   stream TEXT NOT NULL,
   share INTEGER NOT NULL,
+  stored INTEGER NOT NULL DEFAULT 0,    -- frames of stored segments
+  reserved INTEGER NOT NULL DEFAULT 0,  -- frames held by open and returned leases
   PRIMARY KEY(round, site, stream));
 CREATE TABLE transitions(
   id INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -194,9 +196,37 @@ std::vector<std::pair<std::string, uint32_t>> SplitBudget(uint32_t budget,
 
 class Ledger::Impl {
  public:
-  sql::Database db;
+  mutable sql::Database db;
+  mutable sql::StatementCache cache{&db};
   uint64_t epoch = 0;
   int schema = 0;
+
+  Result<sql::Borrowed> Stmt(std::string_view text) const { return cache.Get(text); }
+
+  // Adds to a site's stored and reserved frames of one stream.
+  Status Adjust(uint32_t round, const std::string& site, EpisodeStream s, int64_t stored,
+                int64_t reserved) {
+    HILUMI_ASSIGN_OR_RETURN(auto st, Stmt("UPDATE shares SET stored = stored + ?, reserved = "
+                                          "reserved + ? WHERE round=? AND site=? AND stream=?"));
+    st.Bind(1, stored)
+        .Bind(2, reserved)
+        .Bind(3, static_cast<int64_t>(round))
+        .Bind(4, site)
+        .Bind(5, StreamKey(s));
+    HILUMI_RETURN_IF_ERROR(st.Run());
+    if (db.Changes() != 1) {
+      return InternalError("ledger: no share row for round " + std::to_string(round) + ", site " +
+                           site);
+    }
+    return Status::Ok();
+  }
+
+  // What a lease holds back from its site now.
+  static int64_t Reservation(const LeaseInfo& l) {
+    if (l.state == "open") return static_cast<int64_t>(l.frames) - l.stored;
+    if (l.state == "returned") return std::max<int64_t>(0, int64_t{l.declared} - l.stored);
+    return 0;
+  }
 
   Status CreateOrMigrate() {
     HILUMI_ASSIGN_OR_RETURN(auto version_stmt, db.Prepare("PRAGMA user_version"));
@@ -242,11 +272,10 @@ class Ledger::Impl {
 
   Result<RoundInfo> ReadRound(uint32_t round) const {
     HILUMI_ASSIGN_OR_RETURN(
-        auto st, const_cast<sql::Database&>(db).Prepare(
-                     "SELECT task, budget, phase, stream_order, tau_p, tau_a, policy_version, "
-                     "advantage_version, lease_frames, lease_ttl_ms, start_at_ns, "
-                     "start_when_previous_ready, rebalance_after_ms, created_ns, started_ns "
-                     "FROM rounds WHERE round=?"));
+        auto st, Stmt("SELECT task, budget, phase, stream_order, tau_p, tau_a, policy_version, "
+                      "advantage_version, lease_frames, lease_ttl_ms, start_at_ns, "
+                      "start_when_previous_ready, rebalance_after_ms, created_ns, started_ns "
+                      "FROM rounds WHERE round=?"));
     st.Bind(1, static_cast<int64_t>(round));
     HILUMI_ASSIGN_OR_RETURN(const bool row, st.Step());
     if (!row) return NotFoundError("there is no round " + std::to_string(round));
@@ -269,8 +298,7 @@ class Ledger::Impl {
     info.created_ns = st.Int(13);
     info.started_ns = st.Int(14);
     HILUMI_ASSIGN_OR_RETURN(auto sites,
-                            const_cast<sql::Database&>(db).Prepare(
-                                "SELECT site FROM round_sites WHERE round=? ORDER BY position"));
+                            Stmt("SELECT site FROM round_sites WHERE round=? ORDER BY position"));
     sites.Bind(1, static_cast<int64_t>(round));
     while (true) {
       HILUMI_ASSIGN_OR_RETURN(const bool more, sites.Step());
@@ -280,39 +308,24 @@ class Ledger::Impl {
     return info;
   }
 
-  // share, stored and reserved frames of one site's stream.
+  // share, stored and reserved frames of one site's stream (0s before the start).
   Result<StreamProgress> Budget(uint32_t round, const std::string& site, EpisodeStream s) const {
-    auto& d = const_cast<sql::Database&>(db);
+    HILUMI_ASSIGN_OR_RETURN(auto st, Stmt("SELECT share, stored, reserved FROM shares WHERE "
+                                          "round=? AND site=? AND stream=?"));
+    st.Bind(1, static_cast<int64_t>(round)).Bind(2, site).Bind(3, StreamKey(s));
+    HILUMI_ASSIGN_OR_RETURN(const bool row, st.Step());
     StreamProgress p;
-    const std::string stream = StreamKey(s);
-    HILUMI_ASSIGN_OR_RETURN(auto share,
-                            d.Prepare("SELECT share FROM shares WHERE round=? AND site=? AND "
-                                      "stream=?"));
-    share.Bind(1, static_cast<int64_t>(round)).Bind(2, site).Bind(3, stream);
-    HILUMI_ASSIGN_OR_RETURN(const bool has_share, share.Step());
-    p.share = has_share ? static_cast<uint32_t>(share.Int(0)) : 0;
-    HILUMI_ASSIGN_OR_RETURN(auto stored,
-                            d.Prepare("SELECT coalesce(sum(frames), 0) FROM segments WHERE "
-                                      "round=? AND site=? AND stream=?"));
-    stored.Bind(1, static_cast<int64_t>(round)).Bind(2, site).Bind(3, stream);
-    HILUMI_RETURN_IF_ERROR(stored.Step().status());
-    p.stored = static_cast<uint32_t>(stored.Int(0));
-    HILUMI_ASSIGN_OR_RETURN(
-        auto reserved, d.Prepare("SELECT coalesce(sum(CASE state WHEN 'open' THEN frames - stored "
-                                 "WHEN 'returned' THEN max(0, declared - stored) ELSE 0 END), 0), "
-                                 "coalesce(sum(state = 'open'), 0) FROM leases "
-                                 "WHERE round=? AND site=? AND stream=? AND state != 'expired'"));
-    reserved.Bind(1, static_cast<int64_t>(round)).Bind(2, site).Bind(3, stream);
-    HILUMI_RETURN_IF_ERROR(reserved.Step().status());
-    p.reserved = static_cast<uint32_t>(reserved.Int(0));
-    p.open_leases = static_cast<uint32_t>(reserved.Int(1));
+    if (row) {
+      p.share = static_cast<uint32_t>(st.Int(0));
+      p.stored = static_cast<uint32_t>(st.Int(1));
+      p.reserved = static_cast<uint32_t>(st.Int(2));
+    }
     return p;
   }
 
   Result<uint32_t> StoredTotal(uint32_t round, EpisodeStream s) const {
-    HILUMI_ASSIGN_OR_RETURN(auto st, const_cast<sql::Database&>(db).Prepare(
-                                         "SELECT coalesce(sum(frames), 0) FROM segments "
-                                         "WHERE round=? AND stream=?"));
+    HILUMI_ASSIGN_OR_RETURN(
+        auto st, Stmt("SELECT coalesce(sum(stored), 0) FROM shares WHERE round=? AND stream=?"));
     st.Bind(1, static_cast<int64_t>(round)).Bind(2, StreamKey(s));
     HILUMI_RETURN_IF_ERROR(st.Step().status());
     return static_cast<uint32_t>(st.Int(0));
@@ -321,8 +334,8 @@ class Ledger::Impl {
   Status InsertTransition(uint32_t round, Phase from, Phase to, const std::string& cause,
                           const Actor& who, int64_t now_ns) {
     HILUMI_ASSIGN_OR_RETURN(
-        auto st, db.Prepare("INSERT INTO transitions(round, from_phase, to_phase, cause, actor, "
-                            "stamp_ns, epoch) VALUES (?, ?, ?, ?, ?, ?, ?)"));
+        auto st, Stmt("INSERT INTO transitions(round, from_phase, to_phase, cause, actor, "
+                      "stamp_ns, epoch) VALUES (?, ?, ?, ?, ?, ?, ?)"));
     st.Bind(1, static_cast<int64_t>(round))
         .Bind(2, PhaseName(from))
         .Bind(3, PhaseName(to))
@@ -335,9 +348,8 @@ class Ledger::Impl {
 
   Result<LeaseInfo> ReadLease(const std::string& lease_id) const {
     HILUMI_ASSIGN_OR_RETURN(
-        auto st, const_cast<sql::Database&>(db).Prepare(
-                     "SELECT round, site, station, stream, frames, stored, state, expires_ns, "
-                     "epoch, declared FROM leases WHERE lease_id=?"));
+        auto st, Stmt("SELECT round, site, station, stream, frames, stored, state, expires_ns, "
+                      "epoch, declared FROM leases WHERE lease_id=?"));
     st.Bind(1, lease_id);
     HILUMI_ASSIGN_OR_RETURN(const bool row, st.Step());
     if (!row) return NotFoundError("there is no lease '" + lease_id + "'");
@@ -419,11 +431,11 @@ Status Ledger::AddSite(const SiteSpec& site, int64_t now_ns) {
   }
   HILUMI_ASSIGN_OR_RETURN(
       auto st,
-      impl_->db.Prepare("INSERT INTO sites(name, utc_offset_min, window_start_min, window_end_min, "
-                        "created_ns) VALUES (?, ?, ?, ?, ?) ON CONFLICT(name) DO UPDATE SET "
-                        "utc_offset_min=excluded.utc_offset_min, "
-                        "window_start_min=excluded.window_start_min, "
-                        "window_end_min=excluded.window_end_min"));
+      impl_->Stmt("INSERT INTO sites(name, utc_offset_min, window_start_min, window_end_min, "
+                  "created_ns) VALUES (?, ?, ?, ?, ?) ON CONFLICT(name) DO UPDATE SET "
+                  "utc_offset_min=excluded.utc_offset_min, "
+                  "window_start_min=excluded.window_start_min, "
+                  "window_end_min=excluded.window_end_min"));
   st.Bind(1, site.name)
       .Bind(2, static_cast<int64_t>(site.utc_offset_min))
       .Bind(3,
@@ -434,9 +446,9 @@ Status Ledger::AddSite(const SiteSpec& site, int64_t now_ns) {
 }
 
 Result<std::vector<SiteSpec>> Ledger::Sites() const {
-  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->db.Prepare("SELECT name, utc_offset_min, "
-                                                     "window_start_min, window_end_min FROM "
-                                                     "sites ORDER BY name"));
+  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->Stmt("SELECT name, utc_offset_min, "
+                                               "window_start_min, window_end_min FROM "
+                                               "sites ORDER BY name"));
   std::vector<SiteSpec> out;
   while (true) {
     HILUMI_ASSIGN_OR_RETURN(const bool row, st.Step());
@@ -453,22 +465,21 @@ Result<std::vector<SiteSpec>> Ledger::Sites() const {
 
 Status Ledger::EnrollStation(const std::string& station, const std::string& site, int64_t now_ns) {
   HILUMI_RETURN_IF_ERROR(ValidateName(station, "station id"));
-  HILUMI_ASSIGN_OR_RETURN(auto known, impl_->db.Prepare("SELECT 1 FROM sites WHERE name=?"));
+  HILUMI_ASSIGN_OR_RETURN(auto known, impl_->Stmt("SELECT 1 FROM sites WHERE name=?"));
   known.Bind(1, site);
   HILUMI_ASSIGN_OR_RETURN(const bool has_site, known.Step());
   if (!has_site) {
     return NotFoundError("cannot enroll station " + station + " at unknown site '" + site + "'");
   }
-  HILUMI_ASSIGN_OR_RETURN(auto st,
-                          impl_->db.Prepare("INSERT INTO stations(station, site, enrolled_ns) "
-                                            "VALUES (?, ?, ?) ON CONFLICT(station) DO UPDATE "
-                                            "SET site=excluded.site"));
+  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->Stmt("INSERT INTO stations(station, site, enrolled_ns) "
+                                               "VALUES (?, ?, ?) ON CONFLICT(station) DO UPDATE "
+                                               "SET site=excluded.site"));
   st.Bind(1, station).Bind(2, site).Bind(3, now_ns);
   return st.Run();
 }
 
 Result<std::string> Ledger::StationSite(const std::string& station) const {
-  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->db.Prepare("SELECT site FROM stations WHERE station=?"));
+  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->Stmt("SELECT site FROM stations WHERE station=?"));
   st.Bind(1, station);
   HILUMI_ASSIGN_OR_RETURN(const bool row, st.Step());
   if (!row) return NotFoundError("station '" + station + "' is not enrolled");
@@ -476,8 +487,8 @@ Result<std::string> Ledger::StationSite(const std::string& station) const {
 }
 
 Result<std::vector<std::pair<std::string, std::string>>> Ledger::Stations() const {
-  HILUMI_ASSIGN_OR_RETURN(
-      auto st, impl_->db.Prepare("SELECT station, site FROM stations ORDER BY site, station"));
+  HILUMI_ASSIGN_OR_RETURN(auto st,
+                          impl_->Stmt("SELECT station, site FROM stations ORDER BY site, station"));
   std::vector<std::pair<std::string, std::string>> out;
   while (true) {
     HILUMI_ASSIGN_OR_RETURN(const bool row, st.Step());
@@ -501,7 +512,7 @@ Result<uint32_t> Ledger::Plan(const RoundPlan& plan, const Actor& who, int64_t n
     return InvalidArgumentError("round plan: rebalance_after_ms is negative");
   }
   std::set<std::string> seen;
-  HILUMI_ASSIGN_OR_RETURN(auto known, impl_->db.Prepare("SELECT 1 FROM sites WHERE name=?"));
+  HILUMI_ASSIGN_OR_RETURN(auto known, impl_->Stmt("SELECT 1 FROM sites WHERE name=?"));
   for (const std::string& site : plan.sites) {
     if (!seen.insert(site).second) {
       return InvalidArgumentError("round plan: site '" + site + "' is listed twice");
@@ -514,7 +525,7 @@ Result<uint32_t> Ledger::Plan(const RoundPlan& plan, const Actor& who, int64_t n
   HILUMI_ASSIGN_OR_RETURN(auto tx, sql::Transaction::Begin(impl_->db));
   HILUMI_ASSIGN_OR_RETURN(
       auto st,
-      impl_->db.Prepare(
+      impl_->Stmt(
           "INSERT INTO rounds(task, budget, phase, stream_order, tau_p, tau_a, policy_version, "
           "advantage_version, lease_frames, lease_ttl_ms, start_at_ns, "
           "start_when_previous_ready, rebalance_after_ms, created_ns) "
@@ -535,8 +546,7 @@ Result<uint32_t> Ledger::Plan(const RoundPlan& plan, const Actor& who, int64_t n
   HILUMI_RETURN_IF_ERROR(st.Run());
   const auto round = static_cast<uint32_t>(impl_->db.LastInsertId());
   HILUMI_ASSIGN_OR_RETURN(
-      auto rs,
-      impl_->db.Prepare("INSERT INTO round_sites(round, site, position) VALUES (?, ?, ?)"));
+      auto rs, impl_->Stmt("INSERT INTO round_sites(round, site, position) VALUES (?, ?, ?)"));
   for (size_t i = 0; i < plan.sites.size(); ++i) {
     rs.Reset();
     rs.Bind(1, static_cast<int64_t>(round)).Bind(2, plan.sites[i]).Bind(3, static_cast<int64_t>(i));
@@ -551,7 +561,7 @@ Result<uint32_t> Ledger::Plan(const RoundPlan& plan, const Actor& who, int64_t n
 Result<RoundInfo> Ledger::Round(uint32_t round) const { return impl_->ReadRound(round); }
 
 Result<std::vector<RoundInfo>> Ledger::Rounds() const {
-  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->db.Prepare("SELECT round FROM rounds ORDER BY round"));
+  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->Stmt("SELECT round FROM rounds ORDER BY round"));
   std::vector<uint32_t> ids;
   while (true) {
     HILUMI_ASSIGN_OR_RETURN(const bool row, st.Step());
@@ -577,9 +587,9 @@ Status Ledger::SetPhase(uint32_t round, Phase to, const std::string& cause, cons
                                    std::string(PhaseName(to)));
   }
   if (to == Phase::kCollecting && info.phase == Phase::kPlanned) {
-    HILUMI_ASSIGN_OR_RETURN(
-        auto busy, impl_->db.Prepare("SELECT round FROM rounds WHERE phase IN ('collecting', "
-                                     "'paused', 'sealing') AND round != ? LIMIT 1"));
+    HILUMI_ASSIGN_OR_RETURN(auto busy,
+                            impl_->Stmt("SELECT round FROM rounds WHERE phase IN ('collecting', "
+                                        "'paused', 'sealing') AND round != ? LIMIT 1"));
     busy.Bind(1, static_cast<int64_t>(round));
     HILUMI_ASSIGN_OR_RETURN(const bool other, busy.Step());
     if (other) {
@@ -588,7 +598,7 @@ Status Ledger::SetPhase(uint32_t round, Phase to, const std::string& cause, cons
     }
     HILUMI_ASSIGN_OR_RETURN(
         auto share,
-        impl_->db.Prepare("INSERT INTO shares(round, site, stream, share) VALUES (?, ?, ?, ?)"));
+        impl_->Stmt("INSERT INTO shares(round, site, stream, share) VALUES (?, ?, ?, ?)"));
     for (EpisodeStream s : {EpisodeStream::kAdvantage, EpisodeStream::kPolicy}) {
       for (const auto& [site, frames] : SplitBudget(info.plan.budget, info.plan.sites)) {
         share.Reset();
@@ -600,7 +610,7 @@ Status Ledger::SetPhase(uint32_t round, Phase to, const std::string& cause, cons
       }
     }
     HILUMI_ASSIGN_OR_RETURN(auto started,
-                            impl_->db.Prepare("UPDATE rounds SET started_ns=? WHERE round=?"));
+                            impl_->Stmt("UPDATE rounds SET started_ns=? WHERE round=?"));
     HILUMI_RETURN_IF_ERROR(started.Bind(1, now_ns).Bind(2, static_cast<int64_t>(round)).Run());
   }
   if (to == Phase::kReady) {
@@ -614,8 +624,7 @@ Status Ledger::SetPhase(uint32_t round, Phase to, const std::string& cause, cons
       }
     }
   }
-  HILUMI_ASSIGN_OR_RETURN(auto update,
-                          impl_->db.Prepare("UPDATE rounds SET phase=? WHERE round=?"));
+  HILUMI_ASSIGN_OR_RETURN(auto update, impl_->Stmt("UPDATE rounds SET phase=? WHERE round=?"));
   HILUMI_RETURN_IF_ERROR(update.Bind(1, PhaseName(to)).Bind(2, static_cast<int64_t>(round)).Run());
   HILUMI_RETURN_IF_ERROR(impl_->InsertTransition(round, info.phase, to, cause, who, now_ns));
   return tx.Commit();
@@ -623,8 +632,8 @@ Status Ledger::SetPhase(uint32_t round, Phase to, const std::string& cause, cons
 
 Result<std::vector<TransitionRecord>> Ledger::Transitions(uint32_t round) const {
   HILUMI_ASSIGN_OR_RETURN(
-      auto st, impl_->db.Prepare("SELECT from_phase, to_phase, cause, actor, stamp_ns, epoch FROM "
-                                 "transitions WHERE round=? ORDER BY id"));
+      auto st, impl_->Stmt("SELECT from_phase, to_phase, cause, actor, stamp_ns, epoch FROM "
+                           "transitions WHERE round=? ORDER BY id"));
   st.Bind(1, static_cast<int64_t>(round));
   std::vector<TransitionRecord> out;
   while (true) {
@@ -656,6 +665,14 @@ Result<RoundProgress> Ledger::Progress(uint32_t round) const {
     s.site = site;
     HILUMI_ASSIGN_OR_RETURN(s.advantage, impl_->Budget(round, site, EpisodeStream::kAdvantage));
     HILUMI_ASSIGN_OR_RETURN(s.policy, impl_->Budget(round, site, EpisodeStream::kPolicy));
+    for (auto [stream, into] : {std::pair{EpisodeStream::kAdvantage, &s.advantage},
+                                std::pair{EpisodeStream::kPolicy, &s.policy}}) {
+      HILUMI_ASSIGN_OR_RETURN(auto open, impl_->Stmt("SELECT count(*) FROM leases WHERE round=? "
+                                                     "AND site=? AND stream=? AND state='open'"));
+      open.Bind(1, static_cast<int64_t>(round)).Bind(2, site).Bind(3, StreamKey(stream));
+      HILUMI_RETURN_IF_ERROR(open.Step().status());
+      into->open_leases = static_cast<uint32_t>(open.Int(0));
+    }
     p.stored_advantage += s.advantage.stored;
     p.stored_policy += s.policy.stored;
     p.sites.push_back(std::move(s));
@@ -709,17 +726,16 @@ Result<LeaseInfo> Ledger::Grant(const LeaseAsk& ask, int64_t now_ns) {
                      std::to_string(b.reserved) + " leased of " + std::to_string(b.share) + ")";
     return lease;
   }
-  HILUMI_ASSIGN_OR_RETURN(auto next,
-                          impl_->db.Prepare("SELECT coalesce(max(id), 0) + 1 FROM leases"));
+  HILUMI_ASSIGN_OR_RETURN(auto next, impl_->Stmt("SELECT coalesce(max(id), 0) + 1 FROM leases"));
   HILUMI_RETURN_IF_ERROR(next.Step().status());
   lease.lease_id = "L" + std::to_string(next.Int(0));
   lease.frames = frames;
   lease.state = "open";
   lease.expires_ns = now_ns + info.plan.lease_ttl_ms * 1000000;
-  HILUMI_ASSIGN_OR_RETURN(
-      auto st, impl_->db.Prepare("INSERT INTO leases(lease_id, round, site, station, stream, "
-                                 "frames, state, granted_ns, expires_ns, epoch) "
-                                 "VALUES (?, ?, ?, ?, ?, ?, 'open', ?, ?, ?)"));
+  HILUMI_ASSIGN_OR_RETURN(auto st,
+                          impl_->Stmt("INSERT INTO leases(lease_id, round, site, station, stream, "
+                                      "frames, state, granted_ns, expires_ns, epoch) "
+                                      "VALUES (?, ?, ?, ?, ?, ?, 'open', ?, ?, ?)"));
   st.Bind(1, lease.lease_id)
       .Bind(2, static_cast<int64_t>(ask.round))
       .Bind(3, ask.site)
@@ -730,6 +746,7 @@ Result<LeaseInfo> Ledger::Grant(const LeaseAsk& ask, int64_t now_ns) {
       .Bind(8, lease.expires_ns)
       .Bind(9, static_cast<int64_t>(impl_->epoch));
   HILUMI_RETURN_IF_ERROR(st.Run());
+  HILUMI_RETURN_IF_ERROR(impl_->Adjust(ask.round, ask.site, ask.stream, 0, frames));
   HILUMI_RETURN_IF_ERROR(tx.Commit());
   return lease;
 }
@@ -752,24 +769,42 @@ Status Ledger::Return(const std::string& lease_id, const std::string& station, u
   }
   HILUMI_ASSIGN_OR_RETURN(RoundInfo info, impl_->ReadRound(l.round));
   // The declared frames stay reserved for one more lease time while they upload.
-  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->db.Prepare("UPDATE leases SET state='returned', "
-                                                     "declared=?, expires_ns=? WHERE lease_id=?"));
+  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->Stmt("UPDATE leases SET state='returned', "
+                                               "declared=?, expires_ns=? WHERE lease_id=?"));
   st.Bind(1, static_cast<int64_t>(frames_used))
       .Bind(2, now_ns + info.plan.lease_ttl_ms * 1000000)
       .Bind(3, lease_id);
   HILUMI_RETURN_IF_ERROR(st.Run());
+  LeaseInfo returned = l;
+  returned.state = "returned";
+  returned.declared = frames_used;
+  HILUMI_RETURN_IF_ERROR(impl_->Adjust(l.round, l.site, l.stream, 0,
+                                       Impl::Reservation(returned) - Impl::Reservation(l)));
   return tx.Commit();
 }
 
 Result<int> Ledger::ExpireLeases(int64_t now_ns) {
   HILUMI_ASSIGN_OR_RETURN(auto tx, sql::Transaction::Begin(impl_->db));
-  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->db.Prepare("UPDATE leases SET state='expired' WHERE "
-                                                     "state IN ('open', 'returned') AND "
-                                                     "expires_ns <= ?"));
-  HILUMI_RETURN_IF_ERROR(st.Bind(1, now_ns).Run());
-  const int n = impl_->db.Changes();
+  std::vector<std::string> due;
+  {
+    HILUMI_ASSIGN_OR_RETURN(auto st, impl_->Stmt("SELECT lease_id FROM leases WHERE state IN "
+                                                 "('open', 'returned') AND expires_ns <= ?"));
+    st.Bind(1, now_ns);
+    while (true) {
+      HILUMI_ASSIGN_OR_RETURN(const bool row, st.Step());
+      if (!row) break;
+      due.push_back(st.Text(0));
+    }
+  }
+  for (const std::string& id : due) {
+    HILUMI_ASSIGN_OR_RETURN(LeaseInfo l, impl_->ReadLease(id));
+    HILUMI_ASSIGN_OR_RETURN(auto st,
+                            impl_->Stmt("UPDATE leases SET state='expired' WHERE lease_id=?"));
+    HILUMI_RETURN_IF_ERROR(st.Bind(1, id).Run());
+    HILUMI_RETURN_IF_ERROR(impl_->Adjust(l.round, l.site, l.stream, 0, -Impl::Reservation(l)));
+  }
   HILUMI_RETURN_IF_ERROR(tx.Commit());
-  return n;
+  return static_cast<int>(due.size());
 }
 
 Result<LeaseInfo> Ledger::Lease(const std::string& lease_id) const {
@@ -783,8 +818,7 @@ Result<SegmentOutcome> Ledger::RecordSegment(const SegmentRecord& seg, int64_t n
   }
   HILUMI_ASSIGN_OR_RETURN(auto tx, sql::Transaction::Begin(impl_->db));
   HILUMI_ASSIGN_OR_RETURN(
-      auto known,
-      impl_->db.Prepare("SELECT sha256, frames, epoch FROM segments WHERE segment_id=?"));
+      auto known, impl_->Stmt("SELECT sha256, frames, epoch FROM segments WHERE segment_id=?"));
   known.Bind(1, seg.segment_id);
   HILUMI_ASSIGN_OR_RETURN(const bool seen, known.Step());
   if (seen) {
@@ -833,9 +867,9 @@ Result<SegmentOutcome> Ledger::RecordSegment(const SegmentRecord& seg, int64_t n
                                   std::to_string(seg.frames) + " frames; " + limit);
   }
   HILUMI_ASSIGN_OR_RETURN(
-      auto st, impl_->db.Prepare("INSERT INTO segments(segment_id, round, stream, site, station, "
-                                 "lease_id, frames, sha256, file, stored_ns, epoch) "
-                                 "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"));
+      auto st, impl_->Stmt("INSERT INTO segments(segment_id, round, stream, site, station, "
+                           "lease_id, frames, sha256, file, stored_ns, epoch) "
+                           "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"));
   st.Bind(1, seg.segment_id)
       .Bind(2, static_cast<int64_t>(seg.round))
       .Bind(3, StreamKey(seg.stream))
@@ -848,10 +882,14 @@ Result<SegmentOutcome> Ledger::RecordSegment(const SegmentRecord& seg, int64_t n
       .Bind(10, now_ns)
       .Bind(11, static_cast<int64_t>(impl_->epoch));
   HILUMI_RETURN_IF_ERROR(st.Run());
-  HILUMI_ASSIGN_OR_RETURN(
-      auto lease, impl_->db.Prepare("UPDATE leases SET stored = stored + ? WHERE lease_id=?"));
+  HILUMI_ASSIGN_OR_RETURN(auto lease,
+                          impl_->Stmt("UPDATE leases SET stored = stored + ? WHERE lease_id=?"));
   HILUMI_RETURN_IF_ERROR(
       lease.Bind(1, static_cast<int64_t>(seg.frames)).Bind(2, seg.lease_id).Run());
+  // An open or returned lease's frames move from reserved to stored; an
+  // expired lease reserved nothing, so they come out of the free room.
+  const int64_t unreserve = l.state == "expired" ? 0 : int64_t{seg.frames};
+  HILUMI_RETURN_IF_ERROR(impl_->Adjust(seg.round, seg.site, seg.stream, seg.frames, -unreserve));
   HILUMI_RETURN_IF_ERROR(tx.Commit());
   SegmentOutcome out;
   out.frames_counted = seg.frames;
@@ -860,10 +898,10 @@ Result<SegmentOutcome> Ledger::RecordSegment(const SegmentRecord& seg, int64_t n
 }
 
 Result<std::vector<SegmentRecord>> Ledger::Segments(uint32_t round, EpisodeStream stream) const {
-  HILUMI_ASSIGN_OR_RETURN(
-      auto st, impl_->db.Prepare("SELECT segment_id, lease_id, site, station, frames, sha256, "
-                                 "file FROM segments WHERE round=? AND stream=? ORDER BY "
-                                 "segment_id"));
+  HILUMI_ASSIGN_OR_RETURN(auto st,
+                          impl_->Stmt("SELECT segment_id, lease_id, site, station, frames, sha256, "
+                                      "file FROM segments WHERE round=? AND stream=? ORDER BY "
+                                      "segment_id"));
   st.Bind(1, static_cast<int64_t>(round)).Bind(2, StreamKey(stream));
   std::vector<SegmentRecord> out;
   while (true) {
@@ -902,8 +940,8 @@ Status Ledger::Rebalance(const RebalanceRecord& move) {
     return FailedPreconditionError("rebalance: site " + move.from_site + " has only " +
                                    std::to_string(unused) + " unused frames");
   }
-  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->db.Prepare("UPDATE shares SET share = share + ? WHERE "
-                                                     "round=? AND site=? AND stream=?"));
+  HILUMI_ASSIGN_OR_RETURN(auto st, impl_->Stmt("UPDATE shares SET share = share + ? WHERE "
+                                               "round=? AND site=? AND stream=?"));
   for (const auto& [site, delta] : {std::pair{move.from_site, -static_cast<int64_t>(move.frames)},
                                     std::pair{move.to_site, static_cast<int64_t>(move.frames)}}) {
     st.Reset();
@@ -918,9 +956,8 @@ Status Ledger::Rebalance(const RebalanceRecord& move) {
     }
   }
   HILUMI_ASSIGN_OR_RETURN(
-      auto rec,
-      impl_->db.Prepare("INSERT INTO rebalances(round, stream, from_site, to_site, "
-                        "frames, cause, stamp_ns, epoch) VALUES (?, ?, ?, ?, ?, ?, ?, ?)"));
+      auto rec, impl_->Stmt("INSERT INTO rebalances(round, stream, from_site, to_site, "
+                            "frames, cause, stamp_ns, epoch) VALUES (?, ?, ?, ?, ?, ?, ?, ?)"));
   rec.Bind(1, static_cast<int64_t>(move.round))
       .Bind(2, StreamKey(move.stream))
       .Bind(3, move.from_site)
@@ -934,9 +971,9 @@ Status Ledger::Rebalance(const RebalanceRecord& move) {
 }
 
 Result<std::vector<RebalanceRecord>> Ledger::Rebalances(uint32_t round) const {
-  HILUMI_ASSIGN_OR_RETURN(
-      auto st, impl_->db.Prepare("SELECT stream, from_site, to_site, frames, cause, stamp_ns "
-                                 "FROM rebalances WHERE round=? ORDER BY id"));
+  HILUMI_ASSIGN_OR_RETURN(auto st,
+                          impl_->Stmt("SELECT stream, from_site, to_site, frames, cause, stamp_ns "
+                                      "FROM rebalances WHERE round=? ORDER BY id"));
   st.Bind(1, static_cast<int64_t>(round));
   std::vector<RebalanceRecord> out;
   while (true) {
@@ -953,6 +990,51 @@ Result<std::vector<RebalanceRecord>> Ledger::Rebalances(uint32_t round) const {
     out.push_back(std::move(r));
   }
   return out;
+}
+
+Result<std::vector<std::string>> Ledger::Audit() const {
+  HILUMI_ASSIGN_OR_RETURN(
+      auto st,
+      impl_->Stmt(
+          "SELECT s.round, s.site, s.stream, s.share, s.stored, s.reserved, "
+          "(SELECT coalesce(sum(frames), 0) FROM segments g WHERE g.round=s.round AND "
+          "g.site=s.site AND g.stream=s.stream), "
+          "(SELECT coalesce(sum(CASE state WHEN 'open' THEN frames - stored WHEN 'returned' "
+          "THEN max(0, declared - stored) ELSE 0 END), 0) FROM leases l WHERE l.round=s.round "
+          "AND l.site=s.site AND l.stream=s.stream) "
+          "FROM shares s ORDER BY s.round, s.site, s.stream"));
+  std::vector<std::string> defects;
+  while (true) {
+    HILUMI_ASSIGN_OR_RETURN(const bool row, st.Step());
+    if (!row) break;
+    const std::string where =
+        "round " + std::to_string(st.Int(0)) + " site " + st.Text(1) + " " + st.Text(2) + ": ";
+    if (st.Int(4) != st.Int(6)) {
+      defects.push_back(where + "stored " + std::to_string(st.Int(4)) + " but its segments hold " +
+                        std::to_string(st.Int(6)));
+    }
+    if (st.Int(5) != st.Int(7)) {
+      defects.push_back(where + "reserved " + std::to_string(st.Int(5)) + " but its leases hold " +
+                        std::to_string(st.Int(7)));
+    }
+    if (st.Int(4) + st.Int(5) > st.Int(3)) {
+      defects.push_back(where + "stored + reserved " + std::to_string(st.Int(4) + st.Int(5)) +
+                        " exceeds the share " + std::to_string(st.Int(3)));
+    }
+  }
+  HILUMI_ASSIGN_OR_RETURN(auto leases, impl_->Stmt("SELECT l.lease_id, l.stored, (SELECT "
+                                                   "coalesce(sum(frames), 0) FROM segments g "
+                                                   "WHERE g.lease_id=l.lease_id) FROM leases l "
+                                                   "WHERE l.stored != (SELECT coalesce(sum("
+                                                   "frames), 0) FROM segments g WHERE "
+                                                   "g.lease_id=l.lease_id)"));
+  while (true) {
+    HILUMI_ASSIGN_OR_RETURN(const bool row, leases.Step());
+    if (!row) break;
+    defects.push_back("lease " + leases.Text(0) + ": stored " + std::to_string(leases.Int(1)) +
+                      " but its segments hold " + std::to_string(leases.Int(2)));
+  }
+  return defects;
 }
 
 }  // namespace hilumi::coordinator

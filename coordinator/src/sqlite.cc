@@ -170,6 +170,16 @@ bool Statement::IsNull(int column) const {
   return sqlite3_column_type(stmt_, column) == SQLITE_NULL;
 }
 
+Result<Borrowed> StatementCache::Get(std::string_view sql) {
+  auto it = statements_.find(sql);
+  if (it == statements_.end()) {
+    HILUMI_ASSIGN_OR_RETURN(Statement st, db_->Prepare(sql));
+    it = statements_.emplace(std::string(sql), std::move(st)).first;
+  }
+  it->second.Reset();
+  return Borrowed(&it->second);
+}
+
 Result<Transaction> Transaction::Begin(Database& db) {
   HILUMI_RETURN_IF_ERROR(db.Exec("BEGIN IMMEDIATE"));
   return Transaction(&db);

@@ -8,9 +8,11 @@
 #include <sqlite3.h>
 
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
 
 #include "hilumi/base/status.h"
 
@@ -81,6 +83,52 @@ class Statement {
   sqlite3_stmt* stmt_ = nullptr;
   std::string sql_;
   int bind_error_ = SQLITE_OK;  // the first failed bind, reported by Step()
+};
+
+// A prepared statement borrowed from a StatementCache: the same interface,
+// and reset (bindings cleared) when it goes out of scope, so a half-read
+// result never keeps a read open past its use.
+class Borrowed {
+ public:
+  explicit Borrowed(Statement* s) : s_(s) {}
+  ~Borrowed() {
+    if (s_ != nullptr) s_->Reset();
+  }
+  Borrowed(Borrowed&& other) noexcept : s_(std::exchange(other.s_, nullptr)) {}
+  Borrowed& operator=(Borrowed&&) = delete;
+  Borrowed(const Borrowed&) = delete;
+
+  template <typename T>
+  Borrowed& Bind(int index, const T& value) {
+    s_->Bind(index, value);
+    return *this;
+  }
+  Borrowed& BindNull(int index) {
+    s_->BindNull(index);
+    return *this;
+  }
+  Result<bool> Step() { return s_->Step(); }
+  Status Run() { return s_->Run(); }
+  void Reset() { s_->Reset(); }
+  int64_t Int(int column) const { return s_->Int(column); }
+  double Real(int column) const { return s_->Real(column); }
+  std::string Text(int column) const { return s_->Text(column); }
+  bool IsNull(int column) const { return s_->IsNull(column); }
+
+ private:
+  Statement* s_;
+};
+
+// Prepares each distinct SQL text once per connection. A statement must not
+// be borrowed again while it is still borrowed (no nesting of the same text).
+class StatementCache {
+ public:
+  explicit StatementCache(Database* db) : db_(db) {}
+  Result<Borrowed> Get(std::string_view sql);
+
+ private:
+  Database* db_;
+  std::map<std::string, Statement, std::less<>> statements_;
 };
 
 // BEGIN IMMEDIATE ... COMMIT; rolled back when destroyed uncommitted.

@@ -42,6 +42,15 @@ class LedgerTest : public ::testing::Test {
     Reopen();
   }
 
+  // Every scenario must leave the running counts equal to what the
+  // segments and leases say.
+  void TearDown() override {
+    if (!ledger_) return;
+    auto defects = ledger_->Audit();
+    ASSERT_TRUE(defects.ok()) << defects.status().ToString();
+    for (const auto& d : *defects) ADD_FAILURE() << d;
+  }
+
   void Reopen() {
     ledger_.reset();
     auto l = Ledger::Open(path_);
@@ -476,6 +485,9 @@ TEST(LedgerDurability, KillDashNineAtAnyMomentLeavesAConsistentLedger) {
     }
     EXPECT_EQ(sum, stored);
     for (const auto& [lease, frames] : per_lease) EXPECT_EQ((*l)->Lease(lease)->stored, frames);
+    auto defects = (*l)->Audit();
+    ASSERT_TRUE(defects.ok());
+    for (const auto& d : *defects) ADD_FAILURE() << d;
   }
 }
 

@@ -45,3 +45,11 @@ if(HILUMI_BUILD_TESTS)
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/transport_smoke.sh ${CMAKE_CURRENT_BINARY_DIR} 161)
   set_tests_properties(bench.transport_programs_smoke PROPERTIES TIMEOUT 120 LABELS bench-smoke)
 endif()
+
+# The coordinator ledger's lease grants per second (Google Benchmark).
+add_executable(hilumi_coordinator_bench coordinator_bench.cc)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3)
+target_link_libraries(hilumi_coordinator_bench PRIVATE hilumi_coordinator benchmark::benchmark
+                      PkgConfig::SQLITE3)
+hilumi_strict_warnings(hilumi_coordinator_bench)

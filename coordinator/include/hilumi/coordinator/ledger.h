@@ -239,6 +239,11 @@ class Ledger {
   Status Rebalance(const RebalanceRecord& move);
   Result<std::vector<RebalanceRecord>> Rebalances(uint32_t round) const;
 
+  // Recomputes every share's stored and reserved frames from the segments
+  // and leases and lists each disagreement with the running counts, and
+  // each share whose stored + reserved exceeds it. Empty when consistent.
+  Result<std::vector<std::string>> Audit() const;
+
   class Impl;
 
  private:
