@@ -27,6 +27,10 @@ class OpenpiPolicy final : public PolicyModel {
   OpenpiPolicy(OpenpiOptions options, std::unique_ptr<internal::OpenpiPool> pool)
       : options_(std::move(options)), pool_(std::move(pool)) {}
 
+  void SetProgressHook(std::function<void()> progress) override {
+    pool_->SetProgressHook(std::move(progress));
+  }
+
   std::vector<Result<std::vector<msg::ActionChunk>>> Sample(
       std::span<const msg::PolicyRequest* const> batch) override {
     std::vector<Result<std::string>> payloads;

@@ -390,8 +390,14 @@ void OpenpiPool::Work(size_t worker) {
       if (!result.ok()) failed_groups_.emplace(call.group, result.status());
     }
     results_[index] = std::move(result);
+    if (progress_) progress_();
     if (--unfinished_ == 0) done_cv_.notify_all();
   }
+}
+
+void OpenpiPool::SetProgressHook(std::function<void()> hook) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  progress_ = std::move(hook);
 }
 
 std::vector<Result<std::string>> OpenpiPool::CallAll(std::span<const CallSpec> calls) {

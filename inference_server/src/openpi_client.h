@@ -28,6 +28,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -110,6 +111,8 @@ class OpenpiPool {
 
   // Successful opens over all connections (the initial ones included).
   uint64_t opens() const;
+  // Called (on a worker thread) after each call of CallAll ends, either way.
+  void SetProgressHook(std::function<void()> hook);
 
  private:
   OpenpiPool() = default;
@@ -129,6 +132,7 @@ class OpenpiPool {
   size_t unfinished_ = 0;
   std::vector<std::optional<Result<std::string>>> results_;
   std::map<size_t, Status> failed_groups_;
+  std::function<void()> progress_;
 };
 
 }  // namespace hilumi::inference::internal

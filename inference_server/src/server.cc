@@ -117,6 +117,7 @@ class Server::Impl {
     std::deque<Job> queue;
     bool stop = false;
     std::atomic<int64_t> call_started_ns{0};  // steady; 0 while no model call runs
+    std::atomic<int64_t> progress_ns{0};      // steady; a step of the running call ended
     std::atomic<size_t> in_model{0};
     std::thread worker;
     std::unique_ptr<transport::Replier<Req, Rep>> replier;
@@ -613,6 +614,8 @@ Status Server::Impl::Load(const ModelSpec& spec, const std::string& task) {
     auto m = backend_->LoadPolicy(spec);
     if (!m.ok()) return m.status().WithContext("loading policy " + spec.version);
     loaded->policy = std::move(*m);
+    loaded->policy->SetProgressHook(
+        [this] { policy_.progress_ns.store(Clock::now().time_since_epoch().count()); });
   } else {
     auto m = backend_->LoadAdvantage(spec);
     if (!m.ok()) return m.status().WithContext("loading advantage model " + spec.version);
@@ -718,8 +721,14 @@ bool Server::Impl::Hung() const {
   const int64_t limit = std::chrono::duration_cast<Clock::duration>(
                             std::chrono::duration<double, std::milli>(options_.hang_after_ms))
                             .count();
-  for (int64_t started : {policy_.call_started_ns.load(), advantage_.call_started_ns.load()}) {
-    if (started != 0 && now - started > limit) return true;
+  // Hung: a model call has run for longer than the limit since it started or
+  // since its last step ended (backend.h, SetProgressHook).
+  for (const auto* lane : {&policy_.call_started_ns, &advantage_.call_started_ns}) {
+    const int64_t started = lane->load();
+    if (started == 0) continue;
+    const int64_t step = lane == &policy_.call_started_ns ? policy_.progress_ns.load()
+                                                          : advantage_.progress_ns.load();
+    if (now - std::max(started, step) > limit) return true;
   }
   return false;
 }

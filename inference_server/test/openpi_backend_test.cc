@@ -16,6 +16,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <future>
 #include <memory>
 #include <sstream>
 #include <string>
@@ -25,7 +26,10 @@
 #include "backends.h"
 #include "hilumi/base/json.h"
 #include "hilumi/config/yaml.h"
+#include "hilumi/inference/pool_client.h"
+#include "hilumi/inference/server.h"
 #include "hilumi/testing/temp_dir.h"
+#include "hilumi/transport/inproc.h"
 #include "openpi_client.h"
 #include "test_requests.h"
 
@@ -428,6 +432,51 @@ TEST(OpenpiConnection, ASuccessfulOpenResetsTheBackoff) {
   const double waited_ms = Seconds(start) * 1000;
   EXPECT_GE(waited_ms, 290);
   EXPECT_LT(waited_ms, 1200);  // not the 2400 ms the doubling would have reached
+}
+
+// A serial openpi server at 100 ms per call makes one request (N = 10 calls)
+// a 1 s model call, longer than hang_after_ms 300: the steps it completes
+// keep the hilumi server from being taken for hung, so the request is
+// answered by the first attempt and the server is never lost.
+TEST(OpenpiServer, AModelCallOfManyStepsIsNotHungWhileItsStepsEnd) {
+  auto standin = StandIn::Start({"--serial", "--delay-ms", "100"});
+  ASSERT_TRUE(standin);
+  auto bus = std::make_shared<transport::InProcessBus>();
+  auto join = [&] {
+    transport::ParticipantOptions o;
+    o.vendor = transport::Vendor::kInProcess;
+    o.bus = bus;
+    auto p = transport::Participant::Create(o);
+    EXPECT_TRUE(p.ok());
+    return p.ok() ? std::move(*p) : nullptr;
+  };
+  auto sp = join();
+  OpenpiOptions oo = FastOptions();
+  oo.connections = 1;
+  auto backend = CreateOpenpiBackend(oo);
+  ASSERT_TRUE(backend.ok()) << backend.status().ToString();
+  ServerOptions so;
+  so.server_id = "op-1";
+  so.heartbeat_ms = 50;
+  so.hang_after_ms = 300;
+  so.id_check_ms = 20;
+  so.models = {{"pi05", msg::MODEL_POLICY, standin->url(), ""}};
+  auto server = Server::Create(*sp, std::move(*backend), so);
+  ASSERT_TRUE(server.ok()) << server.status().ToString();
+  auto cp = join();
+  auto client = PoolClient::Create(*cp, {.client_id = "lab/st-1"}, nullptr);
+  ASSERT_TRUE(client.ok());
+  ASSERT_TRUE(
+      (*client)->directory().WaitFor(msg::MODEL_POLICY, "pi05", 1, std::chrono::seconds(5)));
+  std::promise<PolicyOutcome> done;
+  (*client)->SamplePolicy(testing::MakePolicyRequest(60, "pi05"), std::chrono::milliseconds(8000),
+                          [&](PolicyOutcome o) { done.set_value(std::move(o)); });
+  const PolicyOutcome out = done.get_future().get();
+  ASSERT_TRUE(out.result.ok()) << out.result.status().ToString();
+  EXPECT_EQ(out.result->chunks().size(), 10u);
+  EXPECT_GE(out.result->model_ms(), 900.0);  // ten serial calls of 100 ms
+  EXPECT_EQ(out.metrics.attempts, 1);
+  EXPECT_EQ((*client)->directory().lost_count(), 0u);
 }
 
 TEST(OpenpiBackend, StoppedServerIsDeadlineExceededWithinTheRequestTimeout) {

@@ -24,6 +24,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <functional>
 #include <memory>
 #include <span>
 #include <string>
@@ -50,6 +51,11 @@ class PolicyModel {
   // For each request: request.num_samples chunks of request.chunk_length absolute poses.
   virtual std::vector<Result<std::vector<msg::ActionChunk>>> Sample(
       std::span<const msg::PolicyRequest* const> batch) = 0;
+  // A backend whose Sample() is many smaller steps (openpi: N websocket calls
+  // per request) calls `progress` after each step, from any thread, so that a
+  // long call that keeps making progress is not taken for a hung one. The
+  // server sets it once, before the first Sample(). Default: no steps.
+  virtual void SetProgressHook(std::function<void()> progress) { (void)progress; }
 };
 
 // A loaded advantage-model version f_psi.
