@@ -607,6 +607,19 @@ void Server::Impl::RunBatch(Lane<Req, Rep>& lane, std::vector<typename Lane<Req,
 }
 
 Status Server::Impl::Load(const ModelSpec& spec, const std::string& task) {
+  auto full = [&] {
+    std::lock_guard<std::mutex> lock(models_mutex_);
+    size_t same_kind = 0;
+    for (const auto& m : models_) same_kind += m->spec.kind == spec.kind;
+    return same_kind >= kMaxVersionsPerKind;
+  };
+  const auto refuse_full = [&] {
+    return FailedPreconditionError(
+        "server " + options_.server_id + " already serves " + std::to_string(kMaxVersionsPerKind) +
+        " " + KindName(spec.kind) + " versions, the most its status can list; version " +
+        spec.version + " can load once an older one retires (retire_after_ms)");
+  };
+  if (full()) return refuse_full();
   auto loaded = std::make_shared<Loaded>();
   loaded->spec = spec;
   loaded->task = task;
@@ -630,6 +643,9 @@ Status Server::Impl::Load(const ModelSpec& spec, const std::string& task) {
                                   " is already loaded");
       }
     }
+    size_t same_kind = 0;
+    for (const auto& m : models_) same_kind += m->spec.kind == spec.kind;
+    if (same_kind >= kMaxVersionsPerKind) return refuse_full();
     loaded->order = next_order_++;
     models_.push_back(std::move(loaded));
   }
@@ -691,16 +707,14 @@ void Server::Impl::RetireOld() {
     std::lock_guard<std::mutex> lock(models_mutex_);
     for (auto it = models_.begin(); it != models_.end();) {
       const Loaded& m = **it;
-      size_t same_kind = 0;
       bool newer = false;
       for (const auto& o : models_) {
         if (o->spec.kind != m.spec.kind) continue;
-        ++same_kind;
         // A model loaded at start has no task (""): any newer version of its kind replaces it.
         newer = newer || (o->order > m.order && (o->task == m.task || m.task.empty()));
       }
       const bool unused = now - m.last_used_ns.load() > idle;
-      if (newer && (unused || same_kind > 4)) {
+      if (newer && unused) {
         dropped.push_back(std::move(*it));
         it = models_.erase(it);
       } else {
@@ -743,9 +757,8 @@ msg::ServerStatus Server::Impl::MakeStatus() const {
   s.state(draining_                  ? msg::SERVER_DRAINING
           : pv.empty() && av.empty() ? msg::SERVER_LOADING
                                      : msg::SERVER_SERVING);
-  s.policy_versions(std::vector<std::string>(pv.end() - std::min<size_t>(pv.size(), 4), pv.end()));
-  s.advantage_versions(
-      std::vector<std::string>(av.end() - std::min<size_t>(av.size(), 4), av.end()));
+  s.policy_versions(pv);  // at most kMaxVersionsPerKind (Load)
+  s.advantage_versions(av);
   size_t depth = 0;
   {
     std::lock_guard<std::mutex> lock(const_cast<PolicyLane&>(policy_).mutex);

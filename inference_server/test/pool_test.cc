@@ -394,5 +394,36 @@ TEST_F(PoolTest, ASecondServerUnderAnIdInUseIsRefusedAndTheFirstKeepsServing) {
   EXPECT_EQ(out.result->model_version(), "v1");
 }
 
+TEST_F(PoolTest, ServesUpToSixteenVersionsOfAKindWithoutDroppingAnyAndRefusesASeventeenth) {
+  auto sp = Join();
+  ServerOptions o;
+  o.retire_after_ms = 60000;
+  for (int i = 1; i <= 16; ++i)
+    o.models.push_back({"p" + std::to_string(i), msg::MODEL_POLICY, "", ""});
+  auto server = Serve(*sp, "many", "", o);
+  ASSERT_TRUE(server);
+  auto cp = Join();
+  auto client = Client(*cp);
+  ASSERT_TRUE(client->directory().WaitFor(msg::MODEL_POLICY, "p16", 1, 5s));
+  std::this_thread::sleep_for(300ms);  // several heartbeats: retirement runs on each
+  for (int i = 1; i <= 16; ++i) {
+    EXPECT_EQ(client->directory().Serving(msg::MODEL_POLICY, "p" + std::to_string(i)).size(), 1u)
+        << "p" << i;
+  }
+  EXPECT_EQ(server->stats().models_retired, 0u);
+
+  auto other = Join();
+  auto backend = CreateBackend("synthetic", YAML::Load("{}"));
+  ASSERT_TRUE(backend.ok());
+  o.server_id = "too-many";
+  o.id_check_ms = 20;
+  o.models.push_back({"p17", msg::MODEL_POLICY, "", ""});
+  auto refused = Server::Create(*other, std::move(*backend), o);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_EQ(refused.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(refused.status().message().find("already serves 16 policy versions"), std::string::npos)
+      << refused.status().message();
+}
+
 }  // namespace
 }  // namespace hilumi::inference

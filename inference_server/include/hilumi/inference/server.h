@@ -46,6 +46,11 @@
 
 namespace hilumi::inference {
 
+// The most versions of one kind a server holds at once: what
+// ServerStatus.policy_versions / advantage_versions can list (idl/). A load
+// beyond it is refused; older versions make room by retiring.
+inline constexpr size_t kMaxVersionsPerKind = 16;
+
 struct ServerOptions {
   std::string server_id;  // unique in the pool; DDS partition rules (ValidateEndpointId)
   std::string host;       // shown in the status ("" = this host's name)
