@@ -347,6 +347,7 @@ class PoolClient::Impl : public std::enable_shared_from_this<PoolClient::Impl> {
     CallMetrics metrics;
     std::function<void(Outcome<Rep>)> done;
     transport::Executor::TimerId park_timer = 0;
+    bool refused = false;  // refused in Submit; only its Expire answers it, it is never sent
   };
 
   template <typename Req, typename Rep>
@@ -498,6 +499,7 @@ void PoolClient::Impl::Submit(msg::ModelKind kind, Req request, std::chrono::mil
       // Answered from the executor like every other outcome, through the
       // calls table, so that a client destroyed first still answers it once.
       call->last_error = why;
+      call->refused = true;
       calls.emplace(call->id, call);
       std::weak_ptr<Impl> weak = weak_from_this();
       const uint64_t id = call->id;
@@ -607,7 +609,7 @@ void PoolClient::Impl::AdvanceOn(Kind<Req, Rep>& kind, const std::string& server
                                  std::vector<std::function<void()>>& afters) {
   std::vector<std::shared_ptr<Call<Req, Rep>>> moved;
   for (auto& [id, call] : kind.calls) {
-    if (call->server == server) moved.push_back(call);
+    if (call->server == server && !call->refused) moved.push_back(call);
   }
   for (auto& call : moved) {
     if (lost) {

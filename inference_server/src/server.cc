@@ -486,9 +486,17 @@ void Server::Impl::OnRequest(Lane<Req, Rep>& lane, const Req& request,
   model->last_used_ns.store(Clock::now().time_since_epoch().count());
   {
     std::lock_guard<std::mutex> lock(lane.mutex);
-    lane.queue.push_back({request, std::move(handle), Clock::now(), std::move(model)});
+    // Drain may have stopped the worker and refused what was queued since
+    // the draining_ check above: then nobody would run this job.
+    if (!lane.stop) {
+      lane.queue.push_back({request, std::move(handle), Clock::now(), std::move(model)});
+      lane.wake.notify_one();
+      return;
+    }
   }
-  lane.wake.notify_one();
+  lane.causes.unavailable->Increment();
+  lane.causes.draining->Increment();
+  (void)handle.Fail(msg::REPLY_UNAVAILABLE, "server " + options_.server_id + " is draining");
 }
 
 template <typename Req, typename Rep>

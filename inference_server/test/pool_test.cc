@@ -425,5 +425,28 @@ TEST_F(PoolTest, ServesUpToSixteenVersionsOfAKindWithoutDroppingAnyAndRefusesASe
       << refused.status().message();
 }
 
+TEST_F(PoolTest, ARequestBeyondMaxInFlightFailsAtOnceAndIsNeverSent) {
+  auto sp = Join();
+  ServerOptions so;
+  so.heartbeat_ms = 10;  // statuses keep arriving while the refusal is answered
+  auto server = Serve(*sp, "slow", "latency_ms: 300", so);
+  auto cp = Join();
+  PoolClientOptions co;
+  co.max_in_flight = 1;
+  auto client = Client(*cp, co);
+  ASSERT_TRUE(client->directory().WaitFor(msg::MODEL_POLICY, "v1", 1, 5s));
+  std::promise<PolicyOutcome> first;
+  client->SamplePolicy(MakePolicyRequest(60), 3000ms,
+                       [&](PolicyOutcome o) { first.set_value(std::move(o)); });
+  const PolicyOutcome second = Ask(*client, MakePolicyRequest(61), 3000ms);
+  EXPECT_EQ(second.result.status().code(), StatusCode::kResourceExhausted)
+      << second.result.status().ToString();
+  EXPECT_EQ(second.metrics.attempts, 0);
+  const PolicyOutcome one = first.get_future().get();
+  ASSERT_TRUE(one.result.ok()) << one.result.status().ToString();
+  std::this_thread::sleep_for(400ms);  // a wrongly sent second request would be answered by now
+  EXPECT_EQ(server->stats().answered, 1u);
+}
+
 }  // namespace
 }  // namespace hilumi::inference
