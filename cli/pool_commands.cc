@@ -352,7 +352,8 @@ void AddPoolCommands(CLI::App& root, Commands& out) {
       "versions announced on hilumi/model_version for its backend (hot-swap), and serves\n"
       "/metrics and /healthz over HTTP. Stops on SIGINT/SIGTERM after draining.\n"
       "Config file (YAML, all optional): server: {capacity, max_batch, batch_wait_ms,\n"
-      "heartbeat_ms, hang_after_ms, retire_after_ms, http_port, http_address, host},\n"
+      "heartbeat_ms, hang_after_ms, retire_after_ms, http_port, http_address, host,\n"
+      "id_check_ms},\n"
       "backend: {the backend's own keys}, models: [{version, kind, uri, sha256}].\n"
       "See docs/inference-server.md.");
   serve->add_option("--backend", sf->backend, "backend: " + names)

@@ -3,8 +3,8 @@
 # a synthetic server from a config file without a backend section, its
 # /healthz and /metrics (checked by promtool, Prometheus's own linter),
 # `query policy` and `query advantage` against it with --json, SIGTERM
-# draining; a second server under the same id refused while the first
-# serves, and accepted once the first drains; and refusals: unknown config
+# draining; a second server under the same id (on either vendor) refused
+# while the first serves, and accepted once the first drains; and refusals: unknown config
 # key, unknown backend, missing model file, o_{t-K} before the episode start.
 # Usage: check_serve.sh HILUMI WORKDIR
 set -u
@@ -56,6 +56,11 @@ grep -q '"advantage":0.5' "$work/adv.json" || fail "query advantage: $(cat "$wor
   > /dev/null 2> "$work/err.txt"
 [ $? -eq 2 ] && grep -q "server id 'check-1' is in use by a server that is serving" "$work/err.txt" ||
   fail "a duplicate server id: $(cat "$work/err.txt")"
+# The same across vendors (a Cyclone DDS newcomer discovers a Fast DDS server slowest).
+"$bin" serve --backend synthetic --server-id check-1 --domain 128 --dds cyclonedds \
+  --policy-version v1 > /dev/null 2> "$work/err.txt"
+[ $? -eq 2 ] && grep -q "server id 'check-1' is in use by a server that is serving" "$work/err.txt" ||
+  fail "a duplicate server id on the other vendor: $(cat "$work/err.txt")"
 "$bin" query policy --episode "$episode" --frame 61 --domain 128 --server check-1 > /dev/null ||
   fail "the first server stopped answering after a duplicate was refused"
 

@@ -69,9 +69,10 @@ struct ServerOptions {
   bool follow_announcements = true;  // load versions announced on hilumi/model_version
   // Before publishing anything, the server listens this long for another
   // server's status with the same id and refuses to start if one is there
-  // (one that is draining is waited for, up to 10 s more). Long enough for
-  // DDS discovery on a LAN; 0 skips the check (in-process tests).
-  double id_check_ms = 1000;
+  // (one that is draining is waited for, up to 10 s more). 3 s covers
+  // discovery between the two vendors on one host, which can take over 1 s
+  // (docs/inference-server.md); 0 skips the check (in-process tests).
+  double id_check_ms = 3000;
   std::vector<ModelSpec> models;     // loaded before serving starts
   int http_port = -1;                // /metrics and /healthz: -1 = off, 0 = any free port
   std::string http_address = "127.0.0.1";
