@@ -6,8 +6,12 @@
 #     6 s run. Passes
 #     when the driver says every request was answered OK within its budget
 #     in at most 2 attempts, by the version it asked for, with its own
-#     samples; some request did fail over (the kill hit traffic); and the
-#     driver's directory declared exactly one server lost.
+#     samples; some request did fail over (the kill hit traffic); the
+#     driver's directory declared exactly one server lost; and no request
+#     took 1500 ms or more. The budget is 3000 ms, so a first attempt times
+#     out only after 1800 ms (60%): a request caught by the kill that is
+#     answered in under 1500 ms was moved because the dead server was
+#     noticed (issue: within 1 s), not because its attempt timed out.
 #   hotswap: policy version v2 is announced 2 s into the run; the servers
 #     load it (200 ms) next to v1 and the stations switch. Passes when no
 #     request failed, every reply names the version it asked for, and both
@@ -45,10 +49,10 @@ run_combo() {
   "$hilumi" serve --backend synthetic --server-id b --dds "$s2" --domain "$domain" \
     --config "$work/server.yaml" --policy-version v1 --http-port -1 > "$work/b.log" 2>&1 &
   local b=$!
-  local extra=()
-  [ "$mode" = hotswap ] && extra=(--announce v2 --announce-at 2)
+  local extra=(--budget-ms 3000)
+  [ "$mode" = hotswap ] && extra=(--budget-ms 1500 --announce v2 --announce-at 2)
   "$driver" --dds "$stations" --domain "$domain" --stations 8 --seconds 6 --rate-hz 10 \
-    --budget-ms 1500 "${extra[@]}" > "$work/driver.log" 2>&1 &
+    "${extra[@]}" > "$work/driver.log" 2>&1 &
   local d=$!
   if [ "$mode" = failover ]; then
     # 2 s of traffic once both servers are up (the driver waits for them).
@@ -70,6 +74,10 @@ run_combo() {
     moved=$(grep -o 'failed_over=[0-9]*' "$work/driver.log" | cut -d= -f2)
     [ "${moved:-0}" -ge 1 ] || fail "$tag: no request failed over; the kill proved nothing"
     grep -q "lost_servers=1$" "$work/driver.log" || fail "$tag: the killed server was not declared lost"
+    local worst
+    worst=$(sed -n 's/^latency_ms .* max=\([0-9]*\)\..*/\1/p' "$work/driver.log")
+    [ -n "$worst" ] && [ "$worst" -lt 1500 ] ||
+      fail "$tag: worst round trip ${worst:-?} ms: a request waited for a timeout, not for the loss"
   else
     grep -q "^version v1 " "$work/driver.log" || fail "$tag: no reply from v1"
     grep -q "^version v2 " "$work/driver.log" || fail "$tag: no reply from v2"
