@@ -5,13 +5,14 @@
 // and model_ms the replies carry, in the same fields)
 //
 //   hilumi_pool_bench pool --dds fastdds --domain 233 --n 10 --count 1000
-//     PoolClient -> a `hilumi serve` process (version "r3"), the request of
-//     the transport benchmark (bench_payload.h: two 20 KB images), N samples.
+//     PoolClient -> a `hilumi serve` process (version "r3"), the raw
+//     benchmark's request byte for byte (bench_payload.h: two 20,000-byte
+//     images), N samples.
 //   hilumi_pool_bench openpi --url ws://127.0.0.1:PORT --connections 1 --n 10 --count 50
 //     hilumi's openpi backend with `connections` websockets against an
 //     openpi-style server that returns one sample per call: N calls per
 //     observation, as openpi's client makes them (connections = 1).
-// Both build their observation from the same real 224x224 JPEG frames.
+// The openpi one sends real 224x224 JPEG frames (about 15 KB each).
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
@@ -38,18 +39,26 @@ namespace msg = hilumi::msg;
 std::vector<uint8_t> Frame(int shade) {
   cv::Mat img(224, 224, CV_8UC3, cv::Scalar(shade, 200 - shade, 90));
   cv::circle(img, cv::Point(80 + shade % 60, 120), 30, cv::Scalar(20, 20, 230), cv::FILLED);
-  cv::randu(img(cv::Rect(0, 0, 224, 60)), 0, 255);  // texture, so the JPEG is ~20 KB
+  cv::randu(img(cv::Rect(0, 0, 224, 60)), 0, 255);  // texture: the JPEG is ~15 KB
   std::vector<uint8_t> out;
   cv::imencode(".jpg", img, out, {cv::IMWRITE_JPEG_QUALITY, 90});
   return out;
 }
 
-msg::PolicyRequest Request(uint32_t n) {
+// The raw ping-pong's request, byte for byte (two 20,000-byte images; the
+// synthetic backend does not decode them).
+msg::PolicyRequest PoolRequest(uint32_t n) {
   msg::PolicyRequest r = hilumi::bench::MakePolicyRequest(20000);
-  r.observation().wrist().data(Frame(10));
-  r.observation().third().data(Frame(40));
   r.num_samples(n);
   r.chunk_length(20);
+  return r;
+}
+
+// For the openpi backend, which decodes and resizes: real 224x224 JPEGs.
+msg::PolicyRequest Request(uint32_t n) {
+  msg::PolicyRequest r = PoolRequest(n);
+  r.observation().wrist().data(Frame(10));
+  r.observation().third().data(Frame(40));
   return r;
 }
 
@@ -82,11 +91,10 @@ int RunPool(const std::string& dds, uint32_t domain, uint32_t n, int count, int 
   }
   std::vector<double> us, queue_us, model_us;
   int failed = 0;
-  // Built once: encoding two JPEGs takes over a millisecond of CPU, and doing
-  // it between round trips (as this benchmark first did) lets the other core
-  // fall idle, which on this VM more than doubled the measured round trip.
-  // The raw programs also send one prepared request back-to-back.
-  const msg::PolicyRequest base = Request(n);
+  // Built once, as the raw programs do: building it between round trips (this
+  // benchmark first encoded two JPEGs there, 1.3 ms of CPU) lets the other
+  // core fall idle, which on this VM more than doubled the round trip.
+  const msg::PolicyRequest base = PoolRequest(n);
   for (int i = 0; i < warmup + count; ++i) {
     msg::PolicyRequest r = base;
     r.observation().id().frame(static_cast<uint64_t>(i));
