@@ -60,6 +60,7 @@ struct Causes {
   metrics::Counter* validation;        // ValidatePolicyRequest / ValidateAdvantageRequest
   metrics::Counter* backend_input;     // the backend found the input bad (e.g. a corrupt JPEG)
   metrics::Counter* not_loaded;        // nothing of the kind loaded yet
+  metrics::Counter* version;           // the version asked for is not loaded
   metrics::Counter* draining;          // the server drains
   metrics::Counter* expired_in_queue;  // budget ended before a worker took it
   metrics::Counter* backend_error;     // the backend failed
@@ -203,7 +204,6 @@ class Server::Impl {
 };
 
 Status Server::Impl::SetUpMetrics() {
-  const std::string help_req = "Requests answered by this server, per kind and reply code";
   HILUMI_ASSIGN_OR_RETURN(
       loads_, metrics_.AddCounter("hilumi_server_model_loads_total", "Model versions loaded"));
   HILUMI_ASSIGN_OR_RETURN(load_failures_,
@@ -230,7 +230,8 @@ Status Server::Impl::SetUpLane(Lane<Req, Rep>& lane, msg::ModelKind kind) {
   const metrics::Labels k = {{"kind", KindName(kind)}};
   auto counter = [&](const char* code) {
     return metrics_.AddCounter("hilumi_server_requests_total",
-                               "Requests answered, per kind and reply code",
+                               "Requests handled, per kind and outcome code (deadline_exceeded: "
+                               "the budget ended before a reply; none is sent)",
                                {{"kind", KindName(kind)}, {"code", code}});
   };
   HILUMI_ASSIGN_OR_RETURN(lane.causes.ok, counter("ok"));
@@ -247,6 +248,7 @@ Status Server::Impl::SetUpLane(Lane<Req, Rep>& lane, msg::ModelKind kind) {
   HILUMI_ASSIGN_OR_RETURN(lane.causes.validation, cause("validation"));
   HILUMI_ASSIGN_OR_RETURN(lane.causes.backend_input, cause("bad_input"));
   HILUMI_ASSIGN_OR_RETURN(lane.causes.not_loaded, cause("not_loaded"));
+  HILUMI_ASSIGN_OR_RETURN(lane.causes.version, cause("wrong_model"));
   HILUMI_ASSIGN_OR_RETURN(lane.causes.draining, cause("draining"));
   HILUMI_ASSIGN_OR_RETURN(lane.causes.expired_in_queue, cause("expired_in_queue"));
   HILUMI_ASSIGN_OR_RETURN(lane.causes.backend_error, cause("backend_error"));
@@ -478,6 +480,7 @@ void Server::Impl::OnRequest(Lane<Req, Rep>& lane, const Req& request,
     std::string list;
     for (const auto& v : served) list += (list.empty() ? "" : ", ") + v;
     lane.causes.wrong_model->Increment();
+    lane.causes.version->Increment();
     (void)handle.Fail(msg::REPLY_WRONG_MODEL, "server " + options_.server_id + " serves " + kind +
                                                   " versions [" + list + "], not '" +
                                                   request.model_version() + "'");

@@ -11,6 +11,8 @@
 //   noise_m: 0.0           # + a deterministic offset in [-noise, noise] per sample and axis
 //   advantage: 0.5         # score returned for every advantage request
 //   seed: 1
+//   refuse_prompt: ""      # a request whose prompt contains this (non-empty) word is
+//                          # answered INVALID_ARGUMENT, as a real model refuses bad input
 #include <chrono>
 #include <cstdint>
 #include <memory>
@@ -35,7 +37,18 @@ struct SyntheticOptions {
   double noise_m = 0.0;
   double advantage = 0.5;
   uint64_t seed = 1;
+  std::string refuse_prompt;
 };
+
+// The backend-level refusal of refuse_prompt (a stand-in for a corrupt image).
+template <typename Req>
+Status Refusal(const SyntheticOptions& o, const Req& r) {
+  if (!o.refuse_prompt.empty() && r.prompt().find(o.refuse_prompt) != std::string::npos) {
+    return InvalidArgumentError("the synthetic model refuses prompts containing '" +
+                                o.refuse_prompt + "'");
+  }
+  return Status::Ok();
+}
 
 // splitmix64: a fixed, platform-independent mix, so outputs repeat exactly.
 uint64_t Mix(uint64_t x) {
@@ -81,7 +94,13 @@ class SyntheticPolicy final : public PolicyModel {
     latency_.Wait(batch.size());
     std::vector<Result<std::vector<msg::ActionChunk>>> out;
     out.reserve(batch.size());
-    for (const msg::PolicyRequest* r : batch) out.emplace_back(One(*r));
+    for (const msg::PolicyRequest* r : batch) {
+      if (Status refused = Refusal(options_, *r); !refused.ok()) {
+        out.emplace_back(std::move(refused));
+      } else {
+        out.emplace_back(One(*r));
+      }
+    }
     return out;
   }
 
@@ -118,7 +137,13 @@ class SyntheticScorer final : public AdvantageScorer {
   explicit SyntheticScorer(const SyntheticOptions& o) : options_(o), latency_(o) {}
   std::vector<Result<double>> Score(std::span<const msg::AdvantageRequest* const> batch) override {
     latency_.Wait(batch.size());
-    return std::vector<Result<double>>(batch.size(), options_.advantage);
+    std::vector<Result<double>> out;
+    for (const msg::AdvantageRequest* r : batch) {
+      Status refused = Refusal(options_, *r);
+      out.emplace_back(refused.ok() ? Result<double>(options_.advantage)
+                                    : Result<double>(std::move(refused)));
+    }
+    return out;
   }
 
  private:
@@ -152,9 +177,10 @@ class SyntheticBackend final : public Backend {
 
 Result<std::unique_ptr<Backend>> CreateSyntheticBackend(const YAML::Node& config) {
   const std::string where = "backend (synthetic)";
-  HILUMI_RETURN_IF_ERROR(config::OnlyKeys(config, where,
-                                          {"latency_ms", "latency_jitter_ms", "per_request_ms",
-                                           "load_ms", "step_m", "noise_m", "advantage", "seed"}));
+  HILUMI_RETURN_IF_ERROR(
+      config::OnlyKeys(config, where,
+                       {"latency_ms", "latency_jitter_ms", "per_request_ms", "load_ms", "step_m",
+                        "noise_m", "advantage", "seed", "refuse_prompt"}));
   SyntheticOptions o;
   HILUMI_RETURN_IF_ERROR(config::Get(config, "latency_ms", &o.latency_ms, where));
   HILUMI_RETURN_IF_ERROR(config::Get(config, "latency_jitter_ms", &o.latency_jitter_ms, where));
@@ -164,6 +190,7 @@ Result<std::unique_ptr<Backend>> CreateSyntheticBackend(const YAML::Node& config
   HILUMI_RETURN_IF_ERROR(config::Get(config, "noise_m", &o.noise_m, where));
   HILUMI_RETURN_IF_ERROR(config::Get(config, "advantage", &o.advantage, where));
   HILUMI_RETURN_IF_ERROR(config::Get(config, "seed", &o.seed, where));
+  HILUMI_RETURN_IF_ERROR(config::Get(config, "refuse_prompt", &o.refuse_prompt, where));
   for (double v : {o.latency_ms, o.latency_jitter_ms, o.per_request_ms, o.load_ms, o.noise_m}) {
     if (v < 0) return InvalidArgumentError(where + ": times and noise must be >= 0");
   }

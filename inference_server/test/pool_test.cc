@@ -137,7 +137,7 @@ TEST_F(PoolTest, BadRequestsAreRefusedWithTheReasonAndCountedPerCause) {
   auto sp = Join();
   ServerOptions o;
   o.models = {{"v1", msg::MODEL_POLICY, "", ""}};  // no advantage model
-  auto server = Serve(*sp, "s1", "", o);
+  auto server = Serve(*sp, "s1", "refuse_prompt: BROKEN", o);
   auto cp = Join();
   auto client = Client(*cp, {.client_id = "lab-a/st-1", .max_attempts = 1});
   ASSERT_TRUE(client->directory().WaitFor(msg::MODEL_POLICY, "v1", 1, 5s));
@@ -167,6 +167,25 @@ TEST_F(PoolTest, BadRequestsAreRefusedWithTheReasonAndCountedPerCause) {
             std::string::npos)
       << wrong.status().message();
 
+  // Input the model itself refuses (as a real one refuses a corrupt JPEG).
+  auto broken = MakePolicyRequest(60);
+  broken.prompt("stack BROKEN");
+  out = Ask(*client, broken, 3000ms, "s1");
+  EXPECT_EQ(out.result.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(out.result.status().message().find("refuses prompts containing 'BROKEN'"),
+            std::string::npos)
+      << out.result.status().message();
+  // An advantage request sent to a server without an advantage model.
+  auto raw_adv = transport::Requester<msg::AdvantageRequest, msg::AdvantageScore>::Create(
+      *cp,
+      {"lab-a/raw-adv", transport::topics::kAdvantageRequest, transport::topics::kAdvantageScore});
+  ASSERT_TRUE(raw_adv.ok());
+  auto no_model = (*raw_adv)->Call(MakeAdvantageRequest(60), "s1", 5000ms);
+  ASSERT_FALSE(no_model.ok());
+  EXPECT_NE(no_model.status().message().find("has no advantage model loaded yet"),
+            std::string::npos)
+      << no_model.status().message();
+
   std::promise<AdvantageOutcome> adv;
   client->ScoreAdvantage(MakeAdvantageRequest(60), 300ms,
                          [&](AdvantageOutcome a) { adv.set_value(std::move(a)); });
@@ -181,17 +200,45 @@ TEST_F(PoolTest, BadRequestsAreRefusedWithTheReasonAndCountedPerCause) {
   // The worker counts an answer after publishing it: the reply can be here first.
   ASSERT_TRUE(WaitUntil([&] { return server->stats().answered == 1; }, 5s));
   const ServerStats st = server->stats();
-  EXPECT_EQ(st.invalid, 1u);
+  EXPECT_EQ(st.invalid, 2u);
   EXPECT_EQ(st.wrong_model, 1u);
+  EXPECT_EQ(st.unavailable, 1u);
   EXPECT_EQ(st.answered, 1u);
   const std::string metrics = server->MetricsText();
-  EXPECT_NE(
-      metrics.find("hilumi_server_requests_total{kind=\"policy\",code=\"invalid_argument\"} 1"),
-      std::string::npos)
-      << metrics;
-  EXPECT_NE(metrics.find("hilumi_server_refused_total{kind=\"policy\",cause=\"validation\"} 1"),
-            std::string::npos)
-      << metrics;
+  for (const char* line :
+       {"hilumi_server_requests_total{kind=\"policy\",code=\"invalid_argument\"} 2",
+        "hilumi_server_refused_total{kind=\"policy\",cause=\"validation\"} 1",
+        "hilumi_server_refused_total{kind=\"policy\",cause=\"bad_input\"} 1",
+        "hilumi_server_refused_total{kind=\"policy\",cause=\"wrong_model\"} 1",
+        "hilumi_server_requests_total{kind=\"advantage\",code=\"unavailable\"} 1",
+        "hilumi_server_refused_total{kind=\"advantage\",cause=\"not_loaded\"} 1"}) {
+    EXPECT_NE(metrics.find(line), std::string::npos) << line << "\n" << metrics;
+  }
+}
+
+TEST_F(PoolTest, ARequestWhoseBudgetEndsInTheQueueIsNotRunAndIsCounted) {
+  auto sp = Join();
+  ServerOptions o;
+  o.max_batch = 1;
+  auto server = Serve(*sp, "slow", "latency_ms: 300", o);
+  auto cp = Join();
+  auto client = Client(*cp, {.client_id = "lab-a/st-1", .max_attempts = 1});
+  ASSERT_TRUE(client->directory().WaitFor(msg::MODEL_POLICY, "v1", 1, 5s));
+  std::promise<PolicyOutcome> first;
+  client->SamplePolicy(MakePolicyRequest(60), 3000ms,
+                       [&](PolicyOutcome out) { first.set_value(std::move(out)); });
+  std::this_thread::sleep_for(50ms);  // the first is in the 300 ms model call
+  const PolicyOutcome late = Ask(*client, MakePolicyRequest(61), 100ms, "slow");
+  EXPECT_EQ(late.result.status().code(), StatusCode::kDeadlineExceeded);
+  ASSERT_TRUE(first.get_future().get().result.ok());
+  ASSERT_TRUE(WaitUntil([&] { return server->stats().expired == 1; }, 5s));
+  EXPECT_EQ(server->stats().answered, 1u);
+  EXPECT_EQ(server->stats().batches, 1u);  // the expired one never reached the model
+  EXPECT_NE(server->MetricsText().find(
+                "hilumi_server_refused_total{kind=\"policy\",cause=\"expired_in_queue\"} 1"),
+            std::string::npos);
+  // And the server goes on serving.
+  EXPECT_TRUE(Ask(*client, MakePolicyRequest(62), 3000ms).result.ok());
 }
 
 TEST_F(PoolTest, AnAnnouncedVersionIsServedNextToTheOldOneThenTheOldIsDropped) {
