@@ -394,7 +394,14 @@ void AddPoolCommands(CLI::App& root, Commands& out) {
                               policy ? "N sampled action chunks at frame K of the episode"
                                      : "the advantage f(o_{K-k}, o_K, c) between frames K-k and K");
     sub->add_option("--episode", qf->episode, "episode HDF5 file")->required();
-    sub->add_option("--frame", qf->frame, "frame index K")->required();
+    sub->add_option("--frame", qf->frame, "frame index K (0-based)")
+        ->required()
+        ->check(CLI::Validator(
+            [](std::string& v) {
+              return v.rfind('-', 0) == 0 ? std::string("a frame index is >= 0, got " + v)
+                                          : std::string();
+            },
+            "K >= 0"));
     if (policy) {
       sub->add_option("--n", qf->n, "samples N")
           ->check(CLI::Range(2u, inference::kMaxSamples))

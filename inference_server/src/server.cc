@@ -306,6 +306,9 @@ Status Server::Impl::Start() {
   if (options_.heartbeat_ms < 10 || options_.heartbeat_ms > 10000) {
     return InvalidArgumentError("server: heartbeat_ms must be 10..10000");
   }
+  if (!(options_.hang_after_ms > 0) || !(options_.retire_after_ms > 0)) {
+    return InvalidArgumentError("server: hang_after_ms and retire_after_ms must be > 0");
+  }
   if (!(options_.id_check_ms >= 0 && options_.id_check_ms <= 60000)) {
     return InvalidArgumentError("server: id_check_ms must be 0..60000");
   }
