@@ -103,10 +103,17 @@ class ServerDirectory::Impl : public std::enable_shared_from_this<ServerDirector
     {
       std::lock_guard<std::mutex> lock(mutex_);
       const auto now = Clock::now();
-      for (const auto& [id, e] : servers_) {
+      for (auto it = servers_.begin(); it != servers_.end();) {
+        const Entry& e = it->second;
         const double period = std::max<uint32_t>(e.status.heartbeat_ms(), 10);
         if (e.alive && Ms(now - e.heard) > options_.lost_after_heartbeats * period) {
-          silent.push_back(id);
+          silent.push_back(it->first);
+        }
+        // Servers come and go in a long-lived pool: the list stays bounded.
+        if (!e.alive && Ms(now - e.heard) > options_.forget_after_ms) {
+          it = servers_.erase(it);
+        } else {
+          ++it;
         }
       }
     }

@@ -495,5 +495,26 @@ TEST_F(PoolTest, ARequestBeyondMaxInFlightFailsAtOnceAndIsNeverSent) {
   EXPECT_EQ(server->stats().answered, 1u);
 }
 
+TEST_F(PoolTest, TheDirectoryForgetsALostServerAfterForgetAfterMs) {
+  auto cp = Join();
+  ServerDirectory::Options o;
+  o.forget_after_ms = 300;
+  auto directory = ServerDirectory::Create(*cp, o);
+  ASSERT_TRUE(directory.ok());
+  {
+    auto sp = Join();
+    auto server = Serve(*sp, "gone", "");
+    ASSERT_TRUE((*directory)->WaitFor(msg::MODEL_POLICY, "v1", 1, 5s));
+  }  // drained and destroyed: its status instance goes
+  ASSERT_TRUE(WaitUntil(
+      [&] {
+        const auto v = (*directory)->Servers();
+        return v.size() == 1 && !v[0].alive;  // still listed, as lost
+      },
+      5s));
+  EXPECT_GE((*directory)->lost_count(), 1u);
+  EXPECT_TRUE(WaitUntil([&] { return (*directory)->Servers().empty(); }, 5s));
+}
+
 }  // namespace
 }  // namespace hilumi::inference

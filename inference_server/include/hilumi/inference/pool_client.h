@@ -57,6 +57,7 @@ class ServerDirectory {
   struct Options {
     double lost_after_heartbeats = 3;  // silent for this many announced periods = lost
     uint32_t sweep_ms = 50;            // how often silence is checked
+    uint32_t forget_after_ms = 60000;  // a lost server last heard this long ago is forgotten
   };
   // `participant` must outlive the directory.
   static Result<std::shared_ptr<ServerDirectory>> Create(transport::Participant& participant,
