@@ -1,7 +1,8 @@
 # The coordinator: the ledger of rounds, budgets, leases and segments
-# (SQLite), and, on top of it, the coordinator service and admin tools.
+# (SQLite), and the service that puts it behind DDS.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3)
+find_package(nlohmann_json REQUIRED)
 
 add_library(hilumi_coordinator
   src/sqlite.cc
@@ -12,9 +13,20 @@ target_link_libraries(hilumi_coordinator
   PRIVATE PkgConfig::SQLITE3)
 hilumi_strict_warnings(hilumi_coordinator)
 
+if(HILUMI_BUILD_TRANSPORT)
+  target_sources(hilumi_coordinator PRIVATE src/coordinator.cc)
+  target_link_libraries(hilumi_coordinator PUBLIC hilumi_transport hilumi_msg
+                        PRIVATE nlohmann_json::nlohmann_json)
+endif()
+
 if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_coordinator_test
     SOURCES test/ledger_test.cc
     LIBS hilumi_coordinator PkgConfig::SQLITE3)
   target_include_directories(hilumi_coordinator_test PRIVATE src)
+  if(HILUMI_BUILD_TRANSPORT)
+    find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
+    target_sources(hilumi_coordinator_test PRIVATE test/coordinator_test.cc)
+    target_link_libraries(hilumi_coordinator_test PRIVATE opencv_core opencv_imgcodecs)
+  endif()
 endif()

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstdio>
 #include <map>
 #include <set>
 #include <utility>
@@ -715,6 +716,30 @@ Result<LeaseInfo> Ledger::Grant(const LeaseAsk& ask, int64_t now_ns) {
             ? "round " + std::to_string(ask.round) + " is " + std::string(PhaseName(info.phase))
             : "the policy stream opens once D^A is complete";
     return lease;
+  }
+  {
+    // The site's collection window, in its local time.
+    HILUMI_ASSIGN_OR_RETURN(auto w, impl_->Stmt("SELECT utc_offset_min, window_start_min, "
+                                                "window_end_min FROM sites WHERE name=?"));
+    w.Bind(1, ask.site);
+    HILUMI_ASSIGN_OR_RETURN(const bool row, w.Step());
+    if (row && !w.IsNull(1) && !w.IsNull(2)) {
+      const int64_t minute = ((now_ns / 60000000000LL + w.Int(0)) % 1440 + 1440) % 1440;
+      const int64_t start = w.Int(1), end = w.Int(2);
+      const bool inside =
+          start <= end ? (minute >= start && minute < end) : (minute >= start || minute < end);
+      if (!inside) {
+        auto hhmm = [](int64_t m) {
+          char text[8];
+          std::snprintf(text, sizeof(text), "%02d:%02d", static_cast<int>(m / 60),
+                        static_cast<int>(m % 60));
+          return std::string(text);
+        };
+        lease.why_none = "site " + ask.site + " collects " + hhmm(start) + "-" + hhmm(end) +
+                         " local time; it is " + hhmm(minute) + " there";
+        return lease;
+      }
+    }
   }
   HILUMI_ASSIGN_OR_RETURN(StreamProgress b, impl_->Budget(ask.round, ask.site, ask.stream));
   const uint32_t available = b.share - std::min(b.share, b.stored + b.reserved);

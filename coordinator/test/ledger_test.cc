@@ -146,6 +146,22 @@ TEST_F(LedgerTest, GrantsNeverExceedTheSiteShareOrTheLeaseSize) {
   EXPECT_EQ(p->sites[0].policy.reserved, 3u);
 }
 
+TEST_F(LedgerTest, NoLeaseOutsideTheSitesCollectionWindowInItsLocalTime) {
+  SiteSpec tokyo = Site("tokyo");
+  tokyo.utc_offset_min = 9 * 60;
+  tokyo.window_start_min = 8 * 60;  // 08:00-18:00 in Tokyo = 23:00-09:00 UTC
+  tokyo.window_end_min = 18 * 60;
+  ASSERT_TRUE(ledger_->AddSite(tokyo, 0).ok());
+  ASSERT_TRUE(ledger_->EnrollStation("tokyo/st1", "tokyo", 0).ok());
+  const uint32_t r = PlanAndStart(10, {"tokyo"});
+  const int64_t noon_utc = 12 * 3600 * kSecond;  // 21:00 in Tokyo
+  const LeaseInfo closed = Grant(r, "tokyo/st1", EpisodeStream::kAdvantage, 5, noon_utc);
+  EXPECT_EQ(closed.frames, 0u);
+  EXPECT_EQ(closed.why_none, "site tokyo collects 08:00-18:00 local time; it is 21:00 there");
+  const int64_t one_utc = 1 * 3600 * kSecond;  // 10:00 in Tokyo
+  EXPECT_EQ(Grant(r, "tokyo/st1", EpisodeStream::kAdvantage, 5, one_utc).frames, 5u);
+}
+
 TEST_F(LedgerTest, BadLeaseRequestsAreRefusedWithTheReason) {
   AddSites({"a", "b", "c"});
   const uint32_t r = PlanAndStart(10, {"a", "b"});

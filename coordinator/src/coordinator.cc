@@ -1,0 +1,549 @@
+// The coordinator service (coordinator.h).
+#include "hilumi/coordinator/coordinator.h"
+
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <filesystem>
+#include <mutex>
+#include <nlohmann/json.hpp>
+
+#include "hilumi/base/file_util.h"
+#include "hilumi/base/sha256.h"
+#include "hilumi/dataset/hdf5_episode.h"
+#include "hilumi/dataset/manifest.h"
+#include "hilumi/transport/request_reply.h"
+#include "hilumi/transport/segment_transfer.h"
+#include "hilumi/transport/topics.h"
+
+namespace hilumi::coordinator {
+namespace {
+
+namespace topics = transport::topics;
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+const Actor kSelf{"coordinator"};
+
+Result<EpisodeStream> StreamOf(msg::Stream s) {
+  if (s == msg::STREAM_ADVANTAGE) return EpisodeStream::kAdvantage;
+  if (s == msg::STREAM_POLICY) return EpisodeStream::kPolicy;
+  return InvalidArgumentError("stream must be advantage or policy, not base");
+}
+
+msg::RoundPhase ToMsg(Phase p) { return static_cast<msg::RoundPhase>(static_cast<int>(p)); }
+
+msg::ReplyCode CodeFor(const Status& s) {
+  switch (s.code()) {
+    case StatusCode::kInvalidArgument:
+    case StatusCode::kNotFound:
+      return msg::REPLY_INVALID_ARGUMENT;
+    case StatusCode::kFailedPrecondition:
+    case StatusCode::kUnavailable:
+      return msg::REPLY_UNAVAILABLE;
+    case StatusCode::kResourceExhausted:
+      return msg::REPLY_RESOURCE_EXHAUSTED;
+    default:
+      return msg::REPLY_INTERNAL;
+  }
+}
+
+// Links `from` to `to` (same file system), or copies it; a `to` that exists
+// must have `sha256`. Returns whether this call created `to`.
+Result<bool> Place(const std::string& from, const std::string& to, const std::string& sha256) {
+  std::error_code ec;
+  fs::create_directories(fs::path(to).parent_path(), ec);
+  if (ec)
+    return UnavailableError("cannot create " + fs::path(to).parent_path().string() + ": " +
+                            ec.message());
+  if (fs::exists(to)) {
+    HILUMI_ASSIGN_OR_RETURN(const std::string have, Sha256File(to));
+    if (have != sha256) {
+      return AlreadyExistsError(to + " already holds another file (SHA-256 " + have + ")");
+    }
+    return false;
+  }
+  if (::link(from.c_str(), to.c_str()) != 0) {
+    const int err = errno;
+    if (err != EXDEV) return ErrnoStatus(err, "linking " + from + " to " + to);
+    fs::copy_file(from, to, ec);
+    if (ec) return UnavailableError("copying " + from + " to " + to + ": " + ec.message());
+  }
+  return true;
+}
+
+}  // namespace
+
+class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl> {
+ public:
+  Impl(transport::Participant& participant, CoordinatorOptions options)
+      : participant_(participant), options_(std::move(options)) {}
+
+  Status Start() {
+    if (options_.ledger_path.empty()) return InvalidArgumentError("coordinator: no ledger path");
+    if (options_.data_dir.empty()) return InvalidArgumentError("coordinator: no data directory");
+    std::error_code ec;
+    fs::create_directories(options_.data_dir + "/incoming", ec);
+    if (ec) {
+      return UnavailableError("coordinator: cannot create " + options_.data_dir +
+                              "/incoming: " + ec.message());
+    }
+    HILUMI_ASSIGN_OR_RETURN(ledger_, Ledger::Open(options_.ledger_path));
+    std::weak_ptr<Impl> weak = weak_from_this();
+    HILUMI_ASSIGN_OR_RETURN(state_pub_,
+                            participant_.CreatePublisher<msg::RoundState>(topics::kRoundState));
+    typename transport::Replier<msg::LeaseRequest, msg::LeaseGrant>::Options ro;
+    ro.server_id = options_.coordinator_id;
+    ro.request_topic = topics::kLeaseRequest;
+    ro.reply_topic = topics::kLeaseGrant;
+    HILUMI_ASSIGN_OR_RETURN(
+        leases_, (transport::Replier<msg::LeaseRequest, msg::LeaseGrant>::Create(
+                     participant_, ro,
+                     [weak](const msg::LeaseRequest& r, transport::ReplyHandle<msg::LeaseGrant> h) {
+                       if (auto self = weak.lock()) self->OnLease(r, std::move(h));
+                     })));
+    transport::SubscriberCallbacks<msg::LeaseReturn> rc;
+    rc.on_sample = [weak](const msg::LeaseReturn& r, const transport::SampleInfo&) {
+      if (auto self = weak.lock()) self->OnReturn(r);
+    };
+    HILUMI_ASSIGN_OR_RETURN(
+        returns_, participant_.CreateSubscriber<msg::LeaseReturn>(topics::kLeaseReturn, rc));
+    transport::SegmentReceiver::Options so;
+    so.receiver_id = options_.coordinator_id;
+    so.dir = options_.data_dir + "/incoming";
+    so.epoch = ledger_->epoch();
+    so.max_segment_bytes = options_.max_segment_bytes;
+    HILUMI_ASSIGN_OR_RETURN(receiver_, transport::SegmentReceiver::Create(
+                                           participant_, so,
+                                           [weak](const msg::SegmentManifest& m,
+                                                  const std::string& path) -> Result<uint32_t> {
+                                             auto self = weak.lock();
+                                             if (!self)
+                                               return UnavailableError("coordinator stopping");
+                                             return self->Ingest(m, path);
+                                           }));
+    ScheduleTick();
+    return Status::Ok();
+  }
+
+  void Shutdown() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stopped_ = true;
+      participant_.executor().Cancel(tick_timer_);
+    }
+    receiver_.reset();
+    leases_.reset();
+    returns_.reset();
+  }
+
+  // ----------------------------------------------------------- leases
+
+  void OnLease(const msg::LeaseRequest& r, transport::ReplyHandle<msg::LeaseGrant> h) {
+    msg::LeaseGrant g;
+    g.site(r.site());
+    g.station(r.station());
+    g.stream(r.stream());
+    g.round(r.round());
+    Status failed;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      g.epoch(ledger_->epoch());
+      auto stream = StreamOf(r.stream());
+      Result<LeaseInfo> lease =
+          stream.ok() ? ledger_->Grant({r.round(), r.site(), r.station(), *stream, r.frames()},
+                                       transport::UnixNanos())
+                      : Result<LeaseInfo>(stream.status());
+      if (!lease.ok()) {
+        failed = lease.status();
+        ++stats_.leases_refused;
+      } else {
+        g.lease_id(lease->lease_id);
+        g.frames_granted(lease->frames);
+        g.expires_ns(lease->expires_ns);
+        if (lease->frames == 0) {
+          ++stats_.grants_empty;
+          g.header().error(lease->why_none);
+        } else {
+          ++stats_.grants;
+          dirty_ = true;
+        }
+      }
+    }
+    if (!failed.ok()) {
+      (void)h.Fail(CodeFor(failed), failed.message());
+      return;
+    }
+    g.header().code(msg::REPLY_OK);
+    (void)h.Send(std::move(g));
+  }
+
+  void OnReturn(const msg::LeaseReturn& r) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    const Status s =
+        ledger_->Return(r.lease_id(), r.station(), r.frames_used(), transport::UnixNanos());
+    if (s.ok()) {
+      ++stats_.returns;
+      dirty_ = true;
+    } else {
+      ++stats_.returns_refused;
+      std::fprintf(stderr, "[%s] lease return from %s refused: %s\n",
+                   options_.coordinator_id.c_str(), r.station().c_str(), s.message().c_str());
+    }
+  }
+
+  // ----------------------------------------------------------- ingest
+
+  Result<uint32_t> Ingest(const msg::SegmentManifest& m, const std::string& path) {
+    Result<uint32_t> out = IngestChecked(m, path);
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!out.ok()) {
+      ++stats_.segments_rejected;
+      std::fprintf(stderr, "[%s] segment %s rejected: %s\n", options_.coordinator_id.c_str(),
+                   m.segment_id().c_str(), out.status().message().c_str());
+    }
+    return out;
+  }
+
+  Result<uint32_t> IngestChecked(const msg::SegmentManifest& m, const std::string& path) {
+    HILUMI_ASSIGN_OR_RETURN(const EpisodeStream stream, StreamOf(m.stream()));
+    const std::string what = "segment " + m.segment_id();
+    dataset::EpisodeHeader header;
+    if (options_.check_episodes) {
+      dataset::EpisodeInspection inspection = dataset::InspectEpisodeFile(path);
+      if (!inspection.defects.empty()) {
+        return InvalidArgumentError(
+            what + ": " + inspection.defects.front() +
+            (inspection.defects.size() > 1
+                 ? " (and " + std::to_string(inspection.defects.size() - 1) + " more defects)"
+                 : ""));
+      }
+      header = *inspection.header;
+    } else {
+      HILUMI_ASSIGN_OR_RETURN(header, dataset::ReadEpisodeHeader(path));
+    }
+    const dataset::EpisodeMeta& e = header.meta;
+    auto mismatch = [&](const std::string& field, const std::string& file,
+                        const std::string& manifest) {
+      return InvalidArgumentError(what + ": the file's " + field + " is " + file +
+                                  ", its manifest says " + manifest);
+    };
+    if (e.round != static_cast<int64_t>(m.round())) {
+      return mismatch("round", std::to_string(e.round), std::to_string(m.round()));
+    }
+    if (e.stream != stream) {
+      return mismatch("stream", std::string(dataset::EpisodeStreamName(e.stream)),
+                      std::string(dataset::EpisodeStreamName(stream)));
+    }
+    if (e.site != m.site()) return mismatch("site", e.site, m.site());
+    if (e.station != m.station()) return mismatch("station", e.station, m.station());
+    if (header.frames != m.frame_count()) {
+      return mismatch("frame count", std::to_string(header.frames),
+                      std::to_string(m.frame_count()));
+    }
+    const std::string dir = SiteDir(m.round(), stream, m.site());
+    const std::string file = dir + "/" + dataset::EpisodeFileName(e.episode_id);
+    HILUMI_ASSIGN_OR_RETURN(const bool created, Place(path, file, m.sha256()));
+    std::lock_guard<std::mutex> lock(mutex_);
+    SegmentRecord rec;
+    rec.segment_id = m.segment_id();
+    rec.lease_id = m.lease_id();
+    rec.round = m.round();
+    rec.site = m.site();
+    rec.station = m.station();
+    rec.stream = stream;
+    rec.frames = m.frame_count();
+    rec.sha256 = m.sha256();
+    rec.file = fs::relative(file, options_.data_dir).string();
+    Result<SegmentOutcome> stored = ledger_->RecordSegment(rec, transport::UnixNanos());
+    if (!stored.ok()) {
+      if (created) ::unlink(file.c_str());
+      return stored.status();
+    }
+    if (stored->already_stored) {
+      ++stats_.segments_again;
+    } else {
+      ++stats_.segments_stored;
+      dirty_ = true;
+    }
+    return stored->frames_counted;
+  }
+
+  // ----------------------------------------------------------- rounds
+
+  Status SetPhase(uint32_t round, Phase to, const std::string& cause, const Actor& who) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    HILUMI_RETURN_IF_ERROR(ledger_->SetPhase(round, to, cause, who, transport::UnixNanos()));
+    dirty_ = true;
+    return Status::Ok();
+  }
+
+  // Runs on the executor every tick_ms (mutex_ taken inside).
+  void Tick() {
+    bool publish = false;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (stopped_) return;
+      const int64_t now = transport::UnixNanos();
+      auto expired = ledger_->ExpireLeases(now);
+      if (expired.ok() && *expired > 0) {
+        stats_.leases_expired += static_cast<uint64_t>(*expired);
+        dirty_ = true;
+      }
+      Status s = AdvanceRounds(now);
+      if (!s.ok() && s.message() != last_tick_error_) {
+        std::fprintf(stderr, "[%s] %s\n", options_.coordinator_id.c_str(), s.message().c_str());
+        last_tick_error_ = s.message();
+      }
+      publish = dirty_ ||
+                Clock::now() - last_state_ >= std::chrono::milliseconds(options_.state_every_ms);
+    }
+    if (publish) PublishState();
+    ScheduleTick();
+  }
+
+  // Scheduled and queued starts, and the automatic phase changes (mutex_ held).
+  Status AdvanceRounds(int64_t now) {
+    HILUMI_ASSIGN_OR_RETURN(std::vector<RoundInfo> rounds, ledger_->Rounds());
+    const RoundInfo* active = nullptr;
+    for (const RoundInfo& r : rounds) {
+      if (r.phase == Phase::kCollecting || r.phase == Phase::kPaused ||
+          r.phase == Phase::kSealing) {
+        active = &r;
+      }
+    }
+    if (active == nullptr) {
+      for (size_t i = 0; i < rounds.size(); ++i) {
+        const RoundInfo& r = rounds[i];
+        if (r.phase != Phase::kPlanned) continue;
+        const bool due = r.plan.start_at_ns > 0 && r.plan.start_at_ns <= now;
+        const bool queued =
+            r.plan.start_when_previous_ready && i > 0 &&
+            (rounds[i - 1].phase == Phase::kReady || rounds[i - 1].phase == Phase::kTraining ||
+             rounds[i - 1].phase == Phase::kDone);
+        if (!due && !queued) continue;
+        HILUMI_RETURN_IF_ERROR(
+            ledger_->SetPhase(r.round, Phase::kCollecting,
+                              due ? "scheduled start" : "the previous round is ready", kSelf, now));
+        ++stats_.phase_changes;
+        dirty_ = true;
+        return Status::Ok();  // the rest on the next tick
+      }
+      return Status::Ok();
+    }
+    HILUMI_ASSIGN_OR_RETURN(RoundProgress p, ledger_->Progress(active->round));
+    bool spoken_for = true;  // every frame stored or reserved
+    for (const auto& s : p.sites) {
+      for (const StreamProgress* sp : {&s.advantage, &s.policy}) {
+        spoken_for = spoken_for && sp->stored + sp->reserved >= sp->share;
+      }
+    }
+    const bool complete = p.stored_advantage == p.budget && p.stored_policy == p.budget;
+    if (active->phase == Phase::kCollecting && spoken_for) {
+      HILUMI_RETURN_IF_ERROR(ledger_->SetPhase(active->round, Phase::kSealing,
+                                               "every frame stored or being uploaded", kSelf, now));
+      ++stats_.phase_changes;
+      dirty_ = true;
+    } else if (active->phase == Phase::kSealing && !spoken_for) {
+      HILUMI_RETURN_IF_ERROR(ledger_->SetPhase(active->round, Phase::kCollecting,
+                                               "an expired lease freed frames", kSelf, now));
+      ++stats_.phase_changes;
+      dirty_ = true;
+    } else if (active->phase == Phase::kSealing && complete) {
+      HILUMI_RETURN_IF_ERROR(WriteManifests(*active, p));
+      HILUMI_RETURN_IF_ERROR(ledger_->SetPhase(active->round, Phase::kReady,
+                                               "both streams hold B frames", kSelf, now));
+      ++stats_.phase_changes;
+      dirty_ = true;
+    }
+    return Status::Ok();
+  }
+
+  // Each site directory's manifest.json and rounds/<r>/round.json (mutex_ held).
+  Status WriteManifests(const RoundInfo& r, const RoundProgress& p) {
+    nlohmann::json round = {{"schema", "hilumi.round"},
+                            {"schema_version", 1},
+                            {"round", r.round},
+                            {"task", r.plan.task},
+                            {"budget_frames", r.plan.budget},
+                            {"policy_version", r.plan.policy_version},
+                            {"advantage_version", r.plan.advantage_version}};
+    for (EpisodeStream s : {EpisodeStream::kAdvantage, EpisodeStream::kPolicy}) {
+      nlohmann::json sites = nlohmann::json::object();
+      size_t frames = 0;
+      for (const auto& site : p.sites) {
+        const std::string dir = SiteDir(r.round, s, site.site);
+        std::error_code ec;
+        fs::create_directories(dir, ec);
+        const std::string name = "r" + std::to_string(r.round) + "-" +
+                                 std::string(dataset::EpisodeStreamName(s)) + "-" + site.site;
+        HILUMI_ASSIGN_OR_RETURN(dataset::Manifest m, dataset::IndexDataset(dir, name));
+        frames += m.total_frames;
+        sites[site.site] = {{"dir", fs::relative(dir, options_.data_dir).string()},
+                            {"frames", m.total_frames},
+                            {"episodes", m.episodes.size()}};
+      }
+      if (frames != r.plan.budget) {
+        return InternalError("round " + std::to_string(r.round) + ": the " +
+                             std::string(dataset::EpisodeStreamName(s)) + " directories hold " +
+                             std::to_string(frames) + " frames, the ledger " +
+                             std::to_string(r.plan.budget));
+      }
+      round[std::string(dataset::EpisodeStreamName(s))] = {{"frames", frames}, {"sites", sites}};
+    }
+    return WriteFileAtomically(
+        options_.data_dir + "/rounds/" + std::to_string(r.round) + "/round.json",
+        round.dump(2) + "\n");
+  }
+
+  void PublishState() {
+    msg::RoundState st;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      dirty_ = false;
+      last_state_ = Clock::now();
+      auto rounds = ledger_->Rounds();
+      if (!rounds.ok() || rounds->empty()) return;
+      const RoundInfo* pick = &rounds->back();
+      for (const RoundInfo& r : *rounds) {
+        if (r.phase == Phase::kCollecting || r.phase == Phase::kPaused ||
+            r.phase == Phase::kSealing) {
+          pick = &r;
+        }
+      }
+      auto p = ledger_->Progress(pick->round);
+      if (!p.ok()) return;
+      st.round(pick->round);
+      st.phase(ToMsg(pick->phase));
+      st.task(pick->plan.task);
+      st.budget_frames(pick->plan.budget);
+      st.done_advantage(p->stored_advantage);
+      st.done_policy(p->stored_policy);
+      for (const auto& s : p->sites) {
+        msg::SiteProgress sp;
+        sp.site(s.site);
+        sp.budget_advantage(s.advantage.share);
+        sp.budget_policy(s.policy.share);
+        sp.leased_advantage(s.advantage.reserved);
+        sp.leased_policy(s.policy.reserved);
+        sp.done_advantage(s.advantage.stored);
+        sp.done_policy(s.policy.stored);
+        st.sites().push_back(sp);
+      }
+      st.policy_version(pick->plan.policy_version);
+      st.advantage_version(pick->plan.advantage_version);
+      st.tau_p(pick->plan.tau_p);
+      st.tau_a(pick->plan.tau_a);
+      st.coordinator_id(options_.coordinator_id);
+      st.epoch(ledger_->epoch());
+      st.stamp_ns(transport::UnixNanos());
+    }
+    const Status s = state_pub_->Publish(st);
+    if (!s.ok()) {
+      std::fprintf(stderr, "[%s] round state: %s\n", options_.coordinator_id.c_str(),
+                   s.ToString().c_str());
+    }
+  }
+
+  void ScheduleTick() {
+    std::weak_ptr<Impl> weak = weak_from_this();
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) return;
+    tick_timer_ = participant_.executor().ScheduleAt(
+        Clock::now() + std::chrono::milliseconds(options_.tick_ms), [weak] {
+          if (auto self = weak.lock()) self->Tick();
+        });
+  }
+
+  std::string SiteDir(uint32_t round, EpisodeStream s, const std::string& site) const {
+    return options_.data_dir + "/rounds/" + std::to_string(round) + "/" +
+           std::string(dataset::EpisodeStreamName(s)) + "/" + site;
+  }
+
+  transport::Participant& participant_;
+  CoordinatorOptions options_;
+  mutable std::mutex mutex_;  // guards ledger_, stats_ and the tick state
+  std::unique_ptr<Ledger> ledger_;
+  CoordinatorStats stats_;
+  bool dirty_ = true;  // the round state changed since it was last published
+  bool stopped_ = false;
+  Clock::time_point last_state_{};
+  std::string last_tick_error_;
+  transport::Executor::TimerId tick_timer_ = 0;
+  std::unique_ptr<transport::Publisher<msg::RoundState>> state_pub_;
+  std::unique_ptr<transport::Replier<msg::LeaseRequest, msg::LeaseGrant>> leases_;
+  std::unique_ptr<transport::Subscriber<msg::LeaseReturn>> returns_;
+  std::unique_ptr<transport::SegmentReceiver> receiver_;
+
+  friend class Coordinator;
+};
+
+Coordinator::Coordinator(std::shared_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Coordinator::~Coordinator() { impl_->Shutdown(); }
+
+Result<std::unique_ptr<Coordinator>> Coordinator::Create(transport::Participant& participant,
+                                                         CoordinatorOptions options) {
+  auto impl = std::make_shared<Impl>(participant, std::move(options));
+  HILUMI_RETURN_IF_ERROR(impl->Start());
+  return std::unique_ptr<Coordinator>(new Coordinator(std::move(impl)));
+}
+
+Status Coordinator::AddSite(const SiteSpec& site) {
+  std::lock_guard<std::mutex> lock(impl_->mutex_);
+  return impl_->ledger_->AddSite(site, transport::UnixNanos());
+}
+
+Status Coordinator::EnrollStation(const std::string& station, const std::string& site) {
+  std::lock_guard<std::mutex> lock(impl_->mutex_);
+  return impl_->ledger_->EnrollStation(station, site, transport::UnixNanos());
+}
+
+Result<uint32_t> Coordinator::Plan(const RoundPlan& plan, const Actor& who) {
+  std::lock_guard<std::mutex> lock(impl_->mutex_);
+  impl_->dirty_ = true;
+  return impl_->ledger_->Plan(plan, who, transport::UnixNanos());
+}
+
+Status Coordinator::Start(uint32_t round, const Actor& who) {
+  return impl_->SetPhase(round, Phase::kCollecting, "started by " + who.name, who);
+}
+
+Status Coordinator::Pause(uint32_t round, const Actor& who, const std::string& cause) {
+  return impl_->SetPhase(round, Phase::kPaused, cause, who);
+}
+
+Status Coordinator::Resume(uint32_t round, const Actor& who) {
+  return impl_->SetPhase(round, Phase::kCollecting, "resumed by " + who.name, who);
+}
+
+Status Coordinator::Abort(uint32_t round, const Actor& who, const std::string& cause) {
+  return impl_->SetPhase(round, Phase::kAborted, cause, who);
+}
+
+Result<RoundProgress> Coordinator::Progress(uint32_t round) const {
+  std::lock_guard<std::mutex> lock(impl_->mutex_);
+  return impl_->ledger_->Progress(round);
+}
+
+Result<RoundInfo> Coordinator::Round(uint32_t round) const {
+  std::lock_guard<std::mutex> lock(impl_->mutex_);
+  return impl_->ledger_->Round(round);
+}
+
+uint64_t Coordinator::epoch() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex_);
+  return impl_->ledger_->epoch();
+}
+
+CoordinatorStats Coordinator::stats() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex_);
+  return impl_->stats_;
+}
+
+std::string Coordinator::SiteDir(uint32_t round, EpisodeStream stream,
+                                 const std::string& site) const {
+  return impl_->SiteDir(round, stream, site);
+}
+
+}  // namespace hilumi::coordinator

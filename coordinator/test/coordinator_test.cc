@@ -1,0 +1,330 @@
+// The coordinator service over the in-process transport, driven by a small
+// stand-in station (lease requests, segment uploads, lease returns) written
+// for these tests.
+#include "hilumi/coordinator/coordinator.h"
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <future>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "hilumi/base/file_util.h"
+#include "hilumi/base/json.h"
+#include "hilumi/dataset/hdf5_episode.h"
+#include "hilumi/dataset/manifest.h"
+#include "hilumi/testing/temp_dir.h"
+#include "hilumi/transport/inproc.h"
+#include "hilumi/transport/request_reply.h"
+#include "hilumi/transport/segment_transfer.h"
+#include "hilumi/transport/topics.h"
+
+namespace hilumi::coordinator {
+namespace {
+
+using namespace std::chrono_literals;
+namespace fs = std::filesystem;
+namespace topics = transport::topics;
+const Actor kAdmin{"admin:test"};
+
+std::vector<uint8_t> Jpeg(int seed) {
+  cv::Mat img(32, 32, CV_8UC3, cv::Scalar(seed * 7 % 255, seed * 13 % 255, 90));
+  std::vector<uint8_t> out;
+  cv::imencode(".jpg", img, out);
+  return out;
+}
+
+template <typename F>
+bool WaitUntil(F done, std::chrono::milliseconds limit = 10s) {
+  const auto end = std::chrono::steady_clock::now() + limit;
+  while (!done()) {
+    if (std::chrono::steady_clock::now() >= end) return false;
+    std::this_thread::sleep_for(10ms);
+  }
+  return true;
+}
+
+// A stand-in station: asks for leases, writes segment files, uploads them.
+class StandInStation {
+ public:
+  StandInStation(transport::Participant& p, std::string site, std::string station, std::string dir)
+      : site_(std::move(site)), station_(std::move(station)), dir_(std::move(dir)) {
+    auto r = transport::Requester<msg::LeaseRequest, msg::LeaseGrant>::Create(
+        p, {"lease/" + station_, topics::kLeaseRequest, topics::kLeaseGrant});
+    EXPECT_TRUE(r.ok()) << r.status().ToString();
+    leases_ = std::move(*r);
+    auto s = transport::SegmentSender::Create(p, {});
+    EXPECT_TRUE(s.ok()) << s.status().ToString();
+    sender_ = std::move(*s);
+    auto ret = p.CreatePublisher<msg::LeaseReturn>(topics::kLeaseReturn);
+    EXPECT_TRUE(ret.ok());
+    returns_ = std::move(*ret);
+  }
+
+  Result<msg::LeaseGrant> Lease(uint32_t round, msg::Stream stream, uint32_t frames) {
+    msg::LeaseRequest r;
+    r.site(site_);
+    r.station(station_);
+    r.stream(stream);
+    r.round(round);
+    r.frames(frames);
+    return leases_->Call(r, "coordinator", 5000ms);
+  }
+
+  // Writes a segment of `frames` frames under `lease` and uploads it.
+  Result<msg::SegmentAck> Upload(const msg::LeaseGrant& lease, uint32_t frames,
+                                 const std::string& tag, int64_t file_round = -1) {
+    dataset::Episode e;
+    e.meta.episode_id = site_ + "-" + station_.substr(station_.find('/') + 1) + "-" + tag;
+    e.meta.task = "stack";
+    e.meta.site = site_;
+    e.meta.station = station_;
+    e.meta.round = file_round >= 0 ? file_round : lease.round();
+    e.meta.stream = lease.stream() == msg::STREAM_ADVANTAGE ? dataset::EpisodeStream::kAdvantage
+                                                            : dataset::EpisodeStream::kPolicy;
+    e.meta.trigger.kind = "manual";
+    for (uint32_t t = 0; t < frames; ++t) {
+      const float x = 0.01f * static_cast<float>(t);
+      e.qpos.push_back({x, 0.1f, 0.2f, 1, 0, 0, 0, 0.5f});
+      e.action.push_back({x + 0.01f, 0.1f, 0.2f, 1, 0, 0, 0, 0.5f});
+      e.timestamp.push_back(1.7e9 + t / 30.0);
+      e.frame_id.push_back(t);
+      e.wrist.push_back(Jpeg(static_cast<int>(t)));
+      e.third.push_back(Jpeg(static_cast<int>(t) + 50));
+    }
+    const std::string path = dir_ + "/" + dataset::EpisodeFileName(e.meta.episode_id);
+    HILUMI_RETURN_IF_ERROR(dataset::WriteEpisodeFile(path, e));
+    msg::SegmentManifest m;
+    m.segment_id(site_ + "/" + station_ + "/" + tag);
+    m.lease_id(lease.lease_id());
+    m.site(site_);
+    m.station(station_);
+    m.episode(e.meta.episode_id);
+    m.round(lease.round());
+    m.stream(lease.stream());
+    m.task("stack");
+    m.frame_count(frames);
+    std::promise<Result<msg::SegmentAck>> done;
+    HILUMI_RETURN_IF_ERROR(
+        sender_->Send(m, path, [&](Result<msg::SegmentAck> a) { done.set_value(std::move(a)); }));
+    return done.get_future().get();
+  }
+
+  void Return(const msg::LeaseGrant& lease, uint32_t used) {
+    msg::LeaseReturn r;
+    r.lease_id(lease.lease_id());
+    r.site(site_);
+    r.station(station_);
+    r.round(lease.round());
+    r.frames_used(used);
+    r.frames_returned(lease.frames_granted() - used);
+    EXPECT_TRUE(returns_->Publish(r).ok());
+  }
+
+ private:
+  std::string site_, station_, dir_;
+  std::unique_ptr<transport::Requester<msg::LeaseRequest, msg::LeaseGrant>> leases_;
+  std::unique_ptr<transport::SegmentSender> sender_;
+  std::unique_ptr<transport::Publisher<msg::LeaseReturn>> returns_;
+};
+
+class CoordinatorTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = hilumi::testing::FreshTempDir("coordinator");
+    fs::create_directories(dir_ + "/station");
+    StartCoordinator();
+  }
+
+  void StartCoordinator() {
+    coordinator_.reset();
+    cp_ = Join();
+    CoordinatorOptions o;
+    o.ledger_path = dir_ + "/ledger.db";
+    o.data_dir = dir_ + "/data";
+    o.tick_ms = 50;
+    auto c = Coordinator::Create(*cp_, o);
+    ASSERT_TRUE(c.ok()) << c.status().ToString();
+    coordinator_ = std::move(*c);
+  }
+
+  std::unique_ptr<transport::Participant> Join() {
+    transport::ParticipantOptions o;
+    o.vendor = transport::Vendor::kInProcess;
+    o.bus = bus_;
+    auto p = transport::Participant::Create(o);
+    EXPECT_TRUE(p.ok());
+    return p.ok() ? std::move(*p) : nullptr;
+  }
+
+  uint32_t PlanAndStart(uint32_t budget, uint32_t lease_frames = 10) {
+    for (const char* site : {"a", "b"}) {
+      SiteSpec s;
+      s.name = site;
+      EXPECT_TRUE(coordinator_->AddSite(s).ok());
+      EXPECT_TRUE(coordinator_->EnrollStation(std::string(site) + "/st1", site).ok());
+    }
+    RoundPlan p;
+    p.task = "stack";
+    p.budget = budget;
+    p.sites = {"a", "b"};
+    p.order = StreamOrder::kParallel;
+    p.lease_frames = lease_frames;
+    auto r = coordinator_->Plan(p, kAdmin);
+    EXPECT_TRUE(r.ok()) << r.status().ToString();
+    EXPECT_TRUE(coordinator_->Start(*r, kAdmin).ok());
+    return *r;
+  }
+
+  std::shared_ptr<transport::InProcessBus> bus_ = std::make_shared<transport::InProcessBus>();
+  std::string dir_;
+  std::unique_ptr<transport::Participant> cp_;
+  std::unique_ptr<Coordinator> coordinator_;
+};
+
+TEST_F(CoordinatorTest, TwoSitesFillARoundExactlyAndItBecomesReadyWithManifests) {
+  const uint32_t round = PlanAndStart(24);  // 12 frames per site and stream
+  auto sp = Join();
+  StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+  StandInStation b(*sp, "b", "b/st1", dir_ + "/station");
+  int n = 0;
+  for (msg::Stream stream : {msg::STREAM_ADVANTAGE, msg::STREAM_POLICY}) {
+    for (StandInStation* st : {&a, &b}) {
+      // 10 then 2: the lease size, then what is left of the site's share.
+      for (uint32_t want : {10u, 10u}) {
+        auto lease = st->Lease(round, stream, want);
+        ASSERT_TRUE(lease.ok()) << lease.status().ToString();
+        ASSERT_GT(lease->frames_granted(), 0u);
+        auto ack = st->Upload(*lease, lease->frames_granted(), "s" + std::to_string(++n));
+        ASSERT_TRUE(ack.ok()) << ack.status().ToString();
+        EXPECT_EQ(ack->code(), msg::ACK_STORED);
+        EXPECT_EQ(ack->frames_counted(), lease->frames_granted());
+        EXPECT_EQ(ack->epoch(), coordinator_->epoch());
+      }
+      auto none = st->Lease(round, stream, 1);
+      ASSERT_TRUE(none.ok());
+      EXPECT_EQ(none->frames_granted(), 0u);
+      // The share is used up, or (the last one) the round is already sealing.
+      EXPECT_FALSE(none->header().error().empty());
+    }
+  }
+  ASSERT_TRUE(WaitUntil([&] { return coordinator_->Round(round)->phase == Phase::kReady; }))
+      << PhaseName(coordinator_->Round(round)->phase);
+  auto p = coordinator_->Progress(round);
+  EXPECT_EQ(p->stored_advantage, 24u);
+  EXPECT_EQ(p->stored_policy, 24u);
+  // Every site directory is a dataset that passes the dataset checks, and
+  // the round summary adds up to B per stream.
+  for (auto stream : {EpisodeStream::kAdvantage, EpisodeStream::kPolicy}) {
+    size_t frames = 0;
+    for (const char* site : {"a", "b"}) {
+      const std::string d = coordinator_->SiteDir(round, stream, site);
+      const dataset::DatasetReport report = dataset::CheckDataset(d);
+      EXPECT_TRUE(report.defects.empty()) << d << ": " << report.defects.front();
+      frames += dataset::ReadManifest(d)->total_frames;
+    }
+    EXPECT_EQ(frames, 24u);
+  }
+  auto summary =
+      ReadFileBytes(dir_ + "/data/rounds/" + std::to_string(round) + "/round.json", 1 << 20);
+  ASSERT_TRUE(summary.ok());
+  auto json = ParseJson(*summary, "round.json");
+  ASSERT_TRUE(json.ok());
+  EXPECT_EQ((*json)["advantage"]["frames"], 24);
+  EXPECT_EQ((*json)["policy"]["frames"], 24);
+  EXPECT_EQ((*json)["advantage"]["sites"]["a"]["frames"], 12);
+}
+
+TEST_F(CoordinatorTest, ASegmentUploadedAgainIsAcknowledgedWithoutBeingCountedTwice) {
+  const uint32_t round = PlanAndStart(40);
+  auto sp = Join();
+  StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+  auto lease = a.Lease(round, msg::STREAM_ADVANTAGE, 10);
+  ASSERT_TRUE(lease.ok());
+  auto first = a.Upload(*lease, 6, "x");
+  ASSERT_TRUE(first.ok()) << first.status().ToString();
+  auto again = a.Upload(*lease, 6, "x");
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_EQ(again->code(), msg::ACK_STORED);
+  EXPECT_EQ(again->frames_counted(), 6u);
+  EXPECT_EQ(coordinator_->Progress(round)->stored_advantage, 6u);
+}
+
+TEST_F(CoordinatorTest, BadLeasesAndSegmentsAreRefusedWithTheReasonAndNothingIsCounted) {
+  const uint32_t round = PlanAndStart(40);
+  auto sp = Join();
+  StandInStation ghost(*sp, "a", "a/ghost", dir_ + "/station");
+  auto refused = ghost.Lease(round, msg::STREAM_ADVANTAGE, 5);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_NE(refused.status().message().find("not enrolled"), std::string::npos)
+      << refused.status().message();
+  StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+  auto unknown = a.Lease(round + 5, msg::STREAM_ADVANTAGE, 5);
+  EXPECT_FALSE(unknown.ok());
+  // A file whose attributes do not match its manifest (round 7 inside).
+  auto lease = a.Lease(round, msg::STREAM_ADVANTAGE, 10);
+  ASSERT_TRUE(lease.ok());
+  auto wrong = a.Upload(*lease, 4, "wrong-round", 7);
+  ASSERT_FALSE(wrong.ok());
+  EXPECT_NE(wrong.status().message().find("the file's round is 7, its manifest says 1"),
+            std::string::npos)
+      << wrong.status().message();
+  // More frames than the lease covers.
+  auto over = a.Upload(*lease, 11, "too-long");
+  ASSERT_FALSE(over.ok());
+  EXPECT_NE(over.status().message().find("open lease covers 10 more"), std::string::npos)
+      << over.status().message();
+  EXPECT_EQ(coordinator_->Progress(round)->stored_advantage, 0u);
+  EXPECT_EQ(coordinator_->stats().segments_rejected, 2u);
+  EXPECT_GE(coordinator_->stats().leases_refused, 2u);
+  // A good one still goes through.
+  EXPECT_TRUE(a.Upload(*lease, 10, "good").ok());
+}
+
+TEST_F(CoordinatorTest, ARestartedCoordinatorKeepsLeasesAndSegmentsAndRaisesTheEpoch) {
+  const uint32_t round = PlanAndStart(40);
+  const uint64_t first_epoch = coordinator_->epoch();
+  {
+    auto sp = Join();
+    StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+    auto lease = a.Lease(round, msg::STREAM_ADVANTAGE, 10);
+    ASSERT_TRUE(lease.ok());
+    ASSERT_TRUE(a.Upload(*lease, 7, "before").ok());
+  }
+  StartCoordinator();
+  EXPECT_EQ(coordinator_->epoch(), first_epoch + 1);
+  auto p = coordinator_->Progress(round);
+  ASSERT_TRUE(p.ok());
+  EXPECT_EQ(p->stored_advantage, 7u);
+  EXPECT_EQ(p->sites[0].advantage.reserved, 3u);  // the open lease's rest is still held
+  auto sp = Join();
+  StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+  auto lease = a.Lease(round, msg::STREAM_ADVANTAGE, 20);
+  ASSERT_TRUE(lease.ok());
+  EXPECT_EQ(lease->frames_granted(), 10u);  // 20 share - 7 stored - 3 held = 10
+  EXPECT_EQ(lease->epoch(), first_epoch + 1);
+}
+
+TEST_F(CoordinatorTest, AReturnedLeasesUnusedFramesCanBeLeasedAgain) {
+  const uint32_t round = PlanAndStart(20, 10);  // 10 per site and stream
+  auto sp = Join();
+  StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+  auto lease = a.Lease(round, msg::STREAM_POLICY, 10);
+  ASSERT_TRUE(lease.ok());
+  ASSERT_EQ(lease->frames_granted(), 10u);
+  ASSERT_TRUE(a.Upload(*lease, 4, "p1").ok());
+  a.Return(*lease, 4);
+  ASSERT_TRUE(WaitUntil([&] { return coordinator_->stats().returns == 1; }));
+  auto next = a.Lease(round, msg::STREAM_POLICY, 10);
+  ASSERT_TRUE(next.ok());
+  EXPECT_EQ(next->frames_granted(), 6u);
+}
+
+}  // namespace
+}  // namespace hilumi::coordinator
