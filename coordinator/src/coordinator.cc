@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "hilumi/base/file_util.h"
+#include "hilumi/base/json.h"
 #include "hilumi/base/sha256.h"
 #include "hilumi/dataset/hdf5_episode.h"
 #include "hilumi/dataset/manifest.h"
@@ -123,9 +124,33 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
                                                return UnavailableError("coordinator stopping");
                                              return self->Ingest(m, path);
                                            }));
+    typename transport::Replier<msg::AdminCommand, msg::AdminReply>::Options ao;
+    ao.server_id = options_.coordinator_id;
+    ao.request_topic = topics::kAdminCommand;
+    ao.reply_topic = topics::kAdminReply;
+    HILUMI_ASSIGN_OR_RETURN(
+        admin_, (transport::Replier<msg::AdminCommand, msg::AdminReply>::Create(
+                    participant_, ao,
+                    [weak](const msg::AdminCommand& c, transport::ReplyHandle<msg::AdminReply> h) {
+                      auto self = weak.lock();
+                      if (!self) return;
+                      Result<std::string> out =
+                          self->Admin(c.verb(), c.args_json(), c.header().client_id());
+                      if (!out.ok()) {
+                        (void)h.Fail(CodeFor(out.status()), out.status().message());
+                        return;
+                      }
+                      msg::AdminReply reply;
+                      reply.header().code(msg::REPLY_OK);
+                      reply.result_json(*out);
+                      (void)h.Send(std::move(reply));
+                    })));
     ScheduleTick();
     return Status::Ok();
   }
+
+  Result<std::string> Admin(const std::string& verb, const std::string& args_json,
+                            const std::string& client_id);
 
   void Shutdown() {
     {
@@ -134,6 +159,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
       participant_.executor().Cancel(tick_timer_);
     }
     receiver_.reset();
+    admin_.reset();
     leases_.reset();
     returns_.reset();
   }
@@ -475,9 +501,181 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
   std::unique_ptr<transport::Replier<msg::LeaseRequest, msg::LeaseGrant>> leases_;
   std::unique_ptr<transport::Subscriber<msg::LeaseReturn>> returns_;
   std::unique_ptr<transport::SegmentReceiver> receiver_;
+  std::unique_ptr<transport::Replier<msg::AdminCommand, msg::AdminReply>> admin_;
 
   friend class Coordinator;
 };
+
+namespace {
+
+nlohmann::json StreamJson(const StreamProgress& s) {
+  return {{"share", s.share},
+          {"stored", s.stored},
+          {"reserved", s.reserved},
+          {"open_leases", s.open_leases}};
+}
+
+nlohmann::json RoundJson(const RoundInfo& r, const RoundProgress* p) {
+  nlohmann::json j = {{"round", r.round},
+                      {"task", r.plan.task},
+                      {"phase", PhaseName(r.phase)},
+                      {"budget_frames", r.plan.budget},
+                      {"sites", r.plan.sites},
+                      {"order", StreamOrderName(r.plan.order)},
+                      {"tau_p", r.plan.tau_p},
+                      {"tau_a", r.plan.tau_a},
+                      {"policy_version", r.plan.policy_version},
+                      {"advantage_version", r.plan.advantage_version},
+                      {"lease_frames", r.plan.lease_frames},
+                      {"start_at_ns", r.plan.start_at_ns},
+                      {"after_previous", r.plan.start_when_previous_ready}};
+  if (p != nullptr) {
+    j["stored_advantage"] = p->stored_advantage;
+    j["stored_policy"] = p->stored_policy;
+    nlohmann::json sites = nlohmann::json::array();
+    for (const auto& s : p->sites) {
+      sites.push_back({{"site", s.site},
+                       {"advantage", StreamJson(s.advantage)},
+                       {"policy", StreamJson(s.policy)}});
+    }
+    j["progress"] = sites;
+  }
+  return j;
+}
+
+// A typed read of one optional argument; a wrong type is INVALID_ARGUMENT naming it.
+template <typename T>
+Status Arg(const nlohmann::json& args, const char* key, T* out) {
+  if (!args.contains(key)) return Status::Ok();
+  try {
+    *out = args.at(key).get<T>();
+  } catch (const nlohmann::json::exception&) {
+    return InvalidArgumentError(std::string("argument '") + key + "' has the wrong type (" +
+                                args.at(key).type_name() + ")");
+  }
+  return Status::Ok();
+}
+
+Result<uint32_t> RoundArg(const nlohmann::json& args) {
+  if (!args.contains("round")) return InvalidArgumentError("argument 'round' is required");
+  uint32_t round = 0;
+  HILUMI_RETURN_IF_ERROR(Arg(args, "round", &round));
+  return round;
+}
+
+}  // namespace
+
+Result<std::string> Coordinator::Impl::Admin(const std::string& verb, const std::string& args_json,
+                                             const std::string& client_id) {
+  HILUMI_ASSIGN_OR_RETURN(nlohmann::json args, ParseJson(args_json, "admin arguments"));
+  if (!args.is_object()) return InvalidArgumentError("admin arguments must be a JSON object");
+  std::string token;
+  HILUMI_RETURN_IF_ERROR(Arg(args, "token", &token));
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (options_.admin_token.empty() || token != options_.admin_token) {
+      ++stats_.admin_refused;
+      std::fprintf(stderr, "[%s] admin command '%s' from '%s' refused: wrong or missing token\n",
+                   options_.coordinator_id.c_str(), verb.c_str(), client_id.c_str());
+      return InvalidArgumentError(
+          "admin command refused: wrong or missing admin token (not an enrolled admin)");
+    }
+    ++stats_.admin_commands;
+  }
+  const Actor who{"admin:" + client_id};
+  std::string cause;
+  HILUMI_RETURN_IF_ERROR(Arg(args, "cause", &cause));
+  if (verb == "round.plan") {
+    RoundPlan p;
+    std::string order = "sequential";
+    HILUMI_RETURN_IF_ERROR(Arg(args, "task", &p.task));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "budget", &p.budget));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "sites", &p.sites));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "order", &order));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "tau_p", &p.tau_p));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "tau_a", &p.tau_a));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "policy_version", &p.policy_version));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "advantage_version", &p.advantage_version));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "lease_frames", &p.lease_frames));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "lease_ttl_ms", &p.lease_ttl_ms));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "start_at_ns", &p.start_at_ns));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "after_previous", &p.start_when_previous_ready));
+    HILUMI_RETURN_IF_ERROR(Arg(args, "rebalance_after_ms", &p.rebalance_after_ms));
+    HILUMI_ASSIGN_OR_RETURN(p.order, ParseStreamOrder(order));
+    std::lock_guard<std::mutex> lock(mutex_);
+    HILUMI_ASSIGN_OR_RETURN(const uint32_t round, ledger_->Plan(p, who, transport::UnixNanos()));
+    dirty_ = true;
+    return nlohmann::json{{"round", round}, {"phase", "planned"}}.dump();
+  }
+  if (verb == "round.start" || verb == "round.pause" || verb == "round.resume" ||
+      verb == "round.abort") {
+    HILUMI_ASSIGN_OR_RETURN(const uint32_t round, RoundArg(args));
+    const Phase to = verb == "round.pause"   ? Phase::kPaused
+                     : verb == "round.abort" ? Phase::kAborted
+                                             : Phase::kCollecting;
+    if (verb == "round.abort" && cause.empty()) {
+      return InvalidArgumentError("round.abort needs a cause");
+    }
+    const std::string why = !cause.empty() ? cause : verb.substr(6) + " by " + who.name;
+    HILUMI_RETURN_IF_ERROR(SetPhase(round, to, why, who));
+    std::lock_guard<std::mutex> lock(mutex_);
+    HILUMI_ASSIGN_OR_RETURN(RoundInfo info, ledger_->Round(round));
+    return nlohmann::json{{"round", round}, {"phase", PhaseName(info.phase)}}.dump();
+  }
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (verb == "round.status") {
+    HILUMI_ASSIGN_OR_RETURN(const uint32_t round, RoundArg(args));
+    HILUMI_ASSIGN_OR_RETURN(RoundInfo info, ledger_->Round(round));
+    HILUMI_ASSIGN_OR_RETURN(RoundProgress p, ledger_->Progress(round));
+    nlohmann::json j = RoundJson(info, &p);
+    HILUMI_ASSIGN_OR_RETURN(auto transitions, ledger_->Transitions(round));
+    nlohmann::json t = nlohmann::json::array();
+    for (const auto& x : transitions) {
+      t.push_back({{"from", PhaseName(x.from)},
+                   {"to", PhaseName(x.to)},
+                   {"cause", x.cause},
+                   {"actor", x.actor},
+                   {"stamp_ns", x.stamp_ns},
+                   {"epoch", x.epoch}});
+    }
+    j["transitions"] = t;
+    j["epoch"] = ledger_->epoch();
+    return j.dump();
+  }
+  if (verb == "round.list") {
+    HILUMI_ASSIGN_OR_RETURN(auto rounds, ledger_->Rounds());
+    nlohmann::json list = nlohmann::json::array();
+    for (const auto& r : rounds) {
+      HILUMI_ASSIGN_OR_RETURN(RoundProgress p, ledger_->Progress(r.round));
+      list.push_back(RoundJson(r, &p));
+    }
+    return nlohmann::json{{"rounds", list}}.dump();
+  }
+  if (verb == "site.list") {
+    HILUMI_ASSIGN_OR_RETURN(auto sites, ledger_->Sites());
+    nlohmann::json list = nlohmann::json::array();
+    for (const auto& s : sites) {
+      nlohmann::json j = {{"site", s.name}, {"utc_offset_min", s.utc_offset_min}};
+      if (s.window_start_min) {
+        j["window_start_min"] = *s.window_start_min;
+        j["window_end_min"] = *s.window_end_min;
+      }
+      list.push_back(j);
+    }
+    return nlohmann::json{{"sites", list}}.dump();
+  }
+  if (verb == "station.list") {
+    HILUMI_ASSIGN_OR_RETURN(auto stations, ledger_->Stations());
+    nlohmann::json list = nlohmann::json::array();
+    for (const auto& [station, site] : stations) {
+      list.push_back({{"station", station}, {"site", site}});
+    }
+    return nlohmann::json{{"stations", list}}.dump();
+  }
+  return InvalidArgumentError("unknown admin verb '" + verb +
+                              "' (round.plan, round.start, round.pause, round.resume, "
+                              "round.abort, round.status, round.list, site.list, station.list)");
+}
 
 Coordinator::Coordinator(std::shared_ptr<Impl> impl) : impl_(std::move(impl)) {}
 Coordinator::~Coordinator() { impl_->Shutdown(); }
@@ -529,6 +727,11 @@ Result<RoundProgress> Coordinator::Progress(uint32_t round) const {
 Result<RoundInfo> Coordinator::Round(uint32_t round) const {
   std::lock_guard<std::mutex> lock(impl_->mutex_);
   return impl_->ledger_->Round(round);
+}
+
+Result<std::string> Coordinator::Admin(const std::string& verb, const std::string& args_json,
+                                       const std::string& client_id) {
+  return impl_->Admin(verb, args_json, client_id);
 }
 
 uint64_t Coordinator::epoch() const {

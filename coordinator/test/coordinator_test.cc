@@ -149,6 +149,7 @@ class CoordinatorTest : public ::testing::Test {
     o.ledger_path = dir_ + "/ledger.db";
     o.data_dir = dir_ + "/data";
     o.tick_ms = 50;
+    o.admin_token = "s3cret";
     auto c = Coordinator::Create(*cp_, o);
     ASSERT_TRUE(c.ok()) << c.status().ToString();
     coordinator_ = std::move(*c);
@@ -324,6 +325,61 @@ TEST_F(CoordinatorTest, AReturnedLeasesUnusedFramesCanBeLeasedAgain) {
   auto next = a.Lease(round, msg::STREAM_POLICY, 10);
   ASSERT_TRUE(next.ok());
   EXPECT_EQ(next->frames_granted(), 6u);
+}
+
+TEST_F(CoordinatorTest, AdminCommandsOverDdsNeedTheTokenAndDriveARound) {
+  for (const char* site : {"a", "b"}) {
+    SiteSpec s;
+    s.name = site;
+    ASSERT_TRUE(coordinator_->AddSite(s).ok());
+  }
+  auto ap = Join();
+  auto admin = transport::Requester<msg::AdminCommand, msg::AdminReply>::Create(
+      *ap, {"alice", topics::kAdminCommand, topics::kAdminReply});
+  ASSERT_TRUE(admin.ok());
+  auto call = [&](const std::string& verb, nlohmann::json args) -> Result<nlohmann::json> {
+    msg::AdminCommand c;
+    c.verb(verb);
+    c.args_json(args.dump());
+    HILUMI_ASSIGN_OR_RETURN(msg::AdminReply r, (*admin)->Call(c, "coordinator", 5000ms));
+    return ParseJson(r.result_json(), "reply");
+  };
+  auto refused = call("round.list", {{"token", "guess"}});
+  ASSERT_FALSE(refused.ok());
+  EXPECT_NE(refused.status().message().find("wrong or missing admin token"), std::string::npos);
+  EXPECT_EQ(coordinator_->stats().admin_refused, 1u);
+
+  auto planned = call("round.plan", {{"token", "s3cret"},
+                                     {"task", "stack"},
+                                     {"budget", 10},
+                                     {"sites", {"a", "b"}},
+                                     {"order", "parallel"}});
+  ASSERT_TRUE(planned.ok()) << planned.status().ToString();
+  const uint32_t round = (*planned)["round"];
+  auto started = call("round.start", {{"token", "s3cret"}, {"round", round}});
+  ASSERT_TRUE(started.ok()) << started.status().ToString();
+  EXPECT_EQ((*started)["phase"], "collecting");
+  auto paused =
+      call("round.pause", {{"token", "s3cret"}, {"round", round}, {"cause", "lunch break"}});
+  ASSERT_TRUE(paused.ok());
+  EXPECT_EQ((*paused)["phase"], "paused");
+  auto status = call("round.status", {{"token", "s3cret"}, {"round", round}});
+  ASSERT_TRUE(status.ok());
+  EXPECT_EQ((*status)["budget_frames"], 10);
+  EXPECT_EQ((*status)["progress"][0]["advantage"]["share"], 5);
+  const auto& t = (*status)["transitions"];
+  ASSERT_EQ(t.size(), 3u);
+  EXPECT_EQ(t[2]["cause"], "lunch break");
+  EXPECT_EQ(t[2]["actor"], "admin:alice");
+  // Bad arguments name what is wrong.
+  auto typo = call("round.plan", {{"token", "s3cret"}, {"budget", "ten"}});
+  ASSERT_FALSE(typo.ok());
+  EXPECT_NE(typo.status().message().find("argument 'budget' has the wrong type"),
+            std::string::npos);
+  auto unknown = call("round.dance", {{"token", "s3cret"}});
+  EXPECT_NE(unknown.status().message().find("unknown admin verb 'round.dance'"), std::string::npos);
+  auto abort_no_cause = call("round.abort", {{"token", "s3cret"}, {"round", round}});
+  EXPECT_FALSE(abort_no_cause.ok());
 }
 
 }  // namespace

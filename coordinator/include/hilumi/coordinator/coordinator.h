@@ -16,6 +16,11 @@
 //    the ledger; the ack says stored (or stored before) or why not.
 //  - hilumi/round_state: the current round (collecting, paused or sealing,
 //    else the latest), on every change and at least every state_every_ms.
+//  - hilumi/admin_command -> hilumi/admin_reply: the admin verbs (round.plan,
+//    round.start, round.pause, round.resume, round.abort, round.status,
+//    round.list, site.list, station.list) with JSON arguments and results
+//    (docs/coordinator.md). Every command must carry the admin token in its
+//    arguments ("token"); a wrong or missing one is refused and counted.
 //
 // A tick every tick_ms expires leases, starts scheduled and queued rounds,
 // and moves a round on: COLLECTING -> SEALING once every frame of both
@@ -48,6 +53,7 @@ struct CoordinatorOptions {
   uint32_t state_every_ms = 1000;              // RoundState at least this often
   uint64_t max_segment_bytes = uint64_t{1} << 30;
   bool check_episodes = true;  // run each segment's episode checks (decodes every image)
+  std::string admin_token;     // required by every admin command; "" = admin commands refused
 };
 
 struct CoordinatorStats {
@@ -60,7 +66,9 @@ struct CoordinatorStats {
   uint64_t segments_stored = 0;
   uint64_t segments_again = 0;  // stored before: acknowledged again, not counted
   uint64_t segments_rejected = 0;
-  uint64_t phase_changes = 0;  // made by the coordinator itself
+  uint64_t phase_changes = 0;   // made by the coordinator itself
+  uint64_t admin_commands = 0;  // accepted (whatever their outcome)
+  uint64_t admin_refused = 0;   // wrong or missing token
 };
 
 class Coordinator {
@@ -81,6 +89,10 @@ class Coordinator {
   Status Abort(uint32_t round, const Actor& who, const std::string& cause);
   Result<RoundProgress> Progress(uint32_t round) const;
   Result<RoundInfo> Round(uint32_t round) const;
+  // Runs one admin verb as the DDS endpoint does, token check included:
+  // the JSON result, or the error.
+  Result<std::string> Admin(const std::string& verb, const std::string& args_json,
+                            const std::string& client_id);
 
   uint64_t epoch() const;
   CoordinatorStats stats() const;
