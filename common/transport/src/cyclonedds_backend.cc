@@ -425,9 +425,12 @@ std::string ConfigXml(const ParticipantOptions& o) {
 // rather than silently given the first one.
 class DomainRegistry {
  public:
+  // Never destroyed: the last participant of a process can be released on
+  // an executor thread while main() returns (a task held the last reference),
+  // and a registry destroyed at exit would race with that Release (TSan).
   static DomainRegistry& Get() {
-    static DomainRegistry registry;
-    return registry;
+    static DomainRegistry* registry = new DomainRegistry;
+    return *registry;
   }
 
   Status Acquire(uint32_t domain_id, const std::string& config) {

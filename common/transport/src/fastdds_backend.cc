@@ -197,13 +197,15 @@ class ParticipantIds {
     std::set<int32_t> used;
     std::map<int32_t, std::chrono::steady_clock::time_point> released;
   };
+  // Never destroyed, like Cyclone's DomainRegistry: a participant released
+  // on an executor thread while main() returns must not find them gone.
   static std::mutex& mutex() {
-    static std::mutex m;
-    return m;
+    static std::mutex* m = new std::mutex;
+    return *m;
   }
   static std::map<uint32_t, Domain>& domains() {
-    static std::map<uint32_t, Domain> d;
-    return d;
+    static auto* d = new std::map<uint32_t, Domain>;
+    return *d;
   }
 };
 
