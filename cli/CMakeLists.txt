@@ -8,8 +8,8 @@ target_link_libraries(hilumi_cli_lib
   PRIVATE opencv_core opencv_imgproc opencv_imgcodecs)
 hilumi_strict_warnings(hilumi_cli_lib)
 if(HILUMI_BUILD_TRANSPORT)
-  target_sources(hilumi_cli_lib PRIVATE pool_commands.cc)
-  target_link_libraries(hilumi_cli_lib PUBLIC hilumi_inference hilumi_config)
+  target_sources(hilumi_cli_lib PRIVATE pool_commands.cc coordinator_commands.cc)
+  target_link_libraries(hilumi_cli_lib PUBLIC hilumi_inference hilumi_config hilumi_coordinator)
   target_compile_definitions(hilumi_cli_lib PUBLIC HILUMI_WITH_TRANSPORT)
 endif()
 
@@ -46,6 +46,11 @@ if(HILUMI_BUILD_TESTS)
              COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/test/check_serve.sh $<TARGET_FILE:hilumi>
                      ${CMAKE_CURRENT_BINARY_DIR}/serve_check)
     set_tests_properties(cli.serve_and_query_as_a_user_runs_them PROPERTIES TIMEOUT 120
+                         LABELS integration)
+    add_test(NAME cli.coordinator_and_admin_as_a_user_runs_them
+             COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/test/check_coordinator.sh $<TARGET_FILE:hilumi>
+                     ${CMAKE_CURRENT_BINARY_DIR}/coordinator_check)
+    set_tests_properties(cli.coordinator_and_admin_as_a_user_runs_them PROPERTIES TIMEOUT 120
                          LABELS integration)
   endif()
 endif()

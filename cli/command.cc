@@ -14,7 +14,16 @@ std::string UnknownSubcommand(CLI::App& root, int argc, const char* const* argv)
   std::string path = root.get_name();
   for (int i = 1; i < argc; ++i) {
     const std::string word = argv[i];
-    if (word.empty() || word[0] == '-') continue;  // flags such as --help (no group takes values)
+    if (word.empty()) continue;
+    if (word[0] == '-') {
+      // An option of a group (e.g. `admin --domain 7 round list`): skip its
+      // value too, unless it came as --name=value or the option takes none.
+      if (word.find('=') == std::string::npos) {
+        const CLI::Option* o = current->get_option_no_throw(word);
+        if (o != nullptr && o->get_expected_min() > 0) ++i;
+      }
+      continue;
+    }
     const auto subs = current->get_subcommands([](CLI::App*) { return true; });
     if (subs.empty()) return "";  // a leaf: the rest are its own arguments
     CLI::App* next = nullptr;

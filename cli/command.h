@@ -41,6 +41,8 @@ void AddTrainCommands(CLI::App& root, Commands& out);
 void AddScoreEpisodeCommand(CLI::App& score, Commands& out);
 // serve, query (built with the transport layer).
 void AddPoolCommands(CLI::App& root, Commands& out);
+// coordinator, admin (built with the transport layer).
+void AddCoordinatorCommands(CLI::App& root, Commands& out);
 
 }  // namespace hilumi::cli
 

@@ -28,10 +28,6 @@ const std::vector<Planned> kPlanned = {
      "the demo issue"},
     {"station", "run an operator station: camera + pose sources, detectors, spool, upload",
      "the station issue"},
-    {"coordinator", "run the round coordinator (budgets, leases, ledger, datasets)",
-     "the coordinator issue"},
-    {"admin", "plan, start, pause, resume, abort and inspect rounds (--json for scripts)",
-     "the coordinator issue"},
     {"trainer-bridge", "turn a ready round into models: Mix, tau_A, kappa_r labels, ACBC",
      "the trainer bridge issue"},
     {"loadtest", "many simulated stations against the server pool, with a results table",
@@ -107,6 +103,7 @@ int main(int argc, char** argv) {
   hilumi::cli::AddTrainCommands(app, commands);
 #ifdef HILUMI_WITH_TRANSPORT
   hilumi::cli::AddPoolCommands(app, commands);
+  hilumi::cli::AddCoordinatorCommands(app, commands);
 #endif
 
   std::vector<CLI::App*> planned;

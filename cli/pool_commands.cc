@@ -13,6 +13,7 @@
 #include <thread>
 
 #include "command.h"
+#include "dds_flags.h"
 #include "hilumi/config/yaml.h"
 #include "hilumi/dataset/hdf5_episode.h"
 #include "hilumi/inference/backend.h"
@@ -26,28 +27,6 @@ namespace hilumi::cli {
 namespace {
 
 using namespace std::chrono_literals;
-
-struct DdsFlags {
-  std::string dds = "fastdds";
-  uint32_t domain = 0;
-};
-
-void AddDdsFlags(CLI::App* app, DdsFlags& f) {
-  app->add_option("--dds", f.dds, "DDS implementation: fastdds or cyclonedds")
-      ->check(CLI::IsMember({"fastdds", "cyclonedds"}))
-      ->capture_default_str();
-  app->add_option("--domain", f.domain, "DDS domain id (0..232)")
-      ->check(CLI::Range(0, 232))
-      ->capture_default_str();
-}
-
-Result<std::unique_ptr<transport::Participant>> Join(const DdsFlags& f, const std::string& name) {
-  transport::ParticipantOptions o;
-  o.vendor = f.dds == "cyclonedds" ? transport::Vendor::kCycloneDds : transport::Vendor::kFastDds;
-  o.domain_id = f.domain;
-  o.name = name;
-  return transport::Participant::Create(o);
-}
 
 struct ServeFlags {
   std::string backend, server_id, config;
@@ -138,7 +117,7 @@ int RunServe(const ServeFlags& f) {
   sigaddset(&stop, SIGINT);
   sigaddset(&stop, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &stop, nullptr);
-  auto participant = Join(f.dds, "hilumi-serve-" + f.server_id);
+  auto participant = JoinDomain(f.dds, "hilumi-serve-" + f.server_id);
   if (!participant.ok()) return Fail("serve", participant.status());
   auto server = inference::Server::Create(**participant, std::move(*backend), o);
   if (!server.ok()) return Fail("serve", server.status());
@@ -237,7 +216,7 @@ int RunQuery(const QueryFlags& f, msg::ModelKind kind) {
   }
   auto current = inference::ObservationFromEpisode(*episode, f.frame);
   if (!current.ok()) return Fail(what, current.status());
-  auto participant = Join(f.dds, "hilumi-query");
+  auto participant = JoinDomain(f.dds, "hilumi-query");
   if (!participant.ok()) return Fail(what, participant.status());
   auto client = inference::PoolClient::Create(
       **participant, {.client_id = "admin/query", .max_attempts = 2}, nullptr);

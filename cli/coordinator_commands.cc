@@ -1,0 +1,468 @@
+// `hilumi coordinator` (the round coordinator) and `hilumi admin` (the lab
+// admin's commands to it). Thin shells over coordinator/.
+#include <signal.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <ctime>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <thread>
+
+#include "command.h"
+#include "dds_flags.h"
+#include "hilumi/base/file_util.h"
+#include "hilumi/base/json.h"
+#include "hilumi/config/yaml.h"
+#include "hilumi/coordinator/coordinator.h"
+#include "hilumi/transport/request_reply.h"
+#include "hilumi/transport/topics.h"
+
+namespace hilumi::cli {
+namespace {
+
+using namespace std::chrono_literals;
+namespace co = coordinator;
+
+// "08:00-18:00" -> minutes of the day.
+Status ParseWindow(const std::string& text, co::SiteSpec& site) {
+  int h1 = 0, m1 = 0, h2 = 0, m2 = 0;
+  char tail = 0;
+  if (std::sscanf(text.c_str(), "%d:%d-%d:%d%c", &h1, &m1, &h2, &m2, &tail) != 4 || h1 < 0 ||
+      h1 > 23 || h2 < 0 || h2 > 23 || m1 < 0 || m1 > 59 || m2 < 0 || m2 > 59) {
+    return InvalidArgumentError("site " + site.name + ": window must be HH:MM-HH:MM, got '" + text +
+                                "'");
+  }
+  site.window_start_min = h1 * 60 + m1;
+  site.window_end_min = h2 * 60 + m2;
+  return Status::Ok();
+}
+
+struct CoordinatorFlags {
+  std::string config, db, data, token_file;
+  DdsFlags dds;
+};
+
+// Reads coordinator.yaml: options, sites and enrolled stations.
+Status ReadCoordinatorConfig(const std::string& path, co::CoordinatorOptions& o,
+                             std::vector<co::SiteSpec>& sites,
+                             std::vector<std::pair<std::string, std::string>>& stations,
+                             std::string& token_file) {
+  HILUMI_ASSIGN_OR_RETURN(YAML::Node root, config::LoadFile(path));
+  HILUMI_RETURN_IF_ERROR(config::OnlyKeys(root, path, {"coordinator", "sites", "stations"}));
+  const YAML::Node c = root["coordinator"];
+  HILUMI_RETURN_IF_ERROR(config::OnlyKeys(c, "coordinator",
+                                          {"id", "tick_ms", "state_every_ms", "check_episodes",
+                                           "admin_token_file", "max_segment_bytes"}));
+  HILUMI_RETURN_IF_ERROR(config::Get(c, "id", &o.coordinator_id, "coordinator"));
+  HILUMI_RETURN_IF_ERROR(config::Get(c, "tick_ms", &o.tick_ms, "coordinator"));
+  HILUMI_RETURN_IF_ERROR(config::Get(c, "state_every_ms", &o.state_every_ms, "coordinator"));
+  HILUMI_RETURN_IF_ERROR(config::Get(c, "check_episodes", &o.check_episodes, "coordinator"));
+  HILUMI_RETURN_IF_ERROR(config::Get(c, "max_segment_bytes", &o.max_segment_bytes, "coordinator"));
+  HILUMI_RETURN_IF_ERROR(config::Get(c, "admin_token_file", &token_file, "coordinator"));
+  if (o.tick_ms < 10 || o.tick_ms > 60000) {
+    return InvalidArgumentError("coordinator: tick_ms must be 10..60000");
+  }
+  const YAML::Node s = root["sites"];
+  if (s && !s.IsNull()) {
+    if (!s.IsSequence()) return InvalidArgumentError(path + ": sites must be a list");
+    for (size_t i = 0; i < s.size(); ++i) {
+      const std::string where = "sites[" + std::to_string(i) + "]";
+      HILUMI_RETURN_IF_ERROR(config::OnlyKeys(s[i], where, {"name", "utc_offset_min", "window"}));
+      co::SiteSpec site;
+      std::string window;
+      HILUMI_RETURN_IF_ERROR(config::Get(s[i], "name", &site.name, where));
+      HILUMI_RETURN_IF_ERROR(config::Get(s[i], "utc_offset_min", &site.utc_offset_min, where));
+      HILUMI_RETURN_IF_ERROR(config::Get(s[i], "window", &window, where));
+      if (site.name.empty()) return InvalidArgumentError(where + ".name is required");
+      if (!window.empty()) HILUMI_RETURN_IF_ERROR(ParseWindow(window, site));
+      sites.push_back(site);
+    }
+  }
+  const YAML::Node st = root["stations"];
+  if (st && !st.IsNull()) {
+    if (!st.IsSequence()) return InvalidArgumentError(path + ": stations must be a list");
+    for (size_t i = 0; i < st.size(); ++i) {
+      const std::string where = "stations[" + std::to_string(i) + "]";
+      HILUMI_RETURN_IF_ERROR(config::OnlyKeys(st[i], where, {"id", "site"}));
+      std::string id, site;
+      HILUMI_RETURN_IF_ERROR(config::Get(st[i], "id", &id, where));
+      HILUMI_RETURN_IF_ERROR(config::Get(st[i], "site", &site, where));
+      if (id.empty() || site.empty()) return InvalidArgumentError(where + " needs id and site");
+      stations.emplace_back(id, site);
+    }
+  }
+  return Status::Ok();
+}
+
+Result<std::string> ReadToken(const std::string& file) {
+  HILUMI_ASSIGN_OR_RETURN(std::string text, ReadFileBytes(file, 4096));
+  while (!text.empty() && (text.back() == '\n' || text.back() == '\r' || text.back() == ' ')) {
+    text.pop_back();
+  }
+  if (text.size() < 8) {
+    return InvalidArgumentError("admin token file " + file + " holds fewer than 8 characters");
+  }
+  return text;
+}
+
+int RunCoordinator(const CoordinatorFlags& f) {
+  co::CoordinatorOptions o;
+  std::vector<co::SiteSpec> sites;
+  std::vector<std::pair<std::string, std::string>> stations;
+  std::string token_file = f.token_file;
+  if (!f.config.empty()) {
+    std::string from_config;
+    Status s = ReadCoordinatorConfig(f.config, o, sites, stations, from_config);
+    if (!s.ok()) return Fail("coordinator", s);
+    if (token_file.empty()) token_file = from_config;
+  }
+  o.ledger_path = f.db;
+  o.data_dir = f.data;
+  if (!token_file.empty()) {
+    auto token = ReadToken(token_file);
+    if (!token.ok()) return Fail("coordinator", token.status());
+    o.admin_token = *token;
+  } else if (const char* env = std::getenv("HILUMI_ADMIN_TOKEN"); env != nullptr) {
+    o.admin_token = env;
+  }
+  sigset_t stop;
+  sigemptyset(&stop);
+  sigaddset(&stop, SIGINT);
+  sigaddset(&stop, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &stop, nullptr);
+  auto participant = JoinDomain(f.dds, "hilumi-coordinator");
+  if (!participant.ok()) return Fail("coordinator", participant.status());
+  auto c = co::Coordinator::Create(**participant, o);
+  if (!c.ok()) return Fail("coordinator", c.status());
+  for (const auto& site : sites) {
+    if (Status s = (*c)->AddSite(site); !s.ok()) return Fail("coordinator", s);
+  }
+  for (const auto& [station, site] : stations) {
+    if (Status s = (*c)->EnrollStation(station, site); !s.ok()) return Fail("coordinator", s);
+  }
+  if (o.admin_token.empty()) {
+    std::fprintf(stderr,
+                 "hilumi coordinator: no admin token (--admin-token-file, admin_token_file: or "
+                 "HILUMI_ADMIN_TOKEN): every admin command will be refused\n");
+  }
+  std::printf(
+      "coordinator %s epoch=%llu ledger=%s data=%s dds=%s domain=%u sites=%zu stations=%zu\n",
+      o.coordinator_id.c_str(), static_cast<unsigned long long>((*c)->epoch()),
+      o.ledger_path.c_str(), o.data_dir.c_str(), f.dds.dds.c_str(), f.dds.domain, sites.size(),
+      stations.size());
+  std::fflush(stdout);
+  const timespec every{10, 0};
+  while (true) {
+    const int sig = sigtimedwait(&stop, nullptr, &every);
+    if (sig == SIGINT || sig == SIGTERM) break;
+    const co::CoordinatorStats st = (*c)->stats();
+    std::printf(
+        "status grants=%llu empty=%llu refused=%llu returns=%llu expired=%llu stored=%llu "
+        "again=%llu rejected=%llu admin=%llu admin_refused=%llu\n",
+        (unsigned long long)st.grants, (unsigned long long)st.grants_empty,
+        (unsigned long long)st.leases_refused, (unsigned long long)st.returns,
+        (unsigned long long)st.leases_expired, (unsigned long long)st.segments_stored,
+        (unsigned long long)st.segments_again, (unsigned long long)st.segments_rejected,
+        (unsigned long long)st.admin_commands, (unsigned long long)st.admin_refused);
+    std::fflush(stdout);
+  }
+  c->reset();
+  std::printf("stopped %s\n", o.coordinator_id.c_str());
+  return kExitOk;
+}
+
+// ------------------------------------------------------------------ admin
+
+struct AdminFlags {
+  DdsFlags dds;
+  std::string coordinator = "coordinator";
+  std::string token;
+  std::string client = "admin";
+  int timeout_ms = 5000;
+  bool json = false;
+};
+
+// Sends one verb and returns the result's JSON.
+Result<nlohmann::json> Send(const AdminFlags& f, const std::string& verb, nlohmann::json args) {
+  std::string token = f.token;
+  if (token.empty()) {
+    if (const char* env = std::getenv("HILUMI_ADMIN_TOKEN"); env != nullptr) token = env;
+  }
+  if (token.empty()) {
+    return InvalidArgumentError("no admin token: give --token or set HILUMI_ADMIN_TOKEN");
+  }
+  args["token"] = token;
+  HILUMI_ASSIGN_OR_RETURN(auto participant, JoinDomain(f.dds, "hilumi-admin"));
+  HILUMI_ASSIGN_OR_RETURN(auto requester,
+                          (transport::Requester<msg::AdminCommand, msg::AdminReply>::Create(
+                              *participant, {f.client, transport::topics::kAdminCommand,
+                                             transport::topics::kAdminReply})));
+  const auto budget = std::chrono::milliseconds(f.timeout_ms);
+  if (!requester->WaitForServer(f.coordinator, budget)) {
+    return UnavailableError("no coordinator '" + f.coordinator + "' answered within " +
+                            std::to_string(f.timeout_ms) + " ms on " + f.dds.dds + " domain " +
+                            std::to_string(f.dds.domain));
+  }
+  msg::AdminCommand c;
+  c.verb(verb);
+  c.args_json(args.dump());
+  HILUMI_ASSIGN_OR_RETURN(msg::AdminReply reply, requester->Call(c, f.coordinator, budget));
+  return ParseJson(reply.result_json(), "the coordinator's reply");
+}
+
+std::string Table(const nlohmann::json& rounds) {
+  std::string out = "round  phase       task                 B       D^A      D^P\n";
+  for (const auto& r : rounds) {
+    char line[256];
+    std::snprintf(line, sizeof(line), "%-6u %-11s %-20s %-7u %-8u %-8u\n", r.value("round", 0u),
+                  r.value("phase", "").c_str(), r.value("task", "").substr(0, 20).c_str(),
+                  r.value("budget_frames", 0u), r.value("stored_advantage", 0u),
+                  r.value("stored_policy", 0u));
+    out += line;
+  }
+  return out;
+}
+
+std::string StatusText(const nlohmann::json& r) {
+  std::string out = Table(nlohmann::json::array({r}));
+  out += "\nsite        stream     share    stored   leased   open leases\n";
+  for (const auto& s : r.value("progress", nlohmann::json::array())) {
+    for (const char* stream : {"advantage", "policy"}) {
+      const auto& p = s[stream];
+      char line[160];
+      std::snprintf(line, sizeof(line), "%-11s %-10s %-8u %-8u %-8u %u\n",
+                    s.value("site", "").c_str(), stream, p.value("share", 0u),
+                    p.value("stored", 0u), p.value("reserved", 0u), p.value("open_leases", 0u));
+      out += line;
+    }
+  }
+  out += "\nphase changes:\n";
+  for (const auto& t : r.value("transitions", nlohmann::json::array())) {
+    out += "  " + t.value("from", "") + " -> " + t.value("to", "") + "  by " +
+           t.value("actor", "") + ": " + t.value("cause", "") + "\n";
+  }
+  return out;
+}
+
+int Print(const AdminFlags& f, const std::string& what, const Result<nlohmann::json>& r,
+          const std::function<std::string(const nlohmann::json&)>& text) {
+  if (!r.ok()) return Fail("admin " + what, r.status());
+  std::printf("%s\n", f.json ? r->dump().c_str() : text(*r).c_str());
+  return kExitOk;
+}
+
+// "2026-12-15T08:30:00Z" (UTC) -> Unix ns.
+Result<int64_t> ParseUtc(const std::string& text) {
+  std::tm tm{};
+  int y = 0, mo = 0, d = 0, h = 0, mi = 0, s = 0;
+  char z = 0;
+  if (std::sscanf(text.c_str(), "%d-%d-%dT%d:%d:%d%c", &y, &mo, &d, &h, &mi, &s, &z) != 7 ||
+      z != 'Z') {
+    return InvalidArgumentError("--at must be UTC like 2026-12-15T08:30:00Z, got '" + text + "'");
+  }
+  tm.tm_year = y - 1900;
+  tm.tm_mon = mo - 1;
+  tm.tm_mday = d;
+  tm.tm_hour = h;
+  tm.tm_min = mi;
+  tm.tm_sec = s;
+  const time_t t = timegm(&tm);
+  if (t < 0) return InvalidArgumentError("--at is before 1970: '" + text + "'");
+  return static_cast<int64_t>(t) * 1000000000LL;
+}
+
+struct PlanFlags {
+  std::string task, sites, order = "sequential", policy_version, advantage_version, at;
+  uint32_t budget = 0, lease_frames = 300;
+  int64_t lease_ttl_ms = 120000;
+  double tau_p = 0, tau_a = 0;
+  bool after_previous = false;
+};
+
+void AddPlanFlags(CLI::App* app, PlanFlags& p, bool schedule) {
+  app->add_option("--task", p.task, "instruction c of the round")->required();
+  app->add_option("--budget", p.budget, "B: frames per stream (D^A_r and D^P_r)")->required();
+  app->add_option("--sites", p.sites, "participating sites, comma separated")->required();
+  app->add_option("--order", p.order, "sequential (D^A then D^P, the paper) or parallel")
+      ->check(CLI::IsMember({"sequential", "parallel"}))
+      ->capture_default_str();
+  app->add_option("--tau-p", p.tau_p, "tau_P for the stations");
+  app->add_option("--tau-a", p.tau_a, "tau_A for the stations");
+  app->add_option("--policy-version", p.policy_version, "theta_{r-1} to collect with");
+  app->add_option("--advantage-version", p.advantage_version, "psi_{r-1} to collect with");
+  app->add_option("--lease-frames", p.lease_frames, "frames per lease at most")
+      ->capture_default_str();
+  app->add_option("--lease-ttl-ms", p.lease_ttl_ms, "a lease expires after this")
+      ->capture_default_str();
+  app->add_flag("--after-previous", p.after_previous,
+                "start by itself once the round before is ready");
+  if (schedule) {
+    app->add_option("--at", p.at, "start time, UTC: 2026-12-15T08:30:00Z")->required();
+  }
+}
+
+Result<nlohmann::json> PlanArgs(const PlanFlags& p) {
+  nlohmann::json a = {{"task", p.task},
+                      {"budget", p.budget},
+                      {"order", p.order},
+                      {"tau_p", p.tau_p},
+                      {"tau_a", p.tau_a},
+                      {"policy_version", p.policy_version},
+                      {"advantage_version", p.advantage_version},
+                      {"lease_frames", p.lease_frames},
+                      {"lease_ttl_ms", p.lease_ttl_ms},
+                      {"after_previous", p.after_previous}};
+  nlohmann::json sites = nlohmann::json::array();
+  std::string rest = p.sites;
+  while (!rest.empty()) {
+    const size_t comma = rest.find(',');
+    const std::string one = rest.substr(0, comma);
+    if (!one.empty()) sites.push_back(one);
+    rest = comma == std::string::npos ? "" : rest.substr(comma + 1);
+  }
+  a["sites"] = sites;
+  if (!p.at.empty()) {
+    HILUMI_ASSIGN_OR_RETURN(const int64_t ns, ParseUtc(p.at));
+    a["start_at_ns"] = ns;
+  }
+  return a;
+}
+
+}  // namespace
+
+void AddCoordinatorCommands(CLI::App& root, Commands& out) {
+  auto cf = std::make_shared<CoordinatorFlags>();
+  CLI::App* c = root.add_subcommand(
+      "coordinator",
+      "Run the round coordinator: SQLite ledger, equal per-site budgets per stream, frame\n"
+      "leases, segment ingest into DATA/rounds/<r>/<stream>/<site>/, round phases, admin\n"
+      "commands (hilumi admin). Stops on SIGINT/SIGTERM; a restart continues from the ledger.\n"
+      "Config (YAML, optional): coordinator: {id, tick_ms, state_every_ms, check_episodes,\n"
+      "max_segment_bytes, admin_token_file}, sites: [{name, utc_offset_min, window:\n"
+      "\"08:00-18:00\"}], stations: [{id, site}]. See docs/coordinator.md.");
+  c->add_option("--config", cf->config, "coordinator.yaml")->check(CLI::ExistingFile);
+  c->add_option("--db", cf->db, "the ledger (SQLite file; created if missing)")->required();
+  c->add_option("--data", cf->data, "data directory for the rounds' datasets")->required();
+  c->add_option("--admin-token-file", cf->token_file,
+                "file holding the shared admin token (else admin_token_file: or "
+                "HILUMI_ADMIN_TOKEN)");
+  AddDdsFlags(c, cf->dds);
+  out.push_back({c, [cf] { return RunCoordinator(*cf); }});
+
+  auto af = std::make_shared<AdminFlags>();
+  CLI::App* admin = root.add_subcommand(
+      "admin",
+      "The lab admin's commands to the coordinator over DDS (token: --token or\n"
+      "HILUMI_ADMIN_TOKEN). --json prints the coordinator's JSON answer.");
+  admin->require_subcommand(1);
+  admin->add_option("--token", af->token, "the shared admin token");
+  admin->add_option("--coordinator", af->coordinator, "the coordinator's id")
+      ->capture_default_str();
+  admin->add_option("--as", af->client, "who you are, for the ledger's record")
+      ->capture_default_str();
+  admin->add_option("--timeout-ms", af->timeout_ms, "how long to wait for the coordinator")
+      ->check(CLI::Range(100, 600000))
+      ->capture_default_str();
+  admin->add_flag("--json", af->json, "print JSON");
+  AddDdsFlags(admin, af->dds);
+
+  CLI::App* round = admin->add_subcommand("round", "plan, start and watch rounds");
+  round->require_subcommand(1);
+  for (const bool schedule : {false, true}) {
+    auto pf = std::make_shared<PlanFlags>();
+    CLI::App* plan = round->add_subcommand(
+        schedule ? "schedule" : "plan",
+        schedule ? "plan a round that starts by itself at a set time (UTC)"
+                 : "plan a round (it starts with `round start`, or --after-previous)");
+    AddPlanFlags(plan, *pf, schedule);
+    out.push_back({plan, [af, pf] {
+                     auto args = PlanArgs(*pf);
+                     if (!args.ok()) return Fail("admin round plan", args.status());
+                     return Print(*af, "round plan", Send(*af, "round.plan", *args),
+                                  [](const nlohmann::json& j) {
+                                    return "planned round " + j["round"].dump();
+                                  });
+                   }});
+  }
+  for (const char* verb : {"start", "pause", "resume", "abort"}) {
+    auto n = std::make_shared<uint32_t>(0);
+    auto cause = std::make_shared<std::string>();
+    CLI::App* sub = round->add_subcommand(verb, std::string(verb) + " a round");
+    sub->add_option("round", *n, "round number")->required();
+    sub->add_option("--cause", *cause,
+                    std::string(verb) == "abort" ? "why (required)" : "why (for the ledger)");
+    const std::string v = verb;
+    out.push_back({sub, [af, n, cause, v] {
+                     nlohmann::json args = {{"round", *n}};
+                     if (!cause->empty()) args["cause"] = *cause;
+                     return Print(*af, "round " + v, Send(*af, "round." + v, args),
+                                  [](const nlohmann::json& j) {
+                                    return "round " + j["round"].dump() + " is " +
+                                           j.value("phase", "");
+                                  });
+                   }});
+  }
+  {
+    auto n = std::make_shared<uint32_t>(0);
+    CLI::App* sub = round->add_subcommand("status", "one round: shares, progress, phase changes");
+    sub->add_option("round", *n, "round number")->required();
+    out.push_back({sub, [af, n] {
+                     return Print(*af, "round status", Send(*af, "round.status", {{"round", *n}}),
+                                  StatusText);
+                   }});
+  }
+  {
+    CLI::App* sub = round->add_subcommand("list", "every round with its phase and progress");
+    out.push_back({sub, [af] {
+                     return Print(*af, "round list",
+                                  Send(*af, "round.list", nlohmann::json::object()),
+                                  [](const nlohmann::json& j) { return Table(j["rounds"]); });
+                   }});
+  }
+  CLI::App* site = admin->add_subcommand("site", "sites");
+  site->require_subcommand(1);
+  out.push_back({site->add_subcommand("list", "sites with their collection windows"), [af] {
+                   return Print(*af, "site list", Send(*af, "site.list", nlohmann::json::object()),
+                                [](const nlohmann::json& j) {
+                                  std::string t = "site                 utc offset  window\n";
+                                  for (const auto& s : j["sites"]) {
+                                    char line[160];
+                                    std::string w = "always";
+                                    if (s.contains("window_start_min")) {
+                                      const int a = s["window_start_min"], b = s["window_end_min"];
+                                      char buf[32];
+                                      std::snprintf(buf, sizeof(buf), "%02d:%02d-%02d:%02d", a / 60,
+                                                    a % 60, b / 60, b % 60);
+                                      w = buf;
+                                    }
+                                    std::snprintf(line, sizeof(line), "%-20s %-11d %s\n",
+                                                  s.value("site", "").c_str(),
+                                                  s.value("utc_offset_min", 0), w.c_str());
+                                    t += line;
+                                  }
+                                  return t;
+                                });
+                 }});
+  CLI::App* station = admin->add_subcommand("station", "stations");
+  station->require_subcommand(1);
+  out.push_back({station->add_subcommand("list", "enrolled stations"), [af] {
+                   return Print(*af, "station list",
+                                Send(*af, "station.list", nlohmann::json::object()),
+                                [](const nlohmann::json& j) {
+                                  std::string t = "station                        site\n";
+                                  for (const auto& s : j["stations"]) {
+                                    char line[160];
+                                    std::snprintf(line, sizeof(line), "%-30s %s\n",
+                                                  s.value("station", "").c_str(),
+                                                  s.value("site", "").c_str());
+                                    t += line;
+                                  }
+                                  return t;
+                                });
+                 }});
+}
+
+}  // namespace hilumi::cli

@@ -1,0 +1,98 @@
+#!/usr/bin/env bash
+# `hilumi coordinator` and `hilumi admin` as a user runs them (DDS domain 129):
+# a coordinator from a config with two sites (one with a collection window)
+# and their stations; admin commands with a wrong token refused, a round
+# planned, started, paused with a cause, shown by `round status` (text and
+# --json) and `round list`; sites and stations listed; a coordinator
+# restarted on the same ledger keeps the round and raises the epoch; and
+# refusals: a config typo with its line, a missing --db, an unknown round.
+# Usage: check_coordinator.sh HILUMI WORKDIR
+set -u
+bin=$1
+work=$2
+rm -rf "$work" && mkdir -p "$work"
+failed=0
+fail() {
+  echo "FAIL: $*"
+  failed=1
+  [ "${KEEP_GOING:-0}" = 1 ] || { [ -f "$work/coord.log" ] && cat "$work/coord.log"; exit 1; }
+}
+trap 'kill -9 $(jobs -p) 2>/dev/null' EXIT
+d=(--domain 129)
+
+echo "correct-horse-battery" > "$work/token"
+cat > "$work/coordinator.yaml" <<YAML
+coordinator:
+  tick_ms: 100
+  admin_token_file: $work/token
+sites:
+  - {name: zurich, utc_offset_min: 60}
+  - {name: tokyo, utc_offset_min: 540, window: "08:00-18:00"}
+stations:
+  - {id: zurich/st1, site: zurich}
+  - {id: tokyo/st1, site: tokyo}
+YAML
+start() {
+  "$bin" coordinator --config "$work/coordinator.yaml" --db "$work/ledger.db" --data "$work/data" \
+    "${d[@]}" > "$work/coord.log" 2>&1 &
+  coord=$!
+  for _ in $(seq 1 100); do grep -q '^coordinator ' "$work/coord.log" && break; sleep 0.05; done
+  grep -q '^coordinator coordinator epoch=' "$work/coord.log" || fail "the coordinator did not start"
+}
+start
+grep -q 'sites=2 stations=2' "$work/coord.log" || fail "config sites/stations: $(head -1 "$work/coord.log")"
+export HILUMI_ADMIN_TOKEN=correct-horse-battery
+
+HILUMI_ADMIN_TOKEN=wrong "$bin" admin "${d[@]}" round list > /dev/null 2> "$work/err.txt"
+[ $? -eq 2 ] && grep -q "wrong or missing admin token" "$work/err.txt" ||
+  fail "a wrong token: $(cat "$work/err.txt")"
+
+"$bin" admin "${d[@]}" --as alice round plan --task stack --budget 10 --sites zurich,tokyo \
+  --order parallel > "$work/plan.txt" || fail "round plan exited $?"
+grep -q '^planned round 1$' "$work/plan.txt" || fail "round plan said: $(cat "$work/plan.txt")"
+"$bin" admin "${d[@]}" round start 1 | grep -q '^round 1 is collecting$' || fail "round start"
+"$bin" admin "${d[@]}" --as bob round pause 1 --cause "camera swap" | grep -q 'is paused$' ||
+  fail "round pause"
+"$bin" admin "${d[@]}" round status 1 > "$work/status.txt" || fail "round status exited $?"
+grep -q 'collecting -> paused  by admin:bob: camera swap' "$work/status.txt" ||
+  fail "round status text: $(cat "$work/status.txt")"
+"$bin" admin "${d[@]}" --json round status 1 > "$work/status.json" || fail "round status --json"
+/usr/bin/python3 - "$work/status.json" <<'PY' || fail "round status --json: $(cat "$work/status.json")"
+import json, sys
+d = json.load(open(sys.argv[1]))
+assert d["round"] == 1 and d["phase"] == "paused" and d["budget_frames"] == 10, d
+shares = {s["site"]: s["advantage"]["share"] for s in d["progress"]}
+assert shares == {"tokyo": 5, "zurich": 5}, shares
+assert [t["to"] for t in d["transitions"]] == ["planned", "collecting", "paused"], d["transitions"]
+assert d["transitions"][1]["actor"] == "admin:admin" and d["transitions"][2]["actor"] == "admin:bob"
+PY
+"$bin" admin "${d[@]}" round list | grep -q '^1 *paused *stack *10' || fail "round list"
+"$bin" admin "${d[@]}" site list > "$work/sites.txt"
+grep -q '^tokyo  *540  *08:00-18:00$' "$work/sites.txt" || fail "site list: $(cat "$work/sites.txt")"
+"$bin" admin "${d[@]}" station list | grep -q '^zurich/st1  *zurich$' || fail "station list"
+"$bin" admin "${d[@]}" round start 9 > /dev/null 2> "$work/err.txt"
+[ $? -eq 2 ] && grep -q "there is no round 9" "$work/err.txt" ||
+  fail "an unknown round: $(cat "$work/err.txt")"
+
+kill -TERM $coord
+wait $coord
+[ $? -eq 0 ] || fail "the coordinator did not exit 0 on SIGTERM"
+grep -q '^coordinator coordinator epoch=1 ' "$work/coord.log" || fail "first epoch is not 1"
+start
+grep -q '^coordinator coordinator epoch=2 ' "$work/coord.log" ||
+  fail "the restarted coordinator did not raise the epoch: $(head -1 "$work/coord.log")"
+"$bin" admin "${d[@]}" --json round status 1 | grep -q '"phase":"paused"' ||
+  fail "the restarted coordinator lost the round"
+kill -TERM $coord
+wait $coord
+
+printf 'coordinator:\n  tick_ms: 100\n  tik: 3\n' > "$work/typo.yaml"
+"$bin" coordinator --config "$work/typo.yaml" --db "$work/x.db" --data "$work/x" "${d[@]}" \
+  > /dev/null 2> "$work/err.txt"
+[ $? -eq 2 ] && grep -q "unknown key 'tik' at line 3" "$work/err.txt" ||
+  fail "a config typo: $(cat "$work/err.txt")"
+"$bin" coordinator --data "$work/x" "${d[@]}" > /dev/null 2> "$work/err.txt"
+[ $? -eq 2 ] && grep -q -- "--db is required" "$work/err.txt" ||
+  fail "a missing --db: $(cat "$work/err.txt")"
+[ $failed -eq 0 ] && echo "PASS"
+exit $failed
