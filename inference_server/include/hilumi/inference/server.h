@@ -73,8 +73,8 @@ struct ServerOptions {
   // discovery between the two vendors on one host, which can take over 1 s
   // (docs/inference-server.md); 0 skips the check (in-process tests).
   double id_check_ms = 3000;
-  std::vector<ModelSpec> models;     // loaded before serving starts
-  int http_port = -1;                // /metrics and /healthz: -1 = off, 0 = any free port
+  std::vector<ModelSpec> models;  // loaded before serving starts
+  int http_port = -1;             // /metrics and /healthz: -1 = off, 0 = any free port
   std::string http_address = "127.0.0.1";
 };
 
