@@ -260,7 +260,8 @@ Result<int64_t> ParseUtc(const std::string& text) {
   int y = 0, mo = 0, d = 0, h = 0, mi = 0, s = 0;
   char z = 0;
   if (std::sscanf(text.c_str(), "%d-%d-%dT%d:%d:%d%c", &y, &mo, &d, &h, &mi, &s, &z) != 7 ||
-      z != 'Z') {
+      z != 'Z' || mo < 1 || mo > 12 || d < 1 || d > 31 || h < 0 || h > 23 || mi < 0 || mi > 59 ||
+      s < 0 || s > 59) {
     return InvalidArgumentError("--at must be UTC like 2026-12-15T08:30:00Z, got '" + text + "'");
   }
   tm.tm_year = y - 1900;
@@ -270,7 +271,13 @@ Result<int64_t> ParseUtc(const std::string& text) {
   tm.tm_min = mi;
   tm.tm_sec = s;
   const time_t t = timegm(&tm);
-  if (t < 0) return InvalidArgumentError("--at is before 1970: '" + text + "'");
+  if (t < 0 || tm.tm_mday != d) {  // timegm moved 31 February into March
+    return InvalidArgumentError("--at names no such date: '" + text + "'");
+  }
+  if (t < std::time(nullptr)) {
+    return InvalidArgumentError("--at " + text +
+                                " is in the past; use `round plan` and `round start` to start now");
+  }
   return static_cast<int64_t>(t) * 1000000000LL;
 }
 

@@ -6,8 +6,10 @@
 #include <cerrno>
 #include <cstdio>
 #include <filesystem>
+#include <limits>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <type_traits>
 
 #include "hilumi/base/file_util.h"
 #include "hilumi/base/json.h"
@@ -40,7 +42,8 @@ msg::ReplyCode CodeFor(const Status& s) {
     case StatusCode::kInvalidArgument:
     case StatusCode::kNotFound:
       return msg::REPLY_INVALID_ARGUMENT;
-    case StatusCode::kFailedPrecondition:
+    case StatusCode::kFailedPrecondition:  // "round 2 is planned; it cannot become paused"
+      return msg::REPLY_INVALID_ARGUMENT;
     case StatusCode::kUnavailable:
       return msg::REPLY_UNAVAILABLE;
     case StatusCode::kResourceExhausted:
@@ -263,6 +266,9 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
                       std::string(dataset::EpisodeStreamName(stream)));
     }
     if (e.site != m.site()) return mismatch("site", e.site, m.site());
+    if (!m.episode().empty() && e.episode_id != m.episode()) {
+      return mismatch("episode id", e.episode_id, m.episode());
+    }
     if (e.station != m.station()) return mismatch("station", e.station, m.station());
     if (header.frames != m.frame_count()) {
       return mismatch("frame count", std::to_string(header.frames),
@@ -344,10 +350,17 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
         const RoundInfo& r = rounds[i];
         if (r.phase != Phase::kPlanned) continue;
         const bool due = r.plan.start_at_ns > 0 && r.plan.start_at_ns <= now;
-        const bool queued =
-            r.plan.start_when_previous_ready && i > 0 &&
-            (rounds[i - 1].phase == Phase::kReady || rounds[i - 1].phase == Phase::kTraining ||
-             rounds[i - 1].phase == Phase::kDone);
+        // Queued: the latest earlier round that was not aborted is ready
+        // (or beyond); aborted rounds are skipped over.
+        bool queued = false;
+        if (r.plan.start_when_previous_ready) {
+          for (size_t j = i; j-- > 0;) {
+            if (rounds[j].phase == Phase::kAborted) continue;
+            queued = rounds[j].phase == Phase::kReady || rounds[j].phase == Phase::kTraining ||
+                     rounds[j].phase == Phase::kDone;
+            break;
+          }
+        }
         if (!due && !queued) continue;
         HILUMI_RETURN_IF_ERROR(
             ledger_->SetPhase(r.round, Phase::kCollecting,
@@ -547,6 +560,23 @@ nlohmann::json RoundJson(const RoundInfo& r, const RoundProgress* p) {
 template <typename T>
 Status Arg(const nlohmann::json& args, const char* key, T* out) {
   if (!args.contains(key)) return Status::Ok();
+  if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
+    // nlohmann converts -5 or 1.7 to an unsigned without a word: check first.
+    const nlohmann::json& v = args.at(key);
+    bool fits = v.is_number_integer();
+    if (fits && v.is_number_unsigned()) {
+      fits = v.get<uint64_t>() <= uint64_t(std::numeric_limits<T>::max());
+    } else if (fits) {
+      fits = v.get<int64_t>() >= int64_t(std::numeric_limits<T>::min()) &&
+             v.get<int64_t>() <= int64_t(std::numeric_limits<T>::max());
+    }
+    if (!fits) {
+      return InvalidArgumentError(std::string("argument '") + key + "' must be a whole number in " +
+                                  std::to_string(std::numeric_limits<T>::min()) + ".." +
+                                  std::to_string(std::numeric_limits<T>::max()) + ", got " +
+                                  v.dump());
+    }
+  }
   try {
     *out = args.at(key).get<T>();
   } catch (const nlohmann::json::exception&) {

@@ -133,6 +133,17 @@ Status ValidateName(std::string_view name, std::string_view what) {
   return Status::Ok();
 }
 
+// A site name is a directory name under rounds/<r>/<stream>/: no '/', and
+// not "." or ".." (nor any name starting with '.').
+Status ValidateSiteName(std::string_view name) {
+  HILUMI_RETURN_IF_ERROR(ValidateName(name, "site name"));
+  if (name.find('/') != std::string_view::npos || name.front() == '.') {
+    return InvalidArgumentError("site name '" + std::string(name) +
+                                "' may not contain '/' or start with '.'");
+  }
+  return Status::Ok();
+}
+
 bool CollectStream(EpisodeStream s) {
   return s == EpisodeStream::kAdvantage || s == EpisodeStream::kPolicy;
 }
@@ -417,13 +428,17 @@ Result<std::unique_ptr<Ledger>> Ledger::Open(const std::string& path) {
 int Ledger::schema_version() const { return impl_->schema; }
 
 Status Ledger::AddSite(const SiteSpec& site, int64_t now_ns) {
-  HILUMI_RETURN_IF_ERROR(ValidateName(site.name, "site name"));
+  HILUMI_RETURN_IF_ERROR(ValidateSiteName(site.name));
   if (site.utc_offset_min < -14 * 60 || site.utc_offset_min > 14 * 60) {
     return InvalidArgumentError("site " + site.name + ": utc_offset_min must be -840..840");
   }
   if (site.window_start_min.has_value() != site.window_end_min.has_value()) {
     return InvalidArgumentError("site " + site.name +
                                 ": a collection window needs a start and an end");
+  }
+  if (site.window_start_min && *site.window_start_min == *site.window_end_min) {
+    return InvalidArgumentError("site " + site.name +
+                                ": a collection window that starts when it ends is empty");
   }
   for (const auto& m : {site.window_start_min, site.window_end_min}) {
     if (m && (*m < 0 || *m >= 24 * 60)) {
@@ -508,7 +523,10 @@ Result<uint32_t> Ledger::Plan(const RoundPlan& plan, const Actor& who, int64_t n
                                 std::to_string(plan.sites.size()) + ")");
   }
   if (plan.lease_frames == 0) return InvalidArgumentError("round plan: lease_frames is 0");
-  if (plan.lease_ttl_ms < 1000) return InvalidArgumentError("round plan: lease_ttl_ms < 1000");
+  if (plan.lease_ttl_ms < 1000 || plan.lease_ttl_ms > int64_t{7} * 24 * 3600 * 1000) {
+    return InvalidArgumentError(
+        "round plan: lease_ttl_ms must be 1000 (1 s) .. 604800000 (7 days)");
+  }
   if (plan.rebalance_after_ms < 0) {
     return InvalidArgumentError("round plan: rebalance_after_ms is negative");
   }
@@ -842,11 +860,18 @@ Result<SegmentOutcome> Ledger::RecordSegment(const SegmentRecord& seg, int64_t n
     return InvalidArgumentError("segment " + seg.segment_id + ": sha256 must be 64 hex digits");
   }
   HILUMI_ASSIGN_OR_RETURN(auto tx, sql::Transaction::Begin(impl_->db));
-  HILUMI_ASSIGN_OR_RETURN(
-      auto known, impl_->Stmt("SELECT sha256, frames, epoch FROM segments WHERE segment_id=?"));
+  HILUMI_ASSIGN_OR_RETURN(auto known,
+                          impl_->Stmt("SELECT sha256, frames, epoch, round, site, station, stream, "
+                                      "lease_id FROM segments WHERE segment_id=?"));
   known.Bind(1, seg.segment_id);
   HILUMI_ASSIGN_OR_RETURN(const bool seen, known.Step());
   if (seen) {
+    if (known.Int(3) != seg.round || known.Text(4) != seg.site || known.Text(5) != seg.station ||
+        known.Text(6) != StreamKey(seg.stream) || known.Text(7) != seg.lease_id) {
+      return InvalidArgumentError("segment " + seg.segment_id +
+                                  " was stored for another round, site, station, stream or "
+                                  "lease than this upload names");
+    }
     if (known.Text(0) != seg.sha256) {
       return AlreadyExistsError("segment " + seg.segment_id + " was stored with SHA-256 " +
                                 known.Text(0) + "; this upload has " + seg.sha256 +
@@ -857,6 +882,18 @@ Result<SegmentOutcome> Ledger::RecordSegment(const SegmentRecord& seg, int64_t n
     again.frames_counted = static_cast<uint32_t>(known.Int(1));
     again.epoch = static_cast<uint64_t>(known.Int(2));
     return again;
+  }
+  {
+    // One stored file per segment: the same file under another segment id
+    // would be counted twice while the directory holds it once.
+    HILUMI_ASSIGN_OR_RETURN(auto same_file,
+                            impl_->Stmt("SELECT segment_id FROM segments WHERE file=?"));
+    same_file.Bind(1, seg.file);
+    HILUMI_ASSIGN_OR_RETURN(const bool taken, same_file.Step());
+    if (taken) {
+      return AlreadyExistsError("segment " + seg.segment_id + ": its file " + seg.file +
+                                " is already stored as segment " + same_file.Text(0));
+    }
   }
   HILUMI_ASSIGN_OR_RETURN(RoundInfo info, impl_->ReadRound(seg.round));
   if (info.phase != Phase::kCollecting && info.phase != Phase::kPaused &&
@@ -883,9 +920,11 @@ Result<SegmentOutcome> Ledger::RecordSegment(const SegmentRecord& seg, int64_t n
     room = declared - std::min(declared, l.stored);
     limit = "its returned lease declared " + std::to_string(room) + " more";
   } else {
+    // Still no more than the lease covers, and only what the site has free.
     HILUMI_ASSIGN_OR_RETURN(StreamProgress b, impl_->Budget(seg.round, seg.site, seg.stream));
-    room = b.share - std::min(b.share, b.stored + b.reserved);
-    limit = "its lease expired and site " + seg.site + " has room for " + std::to_string(room);
+    room = std::min(b.share - std::min(b.share, b.stored + b.reserved),
+                    l.frames - std::min(l.frames, l.stored));
+    limit = "its lease expired; it and site " + seg.site + " have room for " + std::to_string(room);
   }
   if (seg.frames > room) {
     return ResourceExhaustedError("segment " + seg.segment_id + " has " +
@@ -1046,6 +1085,14 @@ Result<std::vector<std::string>> Ledger::Audit() const {
       defects.push_back(where + "stored + reserved " + std::to_string(st.Int(4) + st.Int(5)) +
                         " exceeds the share " + std::to_string(st.Int(3)));
     }
+  }
+  HILUMI_ASSIGN_OR_RETURN(auto over, impl_->Stmt("SELECT lease_id, stored, frames FROM leases "
+                                                 "WHERE stored > frames"));
+  while (true) {
+    HILUMI_ASSIGN_OR_RETURN(const bool row, over.Step());
+    if (!row) break;
+    defects.push_back("lease " + over.Text(0) + ": stored " + std::to_string(over.Int(1)) +
+                      " frames, more than the " + std::to_string(over.Int(2)) + " it granted");
   }
   HILUMI_ASSIGN_OR_RETURN(auto leases, impl_->Stmt("SELECT l.lease_id, l.stored, (SELECT "
                                                    "coalesce(sum(frames), 0) FROM segments g "

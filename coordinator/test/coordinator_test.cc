@@ -191,6 +191,18 @@ class CoordinatorTest : public ::testing::Test {
 
 TEST_F(CoordinatorTest, TwoSitesFillARoundExactlyAndItBecomesReadyWithManifests) {
   const uint32_t round = PlanAndStart(24);  // 12 frames per site and stream
+  // Queued behind it: an aborted round 2, then round 3 to start once the
+  // latest round before it that was not aborted (round 1) is ready.
+  RoundPlan next;
+  next.task = "stack";
+  next.budget = 10;
+  next.sites = {"a", "b"};
+  auto r2 = coordinator_->Plan(next, kAdmin);
+  ASSERT_TRUE(r2.ok());
+  ASSERT_TRUE(coordinator_->Abort(*r2, kAdmin, "planned by mistake").ok());
+  next.start_when_previous_ready = true;
+  auto r3 = coordinator_->Plan(next, kAdmin);
+  ASSERT_TRUE(r3.ok());
   auto sp = Join();
   StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
   StandInStation b(*sp, "b", "b/st1", dir_ + "/station");
@@ -217,6 +229,8 @@ TEST_F(CoordinatorTest, TwoSitesFillARoundExactlyAndItBecomesReadyWithManifests)
   }
   ASSERT_TRUE(WaitUntil([&] { return coordinator_->Round(round)->phase == Phase::kReady; }))
       << PhaseName(coordinator_->Round(round)->phase);
+  EXPECT_TRUE(WaitUntil([&] { return coordinator_->Round(*r3)->phase == Phase::kCollecting; }))
+      << PhaseName(coordinator_->Round(*r3)->phase);
   auto p = coordinator_->Progress(round);
   EXPECT_EQ(p->stored_advantage, 24u);
   EXPECT_EQ(p->stored_policy, 24u);
@@ -374,8 +388,21 @@ TEST_F(CoordinatorTest, AdminCommandsOverDdsNeedTheTokenAndDriveARound) {
   // Bad arguments name what is wrong.
   auto typo = call("round.plan", {{"token", "s3cret"}, {"budget", "ten"}});
   ASSERT_FALSE(typo.ok());
-  EXPECT_NE(typo.status().message().find("argument 'budget' has the wrong type"),
+  EXPECT_NE(typo.status().message().find("argument 'budget' must be a whole number in "
+                                         "0..4294967295, got \"ten\""),
+            std::string::npos)
+      << typo.status().message();
+  auto wrong_type = call("round.plan", {{"token", "s3cret"}, {"task", 7}});
+  ASSERT_FALSE(wrong_type.ok());
+  EXPECT_NE(wrong_type.status().message().find("argument 'task' has the wrong type"),
             std::string::npos);
+  auto negative =
+      call("round.plan",
+           {{"token", "s3cret"}, {"task", "stack"}, {"budget", -5}, {"sites", {"a", "b"}}});
+  ASSERT_FALSE(negative.ok());
+  EXPECT_NE(negative.status().message().find("argument 'budget' must be a whole number"),
+            std::string::npos)
+      << negative.status().message();
   auto unknown = call("round.dance", {{"token", "s3cret"}});
   EXPECT_NE(unknown.status().message().find("unknown admin verb 'round.dance'"), std::string::npos);
   auto abort_no_cause = call("round.abort", {{"token", "s3cret"}, {"round", round}});

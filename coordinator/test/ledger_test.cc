@@ -280,6 +280,38 @@ TEST_F(LedgerTest, ALateSegmentOfAnExpiredLeaseCountsOnlyWhileItsSiteHasRoom) {
   EXPECT_EQ(p->sites[0].advantage.stored + p->sites[0].advantage.reserved, 10u);
 }
 
+TEST_F(LedgerTest, ALateSegmentOfAnExpiredLeaseIsAlsoBoundedByThatLease) {
+  AddSites({"a"});
+  const uint32_t r = PlanAndStart(10, {"a"});
+  const LeaseInfo small = Grant(r, "a/st1", EpisodeStream::kAdvantage, 2, 0);
+  ASSERT_EQ(small.frames, 2u);
+  ASSERT_TRUE(ledger_->ExpireLeases(11 * kSecond).ok());
+  auto over = Store(small, 3, 1);  // the site has 10 free, the lease covered 2
+  EXPECT_EQ(over.status().code(), StatusCode::kResourceExhausted);
+  EXPECT_TRUE(Store(small, 2, 2).ok());
+}
+
+TEST_F(LedgerTest, OneFileIsStoredUnderOneSegmentIdOnly) {
+  AddSites({"a"});
+  const uint32_t r = PlanAndStart(40, {"a"});
+  const LeaseInfo l = Grant(r, "a/st1", EpisodeStream::kAdvantage, 20);
+  SegmentRecord s{"a/seg1", l.lease_id, r,
+                  "a",      "a/st1",    EpisodeStream::kAdvantage,
+                  6,        Sha(1),     "rounds/1/advantage/a/episode_x.hdf5"};
+  ASSERT_TRUE(ledger_->RecordSegment(s, 1).ok());
+  s.segment_id = "a/seg2";  // the same file uploaded under a new id
+  auto twice = ledger_->RecordSegment(s, 2);
+  EXPECT_EQ(twice.status().code(), StatusCode::kAlreadyExists);
+  EXPECT_NE(twice.status().message().find("already stored as segment a/seg1"), std::string::npos)
+      << twice.status().message();
+  // A known id re-sent for another lease is not acknowledged as stored.
+  const LeaseInfo other = Grant(r, "a/st1", EpisodeStream::kAdvantage, 5);
+  s.segment_id = "a/seg1";
+  s.lease_id = other.lease_id;
+  EXPECT_EQ(ledger_->RecordSegment(s, 3).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(ledger_->Progress(r)->stored_advantage, 6u);
+}
+
 TEST_F(LedgerTest, SegmentsAreIdempotentByIdAndAnotherChecksumUnderTheSameIdIsRefused) {
   AddSites({"a"});
   const uint32_t r = PlanAndStart(10, {"a"});
@@ -364,6 +396,16 @@ TEST_F(LedgerTest, PlansThatCannotBeMetAreRefused) {
   p.sites = {};
   EXPECT_EQ(ledger_->Plan(p, kAdmin, 1).status().code(), StatusCode::kInvalidArgument);
   EXPECT_EQ(ledger_->AddSite(Site("bad site"), 0).code(), StatusCode::kInvalidArgument);
+  for (const char* escape : {"..", "a/b", ".hidden"}) {
+    EXPECT_EQ(ledger_->AddSite(Site(escape), 0).code(), StatusCode::kInvalidArgument) << escape;
+  }
+  SiteSpec empty_window = Site("c");
+  empty_window.window_start_min = 8 * 60;
+  empty_window.window_end_min = 8 * 60;
+  EXPECT_EQ(ledger_->AddSite(empty_window, 0).code(), StatusCode::kInvalidArgument);
+  p.sites = {"a", "b"};
+  p.lease_ttl_ms = 10000000000000;  // would overflow the expiry in ns
+  EXPECT_EQ(ledger_->Plan(p, kAdmin, 1).status().code(), StatusCode::kInvalidArgument);
   EXPECT_EQ(ledger_->EnrollStation("x/st9", "nowhere", 0).code(), StatusCode::kNotFound);
 }
 
@@ -470,8 +512,15 @@ TEST(LedgerDurability, KillDashNineAtAnyMomentLeavesAConsistentLedger) {
         const std::string site = i % 2 ? "a" : "b";
         auto g = (*l)->Grant({round, site, site + "/st1", EpisodeStream::kAdvantage, 7}, i);
         if (!g.ok() || g->frames == 0) ::_exit(4);
-        SegmentRecord s{site + "/seg" + std::to_string(i), g->lease_id, round,  site, site + "/st1",
-                        EpisodeStream::kAdvantage,         5,           Sha(i), "f"};
+        SegmentRecord s{site + "/seg" + std::to_string(i),
+                        g->lease_id,
+                        round,
+                        site,
+                        site + "/st1",
+                        EpisodeStream::kAdvantage,
+                        5,
+                        Sha(i),
+                        "f" + std::to_string(i)};
         if (!(*l)->RecordSegment(s, i).ok()) ::_exit(5);
       }
     }

@@ -89,7 +89,7 @@ void BM_LeaseGrantAndSegment(benchmark::State& state) {
                         EpisodeStream::kAdvantage,
                         10,
                         std::string(64, 'a'),
-                        "f"};
+                        "f" + std::to_string(i)};
     if (!f.ledger->RecordSegment(s, i).ok()) state.SkipWithError("segment failed");
     ++i;
   }
