@@ -90,6 +90,7 @@ inline void InstallChildHooks(int deadline_ms) {
   s.log_fd = ::memfd_create("hilumi-reader-child-stderr", 0);
   if (s.log_fd < 0) std::abort();
   hilumi::dataset::IsolatedReaderHooks hooks;
+  hooks.fork_child = true;  // libFuzzer runs the target on one thread
   hooks.child_start = ChildStart;
   hooks.child_exit = ChildExit;
   hooks.deadline_ms = deadline_ms;

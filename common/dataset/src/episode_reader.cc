@@ -4,14 +4,20 @@
 #include <hdf5.h>
 #include <poll.h>
 #include <signal.h>
+#include <spawn.h>
+#include <sys/mman.h>
 #include <sys/resource.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <mutex>
 
 #include "hdf5_util.h"
@@ -20,6 +26,10 @@
 
 namespace hilumi::dataset {
 namespace {
+
+#ifndef HILUMI_EPISODE_READER_BUILD_PATH
+#error "HILUMI_EPISODE_READER_BUILD_PATH (the reader program this build makes) comes from CMake"
+#endif
 
 constexpr uint32_t kWireMagic = 0x48454531;  // "HEE1"
 // A child's answer is at most the episode (bounded by the file size) plus bookkeeping.
@@ -239,8 +249,122 @@ bool DeserializeLoadedEpisode(std::string_view bytes, LoadedEpisode& l) {
   return r.AtEnd();
 }
 
-LoadedEpisode LoadEpisodeIsolated(std::string_view bytes, bool with_images) {
-  const IsolatedReaderHooks hooks = Hooks();
+namespace {
+
+// Waits for the child `pid` to send its answer on `fd` (which this closes), at most
+// `deadline_ms`, and turns what happened to it into a LoadedEpisode.
+LoadedEpisode CollectAnswer(pid_t pid, int fd, int deadline_ms) {
+  std::string answer;
+  bool too_long = false, timed_out = false;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(deadline_ms);
+  char buf[1 << 16];
+  while (true) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+                          deadline - std::chrono::steady_clock::now())
+                          .count();
+    if (left <= 0) {
+      timed_out = true;
+      break;
+    }
+    pollfd p{fd, POLLIN, 0};
+    const int ready = ::poll(&p, 1, static_cast<int>(std::min<long long>(left, 1000)));
+    if (ready < 0 && errno == EINTR) continue;
+    if (ready <= 0) continue;
+    const ssize_t n = ::read(fd, buf, sizeof buf);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    if (answer.size() + static_cast<size_t>(n) > kMaxWireBytes) {
+      too_long = true;
+      break;
+    }
+    answer.append(buf, static_cast<size_t>(n));
+  }
+  ::close(fd);
+  if (timed_out || too_long) ::kill(pid, SIGKILL);
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  if (timed_out) {
+    return Failed("HDF5 did not finish reading it within " + std::to_string(deadline_ms / 1000) +
+                  " s (corrupt file?)");
+  }
+  if (WIFSIGNALED(status)) {
+    return Failed("HDF5 crashed reading it (signal " + std::to_string(WTERMSIG(status)) + ", " +
+                  strsignal(WTERMSIG(status)) + "): the file is corrupt");
+  }
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+    return Failed("the HDF5 reader failed on it (exit status " +
+                  std::to_string(WIFEXITED(status) ? WEXITSTATUS(status) : -1) +
+                  "): the file is corrupt");
+  }
+  LoadedEpisode out;
+  if (too_long || !DeserializeLoadedEpisode(answer, out)) {
+    return Failed("the HDF5 reader returned a malformed answer for it");
+  }
+  return out;
+}
+
+// The reader program: HILUMI_EPISODE_READER, else next to this executable, else this build's.
+std::string ReaderProgram() {
+  if (const char* env = std::getenv("HILUMI_EPISODE_READER"); env != nullptr && *env != '\0') {
+    return env;
+  }
+  std::error_code ec;
+  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    const std::filesystem::path beside = self.parent_path() / kReaderProgramName;
+    if (::access(beside.c_str(), X_OK) == 0) return beside.string();
+  }
+  return HILUMI_EPISODE_READER_BUILD_PATH;
+}
+
+LoadedEpisode LoadEpisodeSpawned(std::string_view bytes, bool with_images,
+                                 const IsolatedReaderHooks& hooks) {
+  std::vector<std::string> command = hooks.reader_command;
+  if (command.empty()) command.push_back(ReaderProgram());
+  if (with_images) command.emplace_back("--images");
+  std::vector<char*> argv;
+  for (std::string& a : command) argv.push_back(a.data());
+  argv.push_back(nullptr);
+
+  // The file image goes to the child as its standard input, a memory file it maps.
+  const int image = ::memfd_create("hilumi-episode", MFD_CLOEXEC);
+  if (image < 0) {
+    return Failed(std::string("cannot create a memory file for the HDF5 reader: ") +
+                  std::strerror(errno));
+  }
+  if (!WriteAll(image, bytes.data(), bytes.size())) {
+    const int e = errno;
+    ::close(image);
+    return Failed(std::string("cannot copy the file for the HDF5 reader: ") + std::strerror(e));
+  }
+  int fds[2];
+  if (::pipe2(fds, O_CLOEXEC) != 0) {
+    const int e = errno;
+    ::close(image);
+    return Failed(std::string("cannot create a pipe for the HDF5 reader: ") + std::strerror(e));
+  }
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_adddup2(&actions, image, STDIN_FILENO);
+  posix_spawn_file_actions_adddup2(&actions, fds[1], STDOUT_FILENO);
+  posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, "/dev/null", O_WRONLY, 0);
+  pid_t pid = -1;
+  const int err = ::posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  ::close(image);
+  ::close(fds[1]);
+  if (err != 0) {
+    ::close(fds[0]);
+    return Failed("cannot start the HDF5 reader program " + command[0] + ": " + std::strerror(err) +
+                  " (build the " + kReaderProgramName +
+                  " target, or name it in HILUMI_EPISODE_READER)");
+  }
+  return CollectAnswer(pid, fds[0], hooks.deadline_ms);
+}
+
+LoadedEpisode LoadEpisodeForked(std::string_view bytes, bool with_images,
+                                const IsolatedReaderHooks& hooks) {
   int fds[2];
   if (::pipe2(fds, O_CLOEXEC) != 0) {
     return Failed(std::string("cannot create a pipe for the HDF5 reader: ") + std::strerror(errno));
@@ -273,55 +397,66 @@ LoadedEpisode LoadEpisodeIsolated(std::string_view bytes, bool with_images) {
     ::close(fds[0]);
     return Failed(std::string("cannot start the HDF5 reader process: ") + std::strerror(errno));
   }
-  std::string answer;
-  bool too_long = false, timed_out = false;
-  const auto deadline =
-      std::chrono::steady_clock::now() + std::chrono::milliseconds(hooks.deadline_ms);
-  char buf[1 << 16];
-  while (true) {
-    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
-                          deadline - std::chrono::steady_clock::now())
-                          .count();
-    if (left <= 0) {
-      timed_out = true;
-      break;
+  return CollectAnswer(pid, fds[0], hooks.deadline_ms);
+}
+
+}  // namespace
+
+LoadedEpisode LoadEpisodeIsolated(std::string_view bytes, bool with_images) {
+  const IsolatedReaderHooks hooks = Hooks();
+  return hooks.fork_child ? LoadEpisodeForked(bytes, with_images, hooks)
+                          : LoadEpisodeSpawned(bytes, with_images, hooks);
+}
+
+int RunEpisodeReader(int argc, char** argv) {
+  bool with_images = false;
+  for (int i = 1; i < argc; ++i) {
+    const std::string_view arg = argv[i];
+    if (arg == "--images") {
+      with_images = true;
+    } else if (arg == "--help" || arg == "-h") {
+      std::printf(
+          "usage: %s [--images] < EPISODE_FILE > ANSWER\n"
+          "Parses one HDF5 episode file (standard input, a regular or memory file) and writes\n"
+          "what it holds, in hilumi's internal wire format, to standard output. hilumi starts\n"
+          "it for every file it reads, so a libhdf5 crash on a corrupt file ends this process\n"
+          "and not hilumi's; it is not meant to be run by hand.\n"
+          "  --images  also send the camera frames\n",
+          kReaderProgramName);
+      return 0;
+    } else {
+      std::fprintf(stderr, "%s: unknown argument '%s' (see --help)\n", kReaderProgramName, argv[i]);
+      return 2;
     }
-    pollfd p{fds[0], POLLIN, 0};
-    const int ready = ::poll(&p, 1, static_cast<int>(std::min<long long>(left, 1000)));
-    if (ready < 0 && errno == EINTR) continue;
-    if (ready <= 0) continue;
-    const ssize_t n = ::read(fds[0], buf, sizeof buf);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) break;
-    if (answer.size() + static_cast<size_t>(n) > kMaxWireBytes) {
-      too_long = true;
-      break;
+  }
+  struct stat st {};
+  if (::fstat(STDIN_FILENO, &st) != 0 || !S_ISREG(st.st_mode)) {
+    std::fprintf(stderr, "%s: standard input must be the episode file (see --help)\n",
+                 kReaderProgramName);
+    return 2;
+  }
+  const auto size = static_cast<size_t>(st.st_size);
+  if (size > kMaxEpisodeFileBytes) {
+    std::fprintf(stderr, "%s: the file is larger than %zu bytes\n", kReaderProgramName,
+                 kMaxEpisodeFileBytes);
+    return 2;
+  }
+  std::string_view bytes;
+  if (size > 0) {
+    void* map = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE, STDIN_FILENO, 0);
+    if (map == MAP_FAILED) {
+      std::fprintf(stderr, "%s: cannot map the file: %s\n", kReaderProgramName,
+                   std::strerror(errno));
+      return 2;
     }
-    answer.append(buf, static_cast<size_t>(n));
+    bytes = std::string_view(static_cast<const char*>(map), size);
   }
-  ::close(fds[0]);
-  if (timed_out || too_long) ::kill(pid, SIGKILL);
-  int status = 0;
-  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
-  }
-  if (timed_out) {
-    return Failed("HDF5 did not finish reading it within " +
-                  std::to_string(hooks.deadline_ms / 1000) + " s (corrupt file?)");
-  }
-  if (WIFSIGNALED(status)) {
-    return Failed("HDF5 crashed reading it (signal " + std::to_string(WTERMSIG(status)) + ", " +
-                  strsignal(WTERMSIG(status)) + "): the file is corrupt");
-  }
-  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
-    return Failed("the HDF5 reader failed on it (exit status " +
-                  std::to_string(WIFEXITED(status) ? WEXITSTATUS(status) : -1) +
-                  "): the file is corrupt");
-  }
-  LoadedEpisode out;
-  if (too_long || !DeserializeLoadedEpisode(answer, out)) {
-    return Failed("the HDF5 reader returned a malformed answer for it");
-  }
-  return out;
+  // The reader needs the episode (about the file's size) and little else.
+  LimitAddressSpace(2 * size + (size_t{512} << 20));
+  h5::Hdf5Session session;
+  Writer w(STDOUT_FILENO);
+  Encode(LoadEpisodeInProcess(bytes, with_images), w);
+  return w.Flush() ? 0 : 3;
 }
 
 }  // namespace hilumi::dataset

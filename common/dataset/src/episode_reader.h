@@ -3,7 +3,9 @@
 // LoadEpisodeInProcess() does every HDF5 call and the structural checks; it
 // runs in a child process (LoadEpisodeIsolated()), because libhdf5 1.10 has
 // memory-safety bugs on corrupt files (the fuzzer finds heap overflows inside
-// H5HG_read within seconds) that hilumi cannot fix. The child sends back a
+// H5HG_read within seconds) that hilumi cannot fix. The child is the program
+// hilumi-episode-reader (RunEpisodeReader()), started with posix_spawn, or,
+// for the fuzzer, a fork of the (single-threaded) process. It sends back a
 // LoadedEpisode, serialised; the parent checks it like any untrusted input. A
 // child that crashes, or does not finish within the deadline, becomes a
 // defect of the file. Raw RGB frames come back raw; the parent encodes them
@@ -12,8 +14,10 @@
 #define HILUMI_DATASET_SRC_EPISODE_READER_H_
 
 #include <array>
+#include <cstddef>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "hilumi/dataset/episode.h"
@@ -30,11 +34,22 @@ struct LoadedEpisode {
   std::array<int, 2> raw_width{0, 0};
 };
 
+inline constexpr const char* kCameraNames[2] = {"wrist", "third"};
+// At most this many defects are listed per array; the rest are counted.
+inline constexpr size_t kMaxDefectsPerArray = 5;
+inline void AddDefect(std::vector<std::string>& defects, std::string text) {
+  defects.push_back(std::move(text));
+}
+
 // Reads a file image with HDF5; the caller holds the HDF5 lock (or its inherited copy).
 LoadedEpisode LoadEpisodeInProcess(std::string_view bytes, bool with_images);
 
-// The same, in a child process.
+// The same, in a child process (see IsolatedReaderHooks for which).
 LoadedEpisode LoadEpisodeIsolated(std::string_view bytes, bool with_images);
+
+// The reader program's main(): the file image on standard input, the answer on standard output.
+inline constexpr const char* kReaderProgramName = "hilumi-episode-reader";
+int RunEpisodeReader(int argc, char** argv);
 
 // The wire format between child and parent. Deserialize checks every length against the
 // buffer and returns false on anything malformed.

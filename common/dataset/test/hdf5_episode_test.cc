@@ -2,12 +2,17 @@
 
 #include <gtest/gtest.h>
 #include <hdf5.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <csignal>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <memory>
+#include <thread>
 
 #include "../src/episode_reader.h"
 #include "hilumi/base/file_util.h"
@@ -276,8 +281,108 @@ class IsolatedReaderTest : public ::testing::Test {
 void CrashNow() { std::raise(SIGSEGV); }
 void HangNow() { ::sleep(30); }
 
-TEST_F(IsolatedReaderTest, ACrashWhileParsingIsADefectOfTheFileNotOfTheProcess) {
+// The reader program replaced by a shell that kills itself with SIGSEGV / sleeps.
+const std::vector<std::string> kCrashingReader = {"/bin/sh", "-c", "kill -SEGV $$", "sh"};
+const std::vector<std::string> kHangingReader = {"/bin/sh", "-c", "sleep 30", "sh"};
+
+TEST_F(IsolatedReaderTest, ACrashOfTheReaderProgramIsADefectOfTheFileNotOfTheProcess) {
   IsolatedReaderHooks hooks;
+  hooks.reader_command = kCrashingReader;
+  SetIsolatedReaderHooks(hooks);
+  const EpisodeInspection inspection = InspectEpisode(ValidFileBytes());
+  ASSERT_EQ(inspection.defects.size(), 1u);
+  EXPECT_NE(inspection.defects[0].find("HDF5 crashed reading it (signal 11"), std::string::npos)
+      << inspection.defects[0];
+  EXPECT_FALSE(inspection.header.has_value());
+}
+
+TEST_F(IsolatedReaderTest, AReaderProgramThatDoesNotFinishIsKilledAtTheDeadline) {
+  IsolatedReaderHooks hooks;
+  hooks.reader_command = kHangingReader;
+  hooks.deadline_ms = 300;
+  SetIsolatedReaderHooks(hooks);
+  const auto start = std::chrono::steady_clock::now();
+  auto episode = ParseEpisode(ValidFileBytes(), "slow.hdf5");
+  const auto took = std::chrono::steady_clock::now() - start;
+  ASSERT_FALSE(episode.ok());
+  EXPECT_NE(episode.status().message().find("did not finish reading it within"), std::string::npos)
+      << episode.status().message();
+  EXPECT_LT(took, std::chrono::seconds(10));
+}
+
+TEST_F(IsolatedReaderTest, AMissingReaderProgramIsNamedWithHowToProvideIt) {
+  IsolatedReaderHooks hooks;
+  hooks.reader_command = {"/nonexistent/hilumi-episode-reader"};
+  SetIsolatedReaderHooks(hooks);
+  const EpisodeInspection inspection = InspectEpisode(ValidFileBytes());
+  ASSERT_EQ(inspection.defects.size(), 1u);
+  const std::string& d = inspection.defects[0];
+  EXPECT_NE(d.find("cannot start the HDF5 reader program /nonexistent/hilumi-episode-reader: No "
+                   "such file or directory"),
+            std::string::npos)
+      << d;
+  EXPECT_NE(d.find("HILUMI_EPISODE_READER"), std::string::npos) << d;
+}
+
+TEST_F(IsolatedReaderTest, HilumiEpisodeReaderInTheEnvironmentIsTheProgramStarted) {
+  ::setenv("HILUMI_EPISODE_READER", "/nonexistent/from-env", 1);
+  const EpisodeInspection inspection = InspectEpisode(ValidFileBytes());
+  ::unsetenv("HILUMI_EPISODE_READER");
+  ASSERT_EQ(inspection.defects.size(), 1u);
+  EXPECT_NE(inspection.defects[0].find("/nonexistent/from-env"), std::string::npos)
+      << inspection.defects[0];
+  // Unset again, the build's reader reads the file.
+  EXPECT_TRUE(InspectEpisode(ValidFileBytes()).defects.empty());
+}
+
+TEST_F(IsolatedReaderTest, TheReaderProgramRefusesWhatIsNotAnEpisodeFileOnItsInput) {
+  const std::string reader = HILUMI_EPISODE_READER_BUILD_PATH;
+  auto status_of = [&](const std::string& input, const std::string& args) {
+    const int rc = std::system((input + " | " + reader + " " + args + " >/dev/null 2>&1").c_str());
+    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  };
+  EXPECT_EQ(status_of("true", "--help"), 0);
+  EXPECT_EQ(status_of("true", "--bogus"), 2);
+  EXPECT_EQ(status_of("echo not-a-file", ""), 2);  // standard input must be a regular file
+  EXPECT_EQ(status_of("true", "--images"), 2);
+}
+
+// Episodes read by four threads at once (no HDF5 lock is held around a spawned reader) while
+// two others allocate without pause: every one of the 40 reads gives the episode.
+TEST_F(IsolatedReaderTest, ManyThreadsReadAtOnceWhileOthersAllocate) {
+  const std::string bytes = ValidFileBytes();
+  std::atomic<bool> stop{false};
+  std::vector<std::thread> churn;
+  for (int t = 0; t < 2; ++t) {
+    churn.emplace_back([&stop] {
+      while (!stop.load()) {
+        std::vector<std::unique_ptr<char[]>> blocks;
+        for (size_t size = 16; size < (size_t{1} << 20); size *= 3) {
+          blocks.emplace_back(new char[size]);
+        }
+      }
+    });
+  }
+  std::atomic<int> good{0};
+  std::vector<std::thread> readers;
+  for (int t = 0; t < 4; ++t) {
+    readers.emplace_back([&] {
+      for (int i = 0; i < 10; ++i) {
+        auto episode = ParseEpisode(bytes, "shared.hdf5");
+        if (episode.ok() && episode->qpos.size() == 4) ++good;
+      }
+    });
+  }
+  for (auto& r : readers) r.join();
+  stop = true;
+  for (auto& c : churn) c.join();
+  EXPECT_EQ(good.load(), 40);
+}
+
+// The forked child (IsolatedReaderHooks::fork_child, the fuzzer's way).
+TEST_F(IsolatedReaderTest, ACrashInAForkedChildIsADefectOfTheFile) {
+  IsolatedReaderHooks hooks;
+  hooks.fork_child = true;
   hooks.child_start = CrashNow;
   SetIsolatedReaderHooks(hooks);
   const EpisodeInspection inspection = InspectEpisode(ValidFileBytes());
@@ -290,18 +395,25 @@ TEST_F(IsolatedReaderTest, ACrashWhileParsingIsADefectOfTheFileNotOfTheProcess) 
   EXPECT_FALSE(inspection.header.has_value());
 }
 
-TEST_F(IsolatedReaderTest, AParseThatDoesNotFinishIsKilledAtTheDeadline) {
+TEST_F(IsolatedReaderTest, AForkedChildThatDoesNotFinishIsKilledAtTheDeadline) {
   IsolatedReaderHooks hooks;
+  hooks.fork_child = true;
   hooks.child_start = HangNow;
   hooks.deadline_ms = 300;
   SetIsolatedReaderHooks(hooks);
-  const auto start = std::chrono::steady_clock::now();
   auto episode = ParseEpisode(ValidFileBytes(), "slow.hdf5");
-  const auto took = std::chrono::steady_clock::now() - start;
   ASSERT_FALSE(episode.ok());
   EXPECT_NE(episode.status().message().find("did not finish reading it within"), std::string::npos)
       << episode.status().message();
-  EXPECT_LT(took, std::chrono::seconds(10));
+}
+
+TEST_F(IsolatedReaderTest, AForkedChildReadsAValidFile) {
+  IsolatedReaderHooks hooks;
+  hooks.fork_child = true;
+  SetIsolatedReaderHooks(hooks);
+  auto episode = ParseEpisode(ValidFileBytes(), "forked.hdf5");
+  ASSERT_TRUE(episode.ok()) << episode.status().ToString();
+  EXPECT_EQ(episode->qpos.size(), 4u);
 }
 
 TEST_F(IsolatedReaderTest, WireFormatRoundTripsAndRefusesDamagedAnswers) {

@@ -21,13 +21,12 @@
 // so a caller can hash and parse the very same bytes (a file that changes on
 // disk between a hash and a second read can never be mistaken for the one
 // hashed). HDF5 parses the bytes through its in-memory core driver, in a
-// child process: libhdf5 1.10 itself overflows buffers on some corrupt files
-// (found by tests/fuzz), so a crash or hang there must not take hilumi with it;
-// it becomes a defect of the file ("HDF5 crashed reading it ..."). Readers
-// bound what a file may claim: at most kMaxEpisodeFrames frames, frames of at
-// most kMaxImageBytes (encoded) or kMaxImageSide pixels a side (raw), and no
-// array may claim more bytes than the file stores (or, compressed, than
-// deflate can expand to).
+// child process (the program hilumi-episode-reader): libhdf5 1.10 itself overflows buffers on some
+// corrupt files (found by tests/fuzz), so a crash or hang there must not take hilumi with it; it
+// becomes a defect of the file ("HDF5 crashed reading it ..."). Readers bound what a file may
+// claim: at most kMaxEpisodeFrames frames, frames of at most kMaxImageBytes (encoded) or
+// kMaxImageSide pixels a side (raw), and no array may claim more bytes than the file stores (or,
+// compressed, than deflate can expand to).
 //
 // Writes are atomic: the file is written as <name>.partial, flushed, fsync-ed
 // and renamed, so a crash never leaves a half-written episode_*.hdf5.
@@ -64,12 +63,22 @@ inline constexpr size_t kMaxEpisodeFrames = 100000;
 // Validates first; an invalid episode writes nothing.
 Status WriteEpisodeFile(const std::string& path, const Episode& episode);
 
-// Testing seam for the child process that parses files (tests/fuzz uses it to collect the
-// child's coverage and sanitizer reports). Set it before reading, from one thread.
+// Testing seam for the child process that parses files. Set it before reading, from one thread.
+//
+// By default the child is the program hilumi-episode-reader, started with posix_spawn (no
+// fork of this process, so any number of threads may read at once): HILUMI_EPISODE_READER
+// names it if set, else the one next to the running executable, else the one this build made.
 struct IsolatedReaderHooks {
-  void (*child_start)() = nullptr;  // in the child, first thing (stderr is /dev/null by then)
-  void (*child_exit)() = nullptr;   // in the child, after it has sent its answer
-  int deadline_ms = 60000;          // a child that takes longer is killed; the file is a defect
+  int deadline_ms = 60000;  // a child that takes longer is killed; the file is a defect
+  // Run this program (and leading arguments) as the child instead (tests: one that crashes).
+  std::vector<std::string> reader_command;
+  // Fork this process instead of starting a program, and call the two hooks in the child
+  // (tests/fuzz collects the child's coverage and sanitizer reports this way). Only for a
+  // process with one thread: a child forked from several may deadlock on a lock another
+  // thread held (GCC 12's ASan allocator does not guard against that).
+  bool fork_child = false;
+  void (*child_start)() = nullptr;  // in the forked child, first thing (stderr is /dev/null)
+  void (*child_exit)() = nullptr;   // in the forked child, after it has sent its answer
 };
 void SetIsolatedReaderHooks(const IsolatedReaderHooks& hooks);
 
