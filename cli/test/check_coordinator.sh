@@ -83,6 +83,11 @@ grep -q '^coordinator coordinator epoch=2 ' "$work/coord.log" ||
   fail "the restarted coordinator did not raise the epoch: $(head -1 "$work/coord.log")"
 "$bin" admin "${d[@]}" --json round status 1 | grep -q '"phase":"paused"' ||
   fail "the restarted coordinator lost the round"
+timeout 20 "$bin" coordinator --config "$work/coordinator.yaml" --db "$work/ledger.db" \
+  --data "$work/data" "${d[@]}" > /dev/null 2> "$work/err.txt"
+rc=$?
+[ $rc -ne 0 ] && [ $rc -ne 124 ] && grep -q "ledger.db is in use: .* is locked by process $coord" "$work/err.txt" ||
+  fail "a second coordinator on the same ledger (exit $rc): $(cat "$work/err.txt")"
 kill -TERM $coord
 wait $coord
 

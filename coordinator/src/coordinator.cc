@@ -9,6 +9,8 @@
 #include <limits>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <optional>
+#include <set>
 #include <type_traits>
 
 #include "hilumi/base/file_util.h"
@@ -71,8 +73,15 @@ Result<bool> Place(const std::string& from, const std::string& to, const std::st
   if (::link(from.c_str(), to.c_str()) != 0) {
     const int err = errno;
     if (err != EXDEV) return ErrnoStatus(err, "linking " + from + " to " + to);
-    fs::copy_file(from, to, ec);
-    if (ec) return UnavailableError("copying " + from + " to " + to + ": " + ec.message());
+    // Another file system: a copy under a temporary name, renamed when complete, so a crash
+    // mid-copy never leaves a torn file under the final name.
+    const std::string temp = to + ".partial";
+    fs::copy_file(from, temp, fs::copy_options::overwrite_existing, ec);
+    if (ec) {
+      fs::remove(temp, ec);
+      return UnavailableError("copying " + from + " to " + temp + ": " + ec.message());
+    }
+    HILUMI_RETURN_IF_ERROR(CommitFile(temp, to));
   }
   return true;
 }
@@ -93,7 +102,23 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
       return UnavailableError("coordinator: cannot create " + options_.data_dir +
                               "/incoming: " + ec.message());
     }
+    // One coordinator per ledger: a second one would grant the same frames twice.
+    auto lock = FileLock::Acquire(options_.ledger_path + ".lock");
+    if (!lock.ok()) {
+      return Status(lock.status().code(), "coordinator: the ledger " + options_.ledger_path +
+                                              " is in use: " + lock.status().message());
+    }
+    ledger_lock_.emplace(std::move(*lock));
     HILUMI_ASSIGN_OR_RETURN(ledger_, Ledger::Open(options_.ledger_path));
+    {
+      std::lock_guard<std::mutex> guard(mutex_);
+      HILUMI_ASSIGN_OR_RETURN(auto rounds, ledger_->Rounds());
+      for (const RoundInfo& r : rounds) {
+        if (r.phase != Phase::kReady && r.phase != Phase::kAborted) {
+          HILUMI_RETURN_IF_ERROR(MoveOrphans(r.round));
+        }
+      }
+    }
     std::weak_ptr<Impl> weak = weak_from_this();
     HILUMI_ASSIGN_OR_RETURN(state_pub_,
                             participant_.CreatePublisher<msg::RoundState>(topics::kRoundState));
@@ -399,8 +424,57 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
     return Status::Ok();
   }
 
+  // Moves every file under rounds/<round>/ that the ledger does not list to
+  // orphans/rounds/<round>/... (mutex_ held). Such a file is left by a crash after an upload
+  // was placed and before the ledger recorded it (its station uploads it again: it is not
+  // lost), or by a copy cut short; kept where it is, it would be indexed into the round's
+  // dataset. Run at start-up, before any upload, and at sealing, when no upload can count.
+  Status MoveOrphans(uint32_t round) {
+    for (EpisodeStream s : {EpisodeStream::kAdvantage, EpisodeStream::kPolicy}) {
+      HILUMI_ASSIGN_OR_RETURN(const std::vector<SegmentRecord> segments,
+                              ledger_->Segments(round, s));
+      std::set<std::string> known;
+      for (const SegmentRecord& seg : segments) known.insert(seg.file);
+      const fs::path root = fs::path(options_.data_dir) / "rounds" / std::to_string(round) /
+                            std::string(dataset::EpisodeStreamName(s));
+      std::error_code ec;
+      if (!fs::is_directory(root, ec)) continue;
+      std::vector<fs::path> orphans;
+      for (const auto& site : fs::directory_iterator(root, ec)) {
+        if (!site.is_directory()) continue;
+        for (const auto& f : fs::directory_iterator(site.path(), ec)) {
+          if (f.path().filename() == dataset::kManifestFileName) continue;
+          if (!known.count(fs::relative(f.path(), options_.data_dir).string())) {
+            orphans.push_back(f.path());
+          }
+        }
+      }
+      if (ec)
+        return UnavailableError("coordinator: cannot list " + root.string() + ": " + ec.message());
+      for (const fs::path& f : orphans) {
+        const std::string rel = fs::relative(f, options_.data_dir).string();
+        fs::path to = fs::path(options_.data_dir) / "orphans" / rel;
+        fs::create_directories(to.parent_path(), ec);
+        if (fs::exists(to)) to += "." + std::to_string(transport::UnixNanos());
+        fs::rename(f, to, ec);
+        if (ec) {
+          return UnavailableError("coordinator: cannot move " + f.string() + " to " + to.string() +
+                                  ": " + ec.message());
+        }
+        ++stats_.orphans_moved;
+        std::fprintf(stderr,
+                     "[%s] round %u: %s is not in the ledger (left by a crash before it was "
+                     "recorded?); moved to %s\n",
+                     options_.coordinator_id.c_str(), round, rel.c_str(),
+                     fs::relative(to, options_.data_dir).c_str());
+      }
+    }
+    return Status::Ok();
+  }
+
   // Each site directory's manifest.json and rounds/<r>/round.json (mutex_ held).
   Status WriteManifests(const RoundInfo& r, const RoundProgress& p) {
+    HILUMI_RETURN_IF_ERROR(MoveOrphans(r.round));
     nlohmann::json round = {{"schema", "hilumi.round"},
                             {"schema_version", 1},
                             {"round", r.round},
@@ -502,7 +576,8 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
 
   transport::Participant& participant_;
   CoordinatorOptions options_;
-  mutable std::mutex mutex_;  // guards ledger_, stats_ and the tick state
+  mutable std::mutex mutex_;             // guards ledger_, stats_ and the tick state
+  std::optional<FileLock> ledger_lock_;  // held from Start() until destruction
   std::unique_ptr<Ledger> ledger_;
   CoordinatorStats stats_;
   bool dirty_ = true;  // the round state changed since it was last published

@@ -4,11 +4,13 @@
 #include "hilumi/coordinator/coordinator.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <future>
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <string>
@@ -324,6 +326,77 @@ TEST_F(CoordinatorTest, ARestartedCoordinatorKeepsLeasesAndSegmentsAndRaisesTheE
   ASSERT_TRUE(lease.ok());
   EXPECT_EQ(lease->frames_granted(), 10u);  // 20 share - 7 stored - 3 held = 10
   EXPECT_EQ(lease->epoch(), first_epoch + 1);
+}
+
+TEST_F(CoordinatorTest, ASecondCoordinatorOnTheSameLedgerIsRefusedNamingTheFirst) {
+  auto p = Join();
+  CoordinatorOptions o;
+  o.ledger_path = dir_ + "/ledger.db";
+  o.data_dir = dir_ + "/data2";
+  auto second = Coordinator::Create(*p, o);
+  ASSERT_FALSE(second.ok());
+  EXPECT_EQ(second.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(second.status().message().find("is in use"), std::string::npos)
+      << second.status().message();
+  EXPECT_NE(second.status().message().find("process " + std::to_string(::getpid())),
+            std::string::npos)
+      << second.status().message();
+  // Once the first is gone, the ledger can be opened again.
+  coordinator_.reset();
+  auto third = Coordinator::Create(*p, o);
+  EXPECT_TRUE(third.ok()) << third.status().ToString();
+}
+
+// A crash between placing an upload in its round directory and recording it in the ledger
+// leaves a file the ledger does not list (and a copy cut short leaves a ".partial"). Such
+// files are moved to orphans/ at start-up and at sealing, so the round's dataset holds exactly
+// what the ledger counted and the round still becomes ready.
+TEST_F(CoordinatorTest, FilesTheLedgerDoesNotListAreMovedAsideAndTheRoundStillSeals) {
+  const uint32_t round = PlanAndStart(4, 2);  // 2 frames per site and stream
+  const fs::path site_a = fs::path(dir_) / "data/rounds" / std::to_string(round) / "advantage/a";
+  {
+    auto sp = Join();
+    StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+    auto lease = a.Lease(round, msg::STREAM_ADVANTAGE, 2);
+    ASSERT_TRUE(lease.ok());
+    ASSERT_TRUE(a.Upload(*lease, 2, "s1").ok());
+  }
+  const fs::path stored = site_a / "episode_a-st1-s1.hdf5";
+  ASSERT_TRUE(fs::exists(stored));
+  fs::copy_file(stored, site_a / "episode_ghost.hdf5");
+  { std::ofstream(site_a / "episode_torn.hdf5.partial") << "half a file"; }
+  StartCoordinator();
+  EXPECT_EQ(coordinator_->stats().orphans_moved, 2u);
+  const fs::path orphans =
+      fs::path(dir_) / "data/orphans/rounds" / std::to_string(round) / "advantage/a";
+  EXPECT_TRUE(fs::exists(orphans / "episode_ghost.hdf5"));
+  EXPECT_TRUE(fs::exists(orphans / "episode_torn.hdf5.partial"));
+  EXPECT_TRUE(fs::exists(stored));  // what the ledger lists stays
+  // Another one appears while collecting (nothing makes one then; the seal must not count it).
+  fs::copy_file(stored, site_a / "episode_ghost2.hdf5");
+  auto sp = Join();
+  StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+  StandInStation b(*sp, "b", "b/st1", dir_ + "/station");
+  int n = 1;
+  for (msg::Stream stream : {msg::STREAM_ADVANTAGE, msg::STREAM_POLICY}) {
+    for (StandInStation* st : {&a, &b}) {
+      if (st == &a && stream == msg::STREAM_ADVANTAGE) continue;  // stored before the restart
+      auto lease = st->Lease(round, stream, 2);
+      ASSERT_TRUE(lease.ok()) << lease.status().ToString();
+      ASSERT_EQ(lease->frames_granted(), 2u);
+      ASSERT_TRUE(st->Upload(*lease, 2, "s" + std::to_string(++n)).ok());
+    }
+  }
+  ASSERT_TRUE(WaitUntil([&] { return coordinator_->Round(round)->phase == Phase::kReady; }))
+      << PhaseName(coordinator_->Round(round)->phase);
+  EXPECT_EQ(coordinator_->stats().orphans_moved, 3u);
+  EXPECT_TRUE(fs::exists(orphans / "episode_ghost2.hdf5"));
+  auto summary =
+      ReadFileBytes(dir_ + "/data/rounds/" + std::to_string(round) + "/round.json", 1 << 20);
+  ASSERT_TRUE(summary.ok());
+  const auto j = nlohmann::json::parse(*summary);
+  EXPECT_EQ(j["advantage"]["frames"], 4);
+  EXPECT_EQ(j["advantage"]["sites"]["a"]["episodes"], 1);
 }
 
 TEST_F(CoordinatorTest, AReturnedLeasesUnusedFramesCanBeLeasedAgain) {

@@ -1,6 +1,7 @@
 #include "hilumi/base/file_util.h"
 
 #include <fcntl.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -27,6 +28,11 @@ class Fd {
     const int rc = ::close(fd_);
     fd_ = -1;
     return rc;
+  }
+  int Release() {
+    const int fd = fd_;
+    fd_ = -1;
+    return fd;
   }
 
  private:
@@ -146,6 +152,41 @@ Status WriteFileAtomically(const std::string& path, std::string_view data) {
   }
   // CommitFile fsyncs the temp file again (cheap, nothing is dirty) and does the rename.
   return CommitFile(temp, path);
+}
+
+Result<FileLock> FileLock::Acquire(const std::string& path) {
+  Fd fd(::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644));
+  if (fd.get() < 0) return ErrnoStatus(errno, path + ": cannot open the lock file");
+  while (::flock(fd.get(), LOCK_EX | LOCK_NB) != 0) {
+    if (errno == EINTR) continue;
+    if (errno != EWOULDBLOCK) return ErrnoStatus(errno, path + ": cannot lock");
+    char buf[32] = {};
+    const ssize_t n = ::pread(fd.get(), buf, sizeof buf - 1, 0);
+    std::string holder = n > 0 ? std::string(buf, static_cast<size_t>(n)) : "";
+    while (!holder.empty() && (holder.back() == '\n' || holder.back() == ' ')) holder.pop_back();
+    return FailedPreconditionError(path + " is locked by process " +
+                                   (holder.empty() ? std::string("(unknown)") : holder) +
+                                   ": another process is using it");
+  }
+  const std::string pid = std::to_string(::getpid()) + "\n";
+  if (::ftruncate(fd.get(), 0) != 0 ||
+      ::pwrite(fd.get(), pid.data(), pid.size(), 0) != static_cast<ssize_t>(pid.size())) {
+    return ErrnoStatus(errno, path + ": cannot write the lock holder's process id");
+  }
+  return FileLock(fd.Release());
+}
+
+FileLock& FileLock::operator=(FileLock&& other) noexcept {
+  if (this != &other) {
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = other.fd_;
+    other.fd_ = -1;
+  }
+  return *this;
+}
+
+FileLock::~FileLock() {
+  if (fd_ >= 0) ::close(fd_);
 }
 
 }  // namespace hilumi

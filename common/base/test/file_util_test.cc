@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 
@@ -144,6 +145,36 @@ TEST(CommitFile, MovesTheFinishedFileIntoPlace) {
   ASSERT_TRUE(CommitFile(dir + "/x.partial", dir + "/x").ok());
   EXPECT_EQ(ReadPlain(dir + "/x"), "payload");
   EXPECT_FALSE(fs::exists(dir + "/x.partial"));
+}
+
+// Another process's view is checked with util-linux's flock(1): exit 1 means "locked".
+int FlockToolStatus(const std::string& path) {
+  const int rc = std::system(("flock -n -E 7 " + path + " true").c_str());
+  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+TEST(FileLock, IsExclusiveAcrossProcessesAndNamesItsHolder) {
+  const std::string path = FreshDir("lock") + "/ledger.db.lock";
+  {
+    auto lock = FileLock::Acquire(path);
+    ASSERT_TRUE(lock.ok()) << lock.status().ToString();
+    EXPECT_EQ(ReadPlain(path), std::to_string(::getpid()) + "\n");
+    EXPECT_EQ(FlockToolStatus(path), 7);   // another process cannot take it
+    auto again = FileLock::Acquire(path);  // nor can this one, a second time
+    ASSERT_FALSE(again.ok());
+    EXPECT_EQ(again.status().code(), StatusCode::kFailedPrecondition);
+    EXPECT_NE(again.status().message().find("locked by process " + std::to_string(::getpid())),
+              std::string::npos)
+        << again.status().message();
+  }
+  EXPECT_EQ(FlockToolStatus(path), 0);  // released with the object
+  EXPECT_TRUE(FileLock::Acquire(path).ok());
+}
+
+TEST(FileLock, AnUnwritableDirectoryIsAnErrorNamingThePath) {
+  auto lock = FileLock::Acquire("/nonexistent-dir/x.lock");
+  ASSERT_FALSE(lock.ok());
+  EXPECT_NE(lock.status().message().find("/nonexistent-dir/x.lock"), std::string::npos);
 }
 
 }  // namespace

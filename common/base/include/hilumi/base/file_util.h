@@ -44,6 +44,24 @@ Status WriteFileAtomically(const std::string& path, std::string_view data);
 // On failure `temp_path` is removed.
 Status CommitFile(const std::string& temp_path, const std::string& path);
 
+// An exclusive flock(2) on `path` (created if missing), held for as long as the object lives,
+// with the holder's process id written in the file. Another holder, in this process or any
+// other, makes Acquire() fail with FAILED_PRECONDITION naming that process id. The kernel
+// drops the lock when the holder exits, however it ends, so no stale lock survives a crash.
+class FileLock {
+ public:
+  static Result<FileLock> Acquire(const std::string& path);
+  FileLock(FileLock&& other) noexcept : fd_(other.fd_) { other.fd_ = -1; }
+  FileLock& operator=(FileLock&& other) noexcept;
+  FileLock(const FileLock&) = delete;
+  FileLock& operator=(const FileLock&) = delete;
+  ~FileLock();
+
+ private:
+  explicit FileLock(int fd) : fd_(fd) {}
+  int fd_ = -1;
+};
+
 }  // namespace hilumi
 
 #endif  // HILUMI_BASE_FILE_UTIL_H_
