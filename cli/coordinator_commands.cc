@@ -244,6 +244,15 @@ std::string StatusText(const nlohmann::json& r) {
     out += "  " + t.value("from", "") + " -> " + t.value("to", "") + "  by " +
            t.value("actor", "") + ": " + t.value("cause", "") + "\n";
   }
+  const auto moves = r.value("rebalances", nlohmann::json::array());
+  if (!moves.empty()) {
+    out += "\nshares moved:\n";
+    for (const auto& m : moves) {
+      out += "  " + m.value("stream", "") + " " + std::to_string(m.value("frames", 0u)) +
+             " frames " + m.value("from", "") + " -> " + m.value("to", "") + ": " +
+             m.value("cause", "") + "\n";
+    }
+  }
   return out;
 }
 
@@ -284,7 +293,7 @@ Result<int64_t> ParseUtc(const std::string& text) {
 struct PlanFlags {
   std::string task, sites, order = "sequential", policy_version, advantage_version, at;
   uint32_t budget = 0, lease_frames = 300;
-  int64_t lease_ttl_ms = 120000;
+  int64_t lease_ttl_ms = 120000, rebalance_after_ms = 0;
   double tau_p = 0, tau_a = 0;
   bool after_previous = false;
 };
@@ -304,6 +313,10 @@ void AddPlanFlags(CLI::App* app, PlanFlags& p, bool schedule) {
       ->capture_default_str();
   app->add_option("--lease-ttl-ms", p.lease_ttl_ms, "a lease expires after this")
       ->capture_default_str();
+  app->add_option("--rebalance-after-ms", p.rebalance_after_ms,
+                  "move the unused share of a site silent this long (no lease request, no "
+                  "upload) to the live sites; 0 = never")
+      ->capture_default_str();
   app->add_flag("--after-previous", p.after_previous,
                 "start by itself once the round before is ready");
   if (schedule) {
@@ -321,6 +334,7 @@ Result<nlohmann::json> PlanArgs(const PlanFlags& p) {
                       {"advantage_version", p.advantage_version},
                       {"lease_frames", p.lease_frames},
                       {"lease_ttl_ms", p.lease_ttl_ms},
+                      {"rebalance_after_ms", p.rebalance_after_ms},
                       {"after_previous", p.after_previous}};
   nlohmann::json sites = nlohmann::json::array();
   std::string rest = p.sites;

@@ -48,7 +48,7 @@ HILUMI_ADMIN_TOKEN=wrong "$bin" admin "${d[@]}" round list > /dev/null 2> "$work
   fail "a wrong token: $(cat "$work/err.txt")"
 
 "$bin" admin "${d[@]}" --as alice round plan --task stack --budget 10 --sites zurich,tokyo \
-  --order parallel > "$work/plan.txt" || fail "round plan exited $?"
+  --order parallel --rebalance-after-ms 600000 > "$work/plan.txt" || fail "round plan exited $?"
 grep -q '^planned round 1$' "$work/plan.txt" || fail "round plan said: $(cat "$work/plan.txt")"
 "$bin" admin "${d[@]}" round start 1 | grep -q '^round 1 is collecting$' || fail "round start"
 "$bin" admin "${d[@]}" --as bob round pause 1 --cause "camera swap" | grep -q 'is paused$' ||
@@ -61,6 +61,7 @@ grep -q 'collecting -> paused  by admin:bob: camera swap' "$work/status.txt" ||
 import json, sys
 d = json.load(open(sys.argv[1]))
 assert d["round"] == 1 and d["phase"] == "paused" and d["budget_frames"] == 10, d
+assert d["rebalance_after_ms"] == 600000 and d["rebalances"] == [], d
 shares = {s["site"]: s["advantage"]["share"] for s in d["progress"]}
 assert shares == {"tokyo": 5, "zurich": 5}, shares
 assert [t["to"] for t in d["transitions"]] == ["planned", "collecting", "paused"], d["transitions"]

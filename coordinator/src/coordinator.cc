@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <limits>
+#include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -213,6 +214,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
         failed = lease.status();
         ++stats_.leases_refused;
       } else {
+        last_seen_[r.site()] = Clock::now();  // the site is alive, granted or not
         g.lease_id(lease->lease_id);
         g.frames_granted(lease->frames);
         g.expires_ns(lease->expires_ns);
@@ -318,6 +320,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
       if (created) ::unlink(file.c_str());
       return stored.status();
     }
+    last_seen_[m.site()] = Clock::now();
     if (stored->already_stored) {
       ++stats_.segments_again;
     } else {
@@ -404,6 +407,15 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
       }
     }
     const bool complete = p.stored_advantage == p.budget && p.stored_policy == p.budget;
+    // A site's idle clock runs only while the round collects.
+    for (const auto& site : p.sites) {
+      auto [it, fresh] = last_seen_.try_emplace(site.site, Clock::now());
+      if (active->phase != Phase::kCollecting) it->second = Clock::now();
+    }
+    if (active->phase == Phase::kCollecting && active->plan.rebalance_after_ms > 0 && !spoken_for) {
+      HILUMI_ASSIGN_OR_RETURN(const bool moved, RebalanceIdleSites(*active, p, now));
+      if (moved) return Status::Ok();  // phases on the next tick, from the new shares
+    }
     if (active->phase == Phase::kCollecting && spoken_for) {
       HILUMI_RETURN_IF_ERROR(ledger_->SetPhase(active->round, Phase::kSealing,
                                                "every frame stored or being uploaded", kSelf, now));
@@ -411,7 +423,9 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
       dirty_ = true;
     } else if (active->phase == Phase::kSealing && !spoken_for) {
       HILUMI_RETURN_IF_ERROR(ledger_->SetPhase(active->round, Phase::kCollecting,
-                                               "an expired lease freed frames", kSelf, now));
+                                               "frames were freed (a lease expired or was returned "
+                                               "unused)",
+                                               kSelf, now));
       ++stats_.phase_changes;
       dirty_ = true;
     } else if (active->phase == Phase::kSealing && complete) {
@@ -422,6 +436,58 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
       dirty_ = true;
     }
     return Status::Ok();
+  }
+
+  // Moves the unused share (not stored, not reserved) of every site that has sent no lease
+  // request and no upload for the plan's rebalance_after_ms to the sites that have, split
+  // like a budget (equal parts, the remainder to the first by name); each move is recorded in
+  // the ledger with its cause. Nothing moves while no site is live. Returns whether anything
+  // moved (mutex_ held).
+  Result<bool> RebalanceIdleSites(const RoundInfo& r, const RoundProgress& p, int64_t now_ns) {
+    const auto now = Clock::now();
+    const auto after = std::chrono::milliseconds(r.plan.rebalance_after_ms);
+    std::vector<const SiteProgressInfo*> idle;
+    std::vector<std::string> live;
+    for (const auto& site : p.sites) {
+      if (now - last_seen_[site.site] >= after) {
+        idle.push_back(&site);
+      } else {
+        live.push_back(site.site);
+      }
+    }
+    if (idle.empty() || live.empty()) return false;
+    bool moved = false;
+    for (const SiteProgressInfo* site : idle) {
+      const auto quiet_s =
+          std::chrono::duration_cast<std::chrono::seconds>(now - last_seen_[site->site]).count();
+      for (EpisodeStream stream : {EpisodeStream::kAdvantage, EpisodeStream::kPolicy}) {
+        const StreamProgress& sp =
+            stream == EpisodeStream::kAdvantage ? site->advantage : site->policy;
+        const uint32_t unused = sp.share - std::min(sp.share, sp.stored + sp.reserved);
+        for (size_t i = 0; i < live.size() && unused > 0; ++i) {
+          const auto n = static_cast<uint32_t>(live.size());
+          const uint32_t frames = unused / n + (i < unused % n ? 1 : 0);
+          if (frames == 0) continue;
+          RebalanceRecord move{r.round,
+                               stream,
+                               site->site,
+                               live[i],
+                               frames,
+                               "site " + site->site + " sent no lease request or upload for " +
+                                   std::to_string(quiet_s) + " s",
+                               now_ns};
+          HILUMI_RETURN_IF_ERROR(ledger_->Rebalance(move));
+          stats_.frames_rebalanced += frames;
+          moved = true;
+          std::fprintf(stderr, "[%s] round %u %s: %u frames of site %s's share moved to %s (%s)\n",
+                       options_.coordinator_id.c_str(), r.round,
+                       std::string(dataset::EpisodeStreamName(stream)).c_str(), frames,
+                       site->site.c_str(), live[i].c_str(), move.cause.c_str());
+        }
+      }
+    }
+    if (moved) dirty_ = true;
+    return moved;
   }
 
   // Moves every file under rounds/<round>/ that the ledger does not list to
@@ -578,6 +644,8 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
   CoordinatorOptions options_;
   mutable std::mutex mutex_;             // guards ledger_, stats_ and the tick state
   std::optional<FileLock> ledger_lock_;  // held from Start() until destruction
+  // When each site last sent a valid lease request or an upload (steady clock).
+  std::map<std::string, Clock::time_point> last_seen_;
   std::unique_ptr<Ledger> ledger_;
   CoordinatorStats stats_;
   bool dirty_ = true;  // the round state changed since it was last published
@@ -615,6 +683,8 @@ nlohmann::json RoundJson(const RoundInfo& r, const RoundProgress* p) {
                       {"policy_version", r.plan.policy_version},
                       {"advantage_version", r.plan.advantage_version},
                       {"lease_frames", r.plan.lease_frames},
+                      {"lease_ttl_ms", r.plan.lease_ttl_ms},
+                      {"rebalance_after_ms", r.plan.rebalance_after_ms},
                       {"start_at_ns", r.plan.start_at_ns},
                       {"after_previous", r.plan.start_when_previous_ready}};
   if (p != nullptr) {
@@ -744,6 +814,17 @@ Result<std::string> Coordinator::Impl::Admin(const std::string& verb, const std:
                    {"epoch", x.epoch}});
     }
     j["transitions"] = t;
+    HILUMI_ASSIGN_OR_RETURN(auto moves, ledger_->Rebalances(round));
+    nlohmann::json mv = nlohmann::json::array();
+    for (const auto& m : moves) {
+      mv.push_back({{"stream", dataset::EpisodeStreamName(m.stream)},
+                    {"from", m.from_site},
+                    {"to", m.to_site},
+                    {"frames", m.frames},
+                    {"cause", m.cause},
+                    {"stamp_ns", m.stamp_ns}});
+    }
+    j["rebalances"] = mv;
     j["epoch"] = ledger_->epoch();
     return j.dump();
   }

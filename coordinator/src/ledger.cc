@@ -991,6 +991,11 @@ Status Ledger::Rebalance(const RebalanceRecord& move) {
   if (move.from_site == move.to_site) return InvalidArgumentError("rebalance: same site");
   HILUMI_ASSIGN_OR_RETURN(auto tx, sql::Transaction::Begin(impl_->db));
   HILUMI_ASSIGN_OR_RETURN(RoundInfo info, impl_->ReadRound(move.round));
+  if (info.phase != Phase::kCollecting && info.phase != Phase::kPaused) {
+    return FailedPreconditionError("rebalance: round " + std::to_string(move.round) + " is " +
+                                   std::string(PhaseName(info.phase)) +
+                                   "; shares move only while it collects or is paused");
+  }
   for (const std::string& site : {move.from_site, move.to_site}) {
     if (std::find(info.plan.sites.begin(), info.plan.sites.end(), site) == info.plan.sites.end()) {
       return InvalidArgumentError("rebalance: site " + site + " is not in round " +

@@ -399,6 +399,97 @@ TEST_F(CoordinatorTest, FilesTheLedgerDoesNotListAreMovedAsideAndTheRoundStillSe
   EXPECT_EQ(j["advantage"]["sites"]["a"]["episodes"], 1);
 }
 
+// Three sites, the advantage stream then the policy stream (the paper's order), B = 30 (10 per
+// site and stream): a records at once, b takes 150 ms per segment, c stores one segment,
+// takes another lease and goes silent. Nobody takes another site's share by being fast; c's
+// unused share (and, once its lease expires, the lease's frames) moves to a and b after 1.5 s
+// of silence, recorded with the cause; both streams end with exactly B frames.
+TEST_F(CoordinatorTest, SitesOfVeryDifferentSpeedAndOneThatDiesFillTheRoundExactly) {
+  for (const char* site : {"a", "b", "c"}) {
+    SiteSpec spec;
+    spec.name = site;
+    ASSERT_TRUE(coordinator_->AddSite(spec).ok());
+    ASSERT_TRUE(coordinator_->EnrollStation(std::string(site) + "/st1", site).ok());
+  }
+  RoundPlan plan;
+  plan.task = "stack";
+  plan.budget = 30;
+  plan.sites = {"a", "b", "c"};
+  plan.order = StreamOrder::kSequential;
+  plan.lease_frames = 3;
+  plan.lease_ttl_ms = 1000;
+  plan.rebalance_after_ms = 1500;  // well above b's 150 ms per segment, even under TSan
+  auto r = coordinator_->Plan(plan, kAdmin);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  const uint32_t round = *r;
+  ASSERT_TRUE(coordinator_->Start(round, kAdmin).ok());
+  auto sp = Join();
+  StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+  StandInStation b(*sp, "b", "b/st1", dir_ + "/station");
+  StandInStation c(*sp, "c", "c/st1", dir_ + "/station");
+  {
+    auto first = c.Lease(round, msg::STREAM_ADVANTAGE, 3);
+    ASSERT_TRUE(first.ok());
+    ASSERT_TRUE(c.Upload(*first, 3, "only").ok());
+    auto dies_holding = c.Lease(round, msg::STREAM_ADVANTAGE, 3);
+    ASSERT_TRUE(dies_holding.ok());
+    ASSERT_EQ(dies_holding->frames_granted(), 3u);
+  }
+  auto ready = [&] { return coordinator_->Round(round)->phase == Phase::kReady; };
+  auto collect = [&](StandInStation& st, std::chrono::milliseconds per_segment, std::string tag) {
+    const auto end = std::chrono::steady_clock::now() + 30s;
+    int n = 0;
+    while (!ready() && std::chrono::steady_clock::now() < end) {
+      bool got = false;
+      for (msg::Stream stream : {msg::STREAM_ADVANTAGE, msg::STREAM_POLICY}) {
+        auto lease = st.Lease(round, stream, 3);
+        if (!lease.ok() || lease->frames_granted() == 0) continue;
+        got = true;
+        std::this_thread::sleep_for(per_segment);  // recording takes this long
+        EXPECT_TRUE(st.Upload(*lease, lease->frames_granted(), tag + std::to_string(++n)).ok());
+      }
+      if (!got) std::this_thread::sleep_for(20ms);
+    }
+  };
+  std::thread fast([&] { collect(a, 0ms, "f"); });
+  std::thread slow([&] { collect(b, 150ms, "s"); });
+  fast.join();
+  slow.join();
+  ASSERT_TRUE(ready()) << PhaseName(coordinator_->Round(round)->phase);
+  auto p = coordinator_->Progress(round);
+  ASSERT_TRUE(p.ok());
+  EXPECT_EQ(p->stored_advantage, 30u);
+  EXPECT_EQ(p->stored_policy, 30u);
+  ASSERT_EQ(p->sites.size(), 3u);
+  const SiteProgressInfo &pa = p->sites[0], &pb = p->sites[1], &pc = p->sites[2];
+  EXPECT_EQ(pc.advantage.stored, 3u);
+  EXPECT_EQ(pc.advantage.share, 3u);  // what it stored; the rest went to a and b
+  EXPECT_EQ(pc.policy.share, 0u);
+  for (const SiteProgressInfo* site : {&pa, &pb}) {
+    EXPECT_EQ(site->advantage.stored, site->advantage.share) << site->site;
+    EXPECT_EQ(site->policy.stored, site->policy.share) << site->site;
+  }
+  // c's 17 frames (7 advantage, 10 policy) split equally between a and b (a gets the odd one).
+  EXPECT_EQ(pa.advantage.share, 14u);
+  EXPECT_EQ(pb.advantage.share, 13u);
+  EXPECT_EQ(pa.policy.share, 15u);
+  EXPECT_EQ(pb.policy.share, 15u);
+  EXPECT_EQ(coordinator_->stats().frames_rebalanced, 17u);
+  auto status = coordinator_->Admin(
+      "round.status", "{\"token\": \"s3cret\", \"round\": " + std::to_string(round) + "}", "test");
+  ASSERT_TRUE(status.ok()) << status.status().ToString();
+  const auto j = nlohmann::json::parse(*status);
+  ASSERT_FALSE(j["rebalances"].empty());
+  uint32_t moved = 0;
+  for (const auto& m : j["rebalances"]) {
+    EXPECT_EQ(m["from"], "c");
+    EXPECT_NE(m["cause"].get<std::string>().find("site c sent no lease request or upload for"),
+              std::string::npos);
+    moved += m["frames"].get<uint32_t>();
+  }
+  EXPECT_EQ(moved, 17u);
+}
+
 TEST_F(CoordinatorTest, AReturnedLeasesUnusedFramesCanBeLeasedAgain) {
   const uint32_t round = PlanAndStart(20, 10);  // 10 per site and stream
   auto sp = Join();

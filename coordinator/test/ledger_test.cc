@@ -409,7 +409,7 @@ TEST_F(LedgerTest, PlansThatCannotBeMetAreRefused) {
   EXPECT_EQ(ledger_->EnrollStation("x/st9", "nowhere", 0).code(), StatusCode::kNotFound);
 }
 
-TEST_F(LedgerTest, RebalancingMovesOnlyUnusedShareAndIsRecorded) {
+TEST_F(LedgerTest, RebalancingMovesOnlyUnusedShareWhileCollectingAndIsRecorded) {
   AddSites({"a", "b"});
   const uint32_t r = PlanAndStart(10, {"a", "b"}, 300);  // 5 each
   const LeaseInfo l = Grant(r, "a/st1", EpisodeStream::kPolicy, 3);
@@ -426,6 +426,12 @@ TEST_F(LedgerTest, RebalancingMovesOnlyUnusedShareAndIsRecorded) {
   ASSERT_EQ(moves->size(), 1u);
   EXPECT_EQ((*moves)[0].cause, "site a idle for 600 s");
   EXPECT_EQ((*moves)[0].frames, 2u);
+  // Shares move only while the round collects or is paused.
+  ASSERT_TRUE(ledger_->SetPhase(r, Phase::kAborted, "test", kAdmin, 60).ok());
+  move = {r, EpisodeStream::kAdvantage, "a", "b", 1, "late", 70};
+  const Status late = ledger_->Rebalance(move);
+  EXPECT_EQ(late.code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(late.message().find("is aborted"), std::string::npos) << late.message();
 }
 
 TEST_F(LedgerTest, ReopeningRaisesTheEpochAndKeepsEverything) {
