@@ -28,5 +28,12 @@ if(HILUMI_BUILD_TESTS)
     find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
     target_sources(hilumi_coordinator_test PRIVATE test/coordinator_test.cc)
     target_link_libraries(hilumi_coordinator_test PRIVATE opencv_core opencv_imgcodecs)
+    # The coordinator as a process, killed and restarted while stations upload over DDS.
+    hilumi_add_gtest(hilumi_coordinator_kill_test
+      SOURCES test/kill_test.cc
+      LIBS hilumi_coordinator opencv_core opencv_imgcodecs)
+    target_compile_definitions(hilumi_coordinator_kill_test PRIVATE
+      HILUMI_BIN="$<TARGET_FILE:hilumi>")
+    add_dependencies(hilumi_coordinator_kill_test hilumi)
   endif()
 endif()
