@@ -42,6 +42,8 @@ Status ParseWindow(const std::string& text, co::SiteSpec& site) {
 
 struct CoordinatorFlags {
   std::string config, db, data, token_file;
+  int http_port = 0;
+  bool http_port_given = false;
   DdsFlags dds;
 };
 
@@ -53,15 +55,21 @@ Status ReadCoordinatorConfig(const std::string& path, co::CoordinatorOptions& o,
   HILUMI_ASSIGN_OR_RETURN(YAML::Node root, config::LoadFile(path));
   HILUMI_RETURN_IF_ERROR(config::OnlyKeys(root, path, {"coordinator", "sites", "stations"}));
   const YAML::Node c = root["coordinator"];
-  HILUMI_RETURN_IF_ERROR(config::OnlyKeys(c, "coordinator",
-                                          {"id", "tick_ms", "state_every_ms", "check_episodes",
-                                           "admin_token_file", "max_segment_bytes"}));
+  HILUMI_RETURN_IF_ERROR(
+      config::OnlyKeys(c, "coordinator",
+                       {"id", "tick_ms", "state_every_ms", "check_episodes", "admin_token_file",
+                        "max_segment_bytes", "http_port", "http_address"}));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "id", &o.coordinator_id, "coordinator"));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "tick_ms", &o.tick_ms, "coordinator"));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "state_every_ms", &o.state_every_ms, "coordinator"));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "check_episodes", &o.check_episodes, "coordinator"));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "max_segment_bytes", &o.max_segment_bytes, "coordinator"));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "admin_token_file", &token_file, "coordinator"));
+  HILUMI_RETURN_IF_ERROR(config::Get(c, "http_port", &o.http_port, "coordinator"));
+  HILUMI_RETURN_IF_ERROR(config::Get(c, "http_address", &o.http_address, "coordinator"));
+  if (o.http_port < -1 || o.http_port > 65535) {
+    return InvalidArgumentError("coordinator: http_port must be -1 (no HTTP), 0 (any) or a port");
+  }
   if (o.tick_ms < 10 || o.tick_ms > 60000) {
     return InvalidArgumentError("coordinator: tick_ms must be 10..60000");
   }
@@ -110,6 +118,7 @@ Result<std::string> ReadToken(const std::string& file) {
 
 int RunCoordinator(const CoordinatorFlags& f) {
   co::CoordinatorOptions o;
+  o.http_port = f.http_port;  // the flag's default; a config's coordinator.http_port overrides it
   std::vector<co::SiteSpec> sites;
   std::vector<std::pair<std::string, std::string>> stations;
   std::string token_file = f.token_file;
@@ -119,6 +128,7 @@ int RunCoordinator(const CoordinatorFlags& f) {
     if (!s.ok()) return Fail("coordinator", s);
     if (token_file.empty()) token_file = from_config;
   }
+  if (f.http_port_given) o.http_port = f.http_port;  // the flag wins over the config
   o.ledger_path = f.db;
   o.data_dir = f.data;
   if (!token_file.empty()) {
@@ -149,10 +159,11 @@ int RunCoordinator(const CoordinatorFlags& f) {
                  "HILUMI_ADMIN_TOKEN): every admin command will be refused\n");
   }
   std::printf(
-      "coordinator %s epoch=%llu ledger=%s data=%s dds=%s domain=%u sites=%zu stations=%zu\n",
+      "coordinator %s epoch=%llu ledger=%s data=%s dds=%s domain=%u sites=%zu stations=%zu "
+      "http=%s\n",
       o.coordinator_id.c_str(), static_cast<unsigned long long>((*c)->epoch()),
       o.ledger_path.c_str(), o.data_dir.c_str(), f.dds.dds.c_str(), f.dds.domain, sites.size(),
-      stations.size());
+      stations.size(), (*c)->http_url().empty() ? "off" : (*c)->http_url().c_str());
   std::fflush(stdout);
   const timespec every{10, 0};
   while (true) {
@@ -362,16 +373,24 @@ void AddCoordinatorCommands(CLI::App& root, Commands& out) {
       "leases, segment ingest into DATA/rounds/<r>/<stream>/<site>/, round phases, admin\n"
       "commands (hilumi admin). Stops on SIGINT/SIGTERM; a restart continues from the ledger.\n"
       "Config (YAML, optional): coordinator: {id, tick_ms, state_every_ms, check_episodes,\n"
-      "max_segment_bytes, admin_token_file}, sites: [{name, utc_offset_min, window:\n"
-      "\"08:00-18:00\"}], stations: [{id, site}]. See docs/coordinator.md.");
+      "max_segment_bytes, admin_token_file, http_port, http_address}, sites: [{name,\n"
+      "utc_offset_min, window: \"08:00-18:00\"}], stations: [{id, site}]. HTTP: GET /metrics,\n"
+      "/healthz. See docs/coordinator.md.");
   c->add_option("--config", cf->config, "coordinator.yaml")->check(CLI::ExistingFile);
   c->add_option("--db", cf->db, "the ledger (SQLite file; created if missing)")->required();
   c->add_option("--data", cf->data, "data directory for the rounds' datasets")->required();
   c->add_option("--admin-token-file", cf->token_file,
                 "file holding the shared admin token (else admin_token_file: or "
                 "HILUMI_ADMIN_TOKEN)");
+  auto* http = c->add_option("--http-port", cf->http_port,
+                             "serve /metrics and /healthz on 127.0.0.1:PORT; 0 = any free port "
+                             "(printed at start), -1 = none (overrides coordinator.http_port)")
+                   ->capture_default_str();
   AddDdsFlags(c, cf->dds);
-  out.push_back({c, [cf] { return RunCoordinator(*cf); }});
+  out.push_back({c, [cf, http] {
+                   cf->http_port_given = http->count() > 0;
+                   return RunCoordinator(*cf);
+                 }});
 
   auto af = std::make_shared<AdminFlags>();
   CLI::App* admin = root.add_subcommand(

@@ -16,7 +16,7 @@ hilumi_strict_warnings(hilumi_coordinator)
 if(HILUMI_BUILD_TRANSPORT)
   target_sources(hilumi_coordinator PRIVATE src/coordinator.cc)
   target_link_libraries(hilumi_coordinator PUBLIC hilumi_transport hilumi_msg
-                        PRIVATE nlohmann_json::nlohmann_json)
+                        PRIVATE hilumi_metrics nlohmann_json::nlohmann_json)
 endif()
 
 if(HILUMI_BUILD_TESTS)
@@ -26,8 +26,10 @@ if(HILUMI_BUILD_TESTS)
   target_include_directories(hilumi_coordinator_test PRIVATE src)
   if(HILUMI_BUILD_TRANSPORT)
     find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
+    pkg_check_modules(CPP_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
     target_sources(hilumi_coordinator_test PRIVATE test/coordinator_test.cc)
-    target_link_libraries(hilumi_coordinator_test PRIVATE opencv_core opencv_imgcodecs)
+    target_link_libraries(hilumi_coordinator_test PRIVATE opencv_core opencv_imgcodecs
+                          PkgConfig::CPP_HTTPLIB)
     # The coordinator as a process, killed and restarted while stations upload over DDS.
     hilumi_add_gtest(hilumi_coordinator_kill_test
       SOURCES test/kill_test.cc

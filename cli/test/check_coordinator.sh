@@ -4,7 +4,8 @@
 # and their stations; admin commands with a wrong token refused, a round
 # planned, started, paused with a cause, shown by `round status` (text and
 # --json) and `round list`; sites and stations listed; a coordinator
-# restarted on the same ledger keeps the round and raises the epoch; and
+# restarted on the same ledger keeps the round and raises the epoch; /healthz
+# and /metrics (checked by promtool); and
 # refusals: a config typo with its line, a missing --db, an unknown round.
 # Usage: check_coordinator.sh HILUMI WORKDIR
 set -u
@@ -34,13 +35,20 @@ stations:
 YAML
 start() {
   "$bin" coordinator --config "$work/coordinator.yaml" --db "$work/ledger.db" --data "$work/data" \
-    "${d[@]}" > "$work/coord.log" 2>&1 &
+    --http-port 0 "${d[@]}" > "$work/coord.log" 2>&1 &
   coord=$!
   for _ in $(seq 1 100); do grep -q '^coordinator ' "$work/coord.log" && break; sleep 0.05; done
   grep -q '^coordinator coordinator epoch=' "$work/coord.log" || fail "the coordinator did not start"
 }
 start
 grep -q 'sites=2 stations=2' "$work/coord.log" || fail "config sites/stations: $(head -1 "$work/coord.log")"
+url=$(sed -n 's|^coordinator .* http=\(http://[^ ]*\)$|\1|p' "$work/coord.log" | head -1)
+[ -n "$url" ] || fail "the coordinator printed no HTTP address: $(head -1 "$work/coord.log")"
+[ "$(curl -s -o /dev/null -w '%{http_code}' "$url/healthz")" = 200 ] || fail "/healthz is not 200"
+curl -s "$url/metrics" > "$work/metrics.txt" || fail "/metrics did not answer"
+promtool check metrics < "$work/metrics.txt" > "$work/promtool.txt" 2>&1 ||
+  fail "promtool check metrics: $(cat "$work/promtool.txt")"
+grep -q '^hilumi_coordinator_epoch 1$' "$work/metrics.txt" || fail "no epoch in /metrics"
 export HILUMI_ADMIN_TOKEN=correct-horse-battery
 
 HILUMI_ADMIN_TOKEN=wrong "$bin" admin "${d[@]}" round list > /dev/null 2> "$work/err.txt"

@@ -19,6 +19,8 @@
 #include "hilumi/base/sha256.h"
 #include "hilumi/dataset/hdf5_episode.h"
 #include "hilumi/dataset/manifest.h"
+#include "hilumi/metrics/http_endpoint.h"
+#include "hilumi/metrics/registry.h"
 #include "hilumi/transport/request_reply.h"
 #include "hilumi/transport/segment_transfer.h"
 #include "hilumi/transport/topics.h"
@@ -174,7 +176,162 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
                       reply.result_json(*out);
                       (void)h.Send(std::move(reply));
                     })));
+    HILUMI_RETURN_IF_ERROR(SetUpMetrics());
+    if (options_.http_port >= 0) {
+      std::weak_ptr<Impl> self = weak_from_this();
+      HILUMI_ASSIGN_OR_RETURN(
+          http_, metrics::HttpEndpoint::Create({options_.http_address, options_.http_port},
+                                               metrics_, [self]() -> Status {
+                                                 auto impl = self.lock();
+                                                 if (!impl) return UnavailableError("stopping");
+                                                 return impl->Health();
+                                               }));
+    }
+    last_tick_at_ = Clock::now();
     ScheduleTick();
+    return Status::Ok();
+  }
+
+  // The counters of stats_ and the active round's progress, read at each scrape.
+  Status SetUpMetrics() {
+    std::weak_ptr<Impl> weak = weak_from_this();
+    auto stat = [weak](uint64_t CoordinatorStats::*field) {
+      return [weak, field]() -> double {
+        auto self = weak.lock();
+        if (!self) return 0;
+        std::lock_guard<std::mutex> lock(self->mutex_);
+        if (self->stopped_) return 0;
+        return static_cast<double>(self->stats_.*field);
+      };
+    };
+    struct CounterDef {
+      const char* name;
+      const char* help;
+      metrics::Labels labels;
+      uint64_t CoordinatorStats::*field;
+    };
+    const CounterDef counters[] = {
+        {"hilumi_coordinator_grants_total",
+         "Lease requests answered, by frames granted or not",
+         {{"frames", "some"}},
+         &CoordinatorStats::grants},
+        {"hilumi_coordinator_grants_total",
+         "",
+         {{"frames", "none"}},
+         &CoordinatorStats::grants_empty},
+        {"hilumi_coordinator_leases_refused_total",
+         "Lease requests refused (unknown round, unenrolled station, ...)",
+         {},
+         &CoordinatorStats::leases_refused},
+        {"hilumi_coordinator_lease_returns_total",
+         "Lease returns, by outcome",
+         {{"outcome", "accepted"}},
+         &CoordinatorStats::returns},
+        {"hilumi_coordinator_lease_returns_total",
+         "",
+         {{"outcome", "refused"}},
+         &CoordinatorStats::returns_refused},
+        {"hilumi_coordinator_leases_expired_total",
+         "Leases that expired unreturned",
+         {},
+         &CoordinatorStats::leases_expired},
+        {"hilumi_coordinator_segments_total",
+         "Segments answered: stored, stored before (acknowledged again), rejected",
+         {{"outcome", "stored"}},
+         &CoordinatorStats::segments_stored},
+        {"hilumi_coordinator_segments_total",
+         "",
+         {{"outcome", "again"}},
+         &CoordinatorStats::segments_again},
+        {"hilumi_coordinator_segments_total",
+         "",
+         {{"outcome", "rejected"}},
+         &CoordinatorStats::segments_rejected},
+        {"hilumi_coordinator_frames_rebalanced_total",
+         "Frames moved from idle sites' shares to live sites",
+         {},
+         &CoordinatorStats::frames_rebalanced},
+        {"hilumi_coordinator_orphans_moved_total",
+         "Files in round directories that the ledger did not list, moved to orphans/",
+         {},
+         &CoordinatorStats::orphans_moved},
+        {"hilumi_coordinator_phase_changes_total",
+         "Round phase changes made by the coordinator",
+         {},
+         &CoordinatorStats::phase_changes},
+        {"hilumi_coordinator_admin_commands_total",
+         "Admin commands, by token check",
+         {{"token", "accepted"}},
+         &CoordinatorStats::admin_commands},
+        {"hilumi_coordinator_admin_commands_total",
+         "",
+         {{"token", "refused"}},
+         &CoordinatorStats::admin_refused},
+    };
+    std::string help;
+    for (const CounterDef& c : counters) {
+      if (*c.help != '\0') help = c.help;
+      HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackCounter(c.name, help, c.labels, stat(c.field)));
+    }
+    HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackGauge(
+        "hilumi_coordinator_epoch", "The ledger epoch this coordinator runs under", {},
+        [weak]() -> double {
+          auto self = weak.lock();
+          if (!self) return 0;
+          std::lock_guard<std::mutex> lock(self->mutex_);
+          if (self->stopped_) return 0;
+          return static_cast<double>(self->ledger_->epoch());
+        }));
+    // The round being collected (or paused, or sealing): its number, B and frames stored.
+    auto active = [weak](int what) {
+      return [weak, what]() -> double {
+        auto self = weak.lock();
+        if (!self) return 0;
+        std::lock_guard<std::mutex> lock(self->mutex_);
+        if (self->stopped_) return 0;
+        auto rounds = self->ledger_->Rounds();
+        if (!rounds.ok()) return 0;
+        for (const RoundInfo& r : *rounds) {
+          if (r.phase != Phase::kCollecting && r.phase != Phase::kPaused &&
+              r.phase != Phase::kSealing) {
+            continue;
+          }
+          if (what == 0) return r.round;
+          if (what == 1) return r.plan.budget;
+          auto p = self->ledger_->Progress(r.round);
+          if (!p.ok()) return 0;
+          return what == 2 ? p->stored_advantage : p->stored_policy;
+        }
+        return 0;
+      };
+    };
+    HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackGauge(
+        "hilumi_coordinator_active_round", "The round collecting, paused or sealing; 0 if none", {},
+        active(0)));
+    HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackGauge("hilumi_coordinator_round_budget_frames",
+                                                     "B of the active round, per stream", {},
+                                                     active(1)));
+    HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackGauge(
+        "hilumi_coordinator_round_stored_frames", "Frames stored in the active round, per stream",
+        {{"stream", "advantage"}}, active(2)));
+    HILUMI_RETURN_IF_ERROR(metrics_.AddCallbackGauge("hilumi_coordinator_round_stored_frames", "",
+                                                     {{"stream", "policy"}}, active(3)));
+    return Status::Ok();
+  }
+
+  // /healthz: 503 while the tick is stalled or its last run failed.
+  Status Health() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) return UnavailableError("stopping");
+    const auto stalled = Clock::now() - last_tick_at_;
+    const auto limit = std::chrono::milliseconds(std::max<uint32_t>(2000, 20 * options_.tick_ms));
+    if (stalled > limit) {
+      return UnavailableError(
+          "the coordinator has not ticked for " +
+          std::to_string(std::chrono::duration_cast<std::chrono::milliseconds>(stalled).count()) +
+          " ms (expiry, schedules and sealing wait)");
+    }
+    if (!tick_error_.empty()) return UnavailableError("the last tick failed: " + tick_error_);
     return Status::Ok();
   }
 
@@ -187,10 +344,17 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
       stopped_ = true;
       participant_.executor().Cancel(tick_timer_);
     }
+    http_.reset();
     receiver_.reset();
     admin_.reset();
     leases_.reset();
     returns_.reset();
+    // Closed here, not when the last reference goes (a tick running now holds one): once the
+    // Coordinator is destroyed, its ledger is closed and its lock released, so a new one can
+    // open it at once. Every path that uses ledger_ checks stopped_ first.
+    std::lock_guard<std::mutex> lock(mutex_);
+    ledger_.reset();
+    ledger_lock_.reset();
   }
 
   // ----------------------------------------------------------- leases
@@ -204,6 +368,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
     Status failed;
     {
       std::lock_guard<std::mutex> lock(mutex_);
+      if (stopped_) return;  // no answer: the station asks again
       g.epoch(ledger_->epoch());
       auto stream = StreamOf(r.stream());
       Result<LeaseInfo> lease =
@@ -237,6 +402,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
 
   void OnReturn(const msg::LeaseReturn& r) {
     std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) return;
     const Status s =
         ledger_->Return(r.lease_id(), r.station(), r.frames_used(), transport::UnixNanos());
     if (s.ok()) {
@@ -305,6 +471,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
     const std::string file = dir + "/" + dataset::EpisodeFileName(e.episode_id);
     HILUMI_ASSIGN_OR_RETURN(const bool created, Place(path, file, m.sha256()));
     std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) return UnavailableError("coordinator stopping");
     SegmentRecord rec;
     rec.segment_id = m.segment_id();
     rec.lease_id = m.lease_id();
@@ -334,6 +501,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
 
   Status SetPhase(uint32_t round, Phase to, const std::string& cause, const Actor& who) {
     std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) return UnavailableError("coordinator stopping");
     HILUMI_RETURN_IF_ERROR(ledger_->SetPhase(round, to, cause, who, transport::UnixNanos()));
     dirty_ = true;
     return Status::Ok();
@@ -356,6 +524,8 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
         std::fprintf(stderr, "[%s] %s\n", options_.coordinator_id.c_str(), s.message().c_str());
         last_tick_error_ = s.message();
       }
+      tick_error_ = s.ok() ? "" : s.message();
+      last_tick_at_ = Clock::now();
       publish = dirty_ ||
                 Clock::now() - last_state_ >= std::chrono::milliseconds(options_.state_every_ms);
     }
@@ -580,6 +750,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
     msg::RoundState st;
     {
       std::lock_guard<std::mutex> lock(mutex_);
+      if (stopped_) return;
       dirty_ = false;
       last_state_ = Clock::now();
       auto rounds = ledger_->Rounds();
@@ -651,7 +822,11 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
   bool dirty_ = true;  // the round state changed since it was last published
   bool stopped_ = false;
   Clock::time_point last_state_{};
-  std::string last_tick_error_;
+  std::string last_tick_error_;  // the last one printed (each is printed once)
+  std::string tick_error_;       // the last tick's, "" if it went well
+  Clock::time_point last_tick_at_{};
+  metrics::MetricsRegistry metrics_;
+  std::unique_ptr<metrics::HttpEndpoint> http_;
   transport::Executor::TimerId tick_timer_ = 0;
   std::unique_ptr<transport::Publisher<msg::RoundState>> state_pub_;
   std::unique_ptr<transport::Replier<msg::LeaseRequest, msg::LeaseGrant>> leases_;
@@ -778,6 +953,7 @@ Result<std::string> Coordinator::Impl::Admin(const std::string& verb, const std:
     HILUMI_RETURN_IF_ERROR(Arg(args, "rebalance_after_ms", &p.rebalance_after_ms));
     HILUMI_ASSIGN_OR_RETURN(p.order, ParseStreamOrder(order));
     std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) return UnavailableError("coordinator stopping");
     HILUMI_ASSIGN_OR_RETURN(const uint32_t round, ledger_->Plan(p, who, transport::UnixNanos()));
     dirty_ = true;
     return nlohmann::json{{"round", round}, {"phase", "planned"}}.dump();
@@ -794,10 +970,12 @@ Result<std::string> Coordinator::Impl::Admin(const std::string& verb, const std:
     const std::string why = !cause.empty() ? cause : verb.substr(6) + " by " + who.name;
     HILUMI_RETURN_IF_ERROR(SetPhase(round, to, why, who));
     std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) return UnavailableError("coordinator stopping");
     HILUMI_ASSIGN_OR_RETURN(RoundInfo info, ledger_->Round(round));
     return nlohmann::json{{"round", round}, {"phase", PhaseName(info.phase)}}.dump();
   }
   std::lock_guard<std::mutex> lock(mutex_);
+  if (stopped_) return UnavailableError("coordinator stopping");
   if (verb == "round.status") {
     HILUMI_ASSIGN_OR_RETURN(const uint32_t round, RoundArg(args));
     HILUMI_ASSIGN_OR_RETURN(RoundInfo info, ledger_->Round(round));
@@ -919,6 +1097,8 @@ Result<std::string> Coordinator::Admin(const std::string& verb, const std::strin
                                        const std::string& client_id) {
   return impl_->Admin(verb, args_json, client_id);
 }
+
+std::string Coordinator::http_url() const { return impl_->http_ ? impl_->http_->url() : ""; }
 
 uint64_t Coordinator::epoch() const {
   std::lock_guard<std::mutex> lock(impl_->mutex_);

@@ -4,6 +4,7 @@
 #include "hilumi/coordinator/coordinator.h"
 
 #include <gtest/gtest.h>
+#include <httplib.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -399,6 +400,59 @@ TEST_F(CoordinatorTest, SitesOfVeryDifferentSpeedAndOneThatDiesFillTheRoundExact
     moved += m["frames"].get<uint32_t>();
   }
   EXPECT_EQ(moved, 17u);
+}
+
+TEST_F(CoordinatorTest, MetricsAndHealthAreServedOverHttp) {
+  coordinator_.reset();  // this one serves HTTP, under the same id
+  CoordinatorOptions o;
+  o.ledger_path = dir_ + "/http.db";
+  o.data_dir = dir_ + "/http";
+  o.http_port = 0;
+  auto p = Join();
+  auto c = Coordinator::Create(*p, o);
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  const std::string url = (*c)->http_url();
+  ASSERT_EQ(url.rfind("http://127.0.0.1:", 0), 0u) << url;
+  for (const char* site : {"a", "b"}) {
+    SiteSpec spec;
+    spec.name = site;
+    ASSERT_TRUE((*c)->AddSite(spec).ok());
+    ASSERT_TRUE((*c)->EnrollStation(std::string(site) + "/st1", site).ok());
+  }
+  RoundPlan plan;
+  plan.task = "stack";
+  plan.budget = 20;
+  plan.sites = {"a", "b"};
+  plan.order = StreamOrder::kParallel;
+  auto r = (*c)->Plan(plan, kAdmin);
+  ASSERT_TRUE(r.ok());
+  ASSERT_TRUE((*c)->Start(*r, kAdmin).ok());
+  StandInStation a(*p, "a", "a/st1", dir_ + "/station");
+  auto lease = a.Lease(*r, msg::STREAM_ADVANTAGE, 4);
+  ASSERT_TRUE(lease.ok());
+  ASSERT_TRUE(a.Upload(*lease, 4, "m1").ok());
+  EXPECT_FALSE(a.Lease(99, msg::STREAM_ADVANTAGE, 4).ok());  // an unknown round: refused
+
+  httplib::Client http("127.0.0.1", std::stoi(url.substr(url.rfind(':') + 1)));
+  auto health = http.Get("/healthz");
+  ASSERT_TRUE(health);
+  EXPECT_EQ(health->status, 200);
+  auto m = http.Get("/metrics");
+  ASSERT_TRUE(m);
+  EXPECT_EQ(m->status, 200);
+  for (const char* line :
+       {"hilumi_coordinator_grants_total{frames=\"some\"} 1",
+        "hilumi_coordinator_leases_refused_total 1",
+        "hilumi_coordinator_segments_total{outcome=\"stored\"} 1",
+        "hilumi_coordinator_segments_total{outcome=\"rejected\"} 0",
+        "hilumi_coordinator_active_round 1", "hilumi_coordinator_round_budget_frames 20",
+        "hilumi_coordinator_round_stored_frames{stream=\"advantage\"} 4",
+        "hilumi_coordinator_round_stored_frames{stream=\"policy\"} 0",
+        "hilumi_coordinator_epoch 1"}) {
+    EXPECT_NE(m->body.find(std::string("\n") + line + "\n"), std::string::npos)
+        << line << " not in:\n"
+        << m->body;
+  }
 }
 
 TEST_F(CoordinatorTest, AReturnedLeasesUnusedFramesCanBeLeasedAgain) {

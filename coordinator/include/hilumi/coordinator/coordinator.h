@@ -54,6 +54,10 @@ struct CoordinatorOptions {
   uint64_t max_segment_bytes = uint64_t{1} << 30;
   bool check_episodes = true;  // run each segment's episode checks (decodes every image)
   std::string admin_token;     // required by every admin command; "" = admin commands refused
+  // GET /metrics (Prometheus text) and /healthz on this address and port; port 0 picks a
+  // free one (http_url() says which), -1 serves no HTTP.
+  std::string http_address = "127.0.0.1";
+  int http_port = -1;
 };
 
 struct CoordinatorStats {
@@ -97,6 +101,8 @@ class Coordinator {
                             const std::string& client_id);
 
   uint64_t epoch() const;
+  // "http://127.0.0.1:PORT", or "" without HTTP.
+  std::string http_url() const;
   CoordinatorStats stats() const;
   // <data_dir>/rounds/<round>/<stream>/<site>
   std::string SiteDir(uint32_t round, EpisodeStream stream, const std::string& site) const;
