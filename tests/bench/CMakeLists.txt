@@ -53,3 +53,17 @@ pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3)
 target_link_libraries(hilumi_coordinator_bench PRIVATE hilumi_coordinator benchmark::benchmark
                       PkgConfig::SQLITE3)
 hilumi_strict_warnings(hilumi_coordinator_bench)
+
+# The station side of the coordinator's segment ingest benchmark (run_ingest_bench.sh).
+if(HILUMI_BUILD_TRANSPORT)
+  add_executable(hilumi_ingest_bench ingest_bench.cc)
+  target_link_libraries(hilumi_ingest_bench PRIVATE hilumi_transport hilumi_dataset CLI11::CLI11
+                        opencv_core opencv_imgcodecs)
+  hilumi_strict_warnings(hilumi_ingest_bench)
+  if(HILUMI_BUILD_TESTS)
+    # The script end to end on 2 small files (label bench-smoke, not a performance test).
+    add_test(NAME bench.ingest_script_smoke
+             COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_ingest_bench.sh ${CMAKE_BINARY_DIR} 2 30 1 219)
+    set_tests_properties(bench.ingest_script_smoke PROPERTIES TIMEOUT 120 LABELS bench-smoke)
+  endif()
+endif()
