@@ -387,10 +387,12 @@ TEST_F(IsolatedReaderTest, ACrashInAForkedChildIsADefectOfTheFile) {
   SetIsolatedReaderHooks(hooks);
   const EpisodeInspection inspection = InspectEpisode(ValidFileBytes());
   ASSERT_EQ(inspection.defects.size(), 1u);
-  // Plain builds see the signal; under ASan its SEGV handler turns it into exit status 1.
+  // Plain builds see the signal; the sanitizers' SEGV handlers turn it into an exit status
+  // (ASan's 1, TSan's 66).
   const std::string& d = inspection.defects[0];
   EXPECT_TRUE(d.find("HDF5 crashed reading it (signal 11") != std::string::npos ||
-              d.find("the HDF5 reader failed on it (exit status 1)") != std::string::npos)
+              d.find("the HDF5 reader failed on it (exit status 1)") != std::string::npos ||
+              d.find("the HDF5 reader failed on it (exit status 66)") != std::string::npos)
       << d;
   EXPECT_FALSE(inspection.header.has_value());
 }
