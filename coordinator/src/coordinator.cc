@@ -117,7 +117,8 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
       std::lock_guard<std::mutex> guard(mutex_);
       HILUMI_ASSIGN_OR_RETURN(auto rounds, ledger_->Rounds());
       for (const RoundInfo& r : rounds) {
-        if (r.phase != Phase::kReady && r.phase != Phase::kAborted) {
+        if (r.phase == Phase::kCollecting || r.phase == Phase::kPaused ||
+            r.phase == Phase::kSealing) {  // unfinished; a trainer may own the others' files
           HILUMI_RETURN_IF_ERROR(MoveOrphans(r.round));
         }
       }
@@ -339,20 +340,20 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
                             const std::string& client_id);
 
   void Shutdown() {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      stopped_ = true;
-      participant_.executor().Cancel(tick_timer_);
-    }
+    // The endpoints first, while everything still works: an upload being checked now finishes
+    // and is acknowledged (stopping first would reject a good segment, for good), and no
+    // callback runs once they are destroyed.
     http_.reset();
     receiver_.reset();
     admin_.reset();
     leases_.reset();
     returns_.reset();
-    // Closed here, not when the last reference goes (a tick running now holds one): once the
-    // Coordinator is destroyed, its ledger is closed and its lock released, so a new one can
-    // open it at once. Every path that uses ledger_ checks stopped_ first.
+    // Then the ledger is closed here, not when the last reference goes (a tick running now
+    // holds one): once the Coordinator is destroyed, its ledger is closed and its lock
+    // released, so a new one can open it at once. Every later tick sees stopped_.
     std::lock_guard<std::mutex> lock(mutex_);
+    stopped_ = true;
+    participant_.executor().Cancel(tick_timer_);
     ledger_.reset();
     ledger_lock_.reset();
   }
@@ -542,6 +543,12 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
           r.phase == Phase::kSealing) {
         active = &r;
       }
+    }
+    // Idle clocks belong to one round: a new active round (or none) starts them afresh.
+    const uint32_t active_round = active == nullptr ? 0 : active->round;
+    if (active_round != clock_round_) {
+      last_seen_.clear();
+      clock_round_ = active_round;
     }
     if (active == nullptr) {
       for (size_t i = 0; i < rounds.size(); ++i) {
@@ -817,6 +824,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
   std::optional<FileLock> ledger_lock_;  // held from Start() until destruction
   // When each site last sent a valid lease request or an upload (steady clock).
   std::map<std::string, Clock::time_point> last_seen_;
+  uint32_t clock_round_ = 0;  // the round last_seen_ is about
   std::unique_ptr<Ledger> ledger_;
   CoordinatorStats stats_;
   bool dirty_ = true;  // the round state changed since it was last published

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <future>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -313,9 +314,10 @@ TEST_F(CoordinatorTest, FilesTheLedgerDoesNotListAreMovedAsideAndTheRoundStillSe
 
 // Three sites, the advantage stream then the policy stream (the paper's order), B = 30 (10 per
 // site and stream): a records at once, b takes 150 ms per segment, c stores one segment,
-// takes another lease and goes silent. Nobody takes another site's share by being fast; c's
-// unused share (and, once its lease expires, the lease's frames) moves to a and b after 1.5 s
-// of silence, recorded with the cause; both streams end with exactly B frames.
+// takes another lease (3 frames, 8 s) and goes silent. Nobody takes another site's share by
+// being fast; after 5 s of silence c's unused share moves to a and b (4 advantage frames, 10
+// policy), and once its lease expires, the lease's 3 frames follow; each move is recorded
+// with the cause; both streams end with exactly B frames.
 TEST_F(CoordinatorTest, SitesOfVeryDifferentSpeedAndOneThatDiesFillTheRoundExactly) {
   for (const char* site : {"a", "b", "c"}) {
     SiteSpec spec;
@@ -329,8 +331,8 @@ TEST_F(CoordinatorTest, SitesOfVeryDifferentSpeedAndOneThatDiesFillTheRoundExact
   plan.sites = {"a", "b", "c"};
   plan.order = StreamOrder::kSequential;
   plan.lease_frames = 3;
-  plan.lease_ttl_ms = 1000;
-  plan.rebalance_after_ms = 1500;  // well above b's 150 ms per segment, even under TSan
+  plan.lease_ttl_ms = 8000;        // c's second lease expires 3 s after the first move
+  plan.rebalance_after_ms = 5000;  // far above a's and b's gaps, even under TSan
   auto r = coordinator_->Plan(plan, kAdmin);
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   const uint32_t round = *r;
@@ -393,13 +395,21 @@ TEST_F(CoordinatorTest, SitesOfVeryDifferentSpeedAndOneThatDiesFillTheRoundExact
   const auto j = nlohmann::json::parse(*status);
   ASSERT_FALSE(j["rebalances"].empty());
   uint32_t moved = 0;
+  std::map<int64_t, uint32_t> advantage_by_time;  // one tick's moves share a stamp
   for (const auto& m : j["rebalances"]) {
     EXPECT_EQ(m["from"], "c");
     EXPECT_NE(m["cause"].get<std::string>().find("site c sent no lease request or upload for"),
               std::string::npos);
     moved += m["frames"].get<uint32_t>();
+    if (m["stream"] == "advantage") {
+      advantage_by_time[m["stamp_ns"].get<int64_t>()] += m["frames"].get<uint32_t>();
+    }
   }
   EXPECT_EQ(moved, 17u);
+  // The unused 4 first; the 3 of the lease c held only once it expired, in a later tick.
+  ASSERT_EQ(advantage_by_time.size(), 2u);
+  EXPECT_EQ(advantage_by_time.begin()->second, 4u);
+  EXPECT_EQ(advantage_by_time.rbegin()->second, 3u);
 }
 
 TEST_F(CoordinatorTest, MetricsAndHealthAreServedOverHttp) {
@@ -453,6 +463,39 @@ TEST_F(CoordinatorTest, MetricsAndHealthAreServedOverHttp) {
         << line << " not in:\n"
         << m->body;
   }
+}
+
+// A site heard from long before a round starts is not idle in it: the idle clocks start
+// afresh with each round (b's lease request 3.5 s before the start would otherwise count).
+TEST_F(CoordinatorTest, IdleClocksStartAfreshWithEachRound) {
+  for (const char* site : {"a", "b"}) {
+    SiteSpec spec;
+    spec.name = site;
+    ASSERT_TRUE(coordinator_->AddSite(spec).ok());
+    ASSERT_TRUE(coordinator_->EnrollStation(std::string(site) + "/st1", site).ok());
+  }
+  RoundPlan plan;
+  plan.task = "stack";
+  plan.budget = 20;
+  plan.sites = {"a", "b"};
+  plan.order = StreamOrder::kParallel;
+  plan.rebalance_after_ms = 3000;
+  auto r = coordinator_->Plan(plan, kAdmin);
+  ASSERT_TRUE(r.ok());
+  auto sp = Join();
+  StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+  StandInStation b(*sp, "b", "b/st1", dir_ + "/station");
+  auto early = b.Lease(*r, msg::STREAM_ADVANTAGE, 5);  // planned, not started: 0 frames
+  ASSERT_TRUE(early.ok()) << early.status().ToString();
+  EXPECT_EQ(early->frames_granted(), 0u);
+  std::this_thread::sleep_for(3500ms);
+  ASSERT_TRUE(coordinator_->Start(*r, kAdmin).ok());
+  auto lease = a.Lease(*r, msg::STREAM_ADVANTAGE, 5);
+  ASSERT_TRUE(lease.ok());
+  EXPECT_EQ(lease->frames_granted(), 5u);
+  std::this_thread::sleep_for(500ms);  // ten ticks, far short of b's 3 s in this round
+  EXPECT_EQ(coordinator_->stats().frames_rebalanced, 0u);
+  EXPECT_EQ(coordinator_->Progress(*r)->sites[1].advantage.share, 10u);
 }
 
 TEST_F(CoordinatorTest, AReturnedLeasesUnusedFramesCanBeLeasedAgain) {

@@ -15,6 +15,7 @@
 #include <condition_variable>
 #include <cstdio>
 #include <filesystem>
+#include <memory>
 #include <mutex>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -145,33 +146,38 @@ int Send(const std::string& dir, const std::string& dds, int domain) {
     manifests.push_back(m);
     bytes += fs::file_size(f);
   }
-  std::mutex mu;
-  std::condition_variable cv;
-  size_t done = 0, stored = 0;
+  // Shared with the callbacks, which may outlive an early return.
+  struct Answers {
+    std::mutex mu;
+    std::condition_variable cv;
+    size_t done = 0, stored = 0;
+  };
+  auto answers = std::make_shared<Answers>();
   const auto start = Clock::now();
   for (size_t i = 0; i < files.size(); ++i) {
-    auto s =
-        (*sender)->Send(manifests[i], files[i].string(), [&](hilumi::Result<msg::SegmentAck> a) {
-          std::lock_guard<std::mutex> lock(mu);
-          ++done;
+    auto s = (*sender)->Send(
+        manifests[i], files[i].string(), [answers](hilumi::Result<msg::SegmentAck> a) {
+          std::lock_guard<std::mutex> lock(answers->mu);
+          ++answers->done;
           if (a.ok() && a->code() == msg::ACK_STORED) {
-            ++stored;
+            ++answers->stored;
           } else {
             std::fprintf(stderr, "send: %s\n",
                          a.ok() ? "not stored" : a.status().ToString().c_str());
           }
-          cv.notify_all();
+          answers->cv.notify_all();
         });
     if (!s.ok()) {
       std::fprintf(stderr, "send: %s\n", s.ToString().c_str());
       return 1;
     }
   }
-  std::unique_lock<std::mutex> lock(mu);
-  if (!cv.wait_for(lock, 600s, [&] { return done == files.size(); })) {
-    std::fprintf(stderr, "send: %zu of %zu answered within 600 s\n", done, files.size());
+  std::unique_lock<std::mutex> lock(answers->mu);
+  if (!answers->cv.wait_for(lock, 600s, [&] { return answers->done == files.size(); })) {
+    std::fprintf(stderr, "send: %zu of %zu answered within 600 s\n", answers->done, files.size());
     return 1;
   }
+  const size_t stored = answers->stored;
   const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
   std::printf("ingest,%llu,%.3f,%.1f,%zu\n", static_cast<unsigned long long>(bytes), seconds,
               static_cast<double>(bytes) / seconds / 1e6, stored);

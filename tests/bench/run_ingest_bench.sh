@@ -80,10 +80,11 @@ YAML
         --lease-ttl-ms 600000 > /dev/null 2>&1; then ok=1; break; fi
       sleep 0.2
     done
+    # This runs in $(...): the EXIT trap of the script does not see $cpid, so stop it here.
     [ $ok = 1 ] && "$hilumi" admin --dds cyclonedds --domain $domain round start 1 > /dev/null ||
-      { echo "the coordinator did not take the round (see $work/c/log)" >&2; exit 1; }
-    line=$("$bench" send --dir "$work/files" --dds cyclonedds --domain $domain | grep '^ingest,' ||
-      true)
+      { echo "the coordinator did not take the round (see $work/c/log)" >&2; kill -9 $cpid; exit 1; }
+    line=$(timeout 900 "$bench" send --dir "$work/files" --dds cyclonedds --domain $domain |
+      grep '^ingest,' || true)
     kill -TERM $cpid; wait $cpid 2>/dev/null || true
     cpid=
     [ -n "$line" ] && [ "$(echo "$line" | cut -d, -f5)" = "$segments" ] ||

@@ -6,6 +6,7 @@
 #include <signal.h>
 #include <spawn.h>
 #include <sys/mman.h>
+#include <sys/prctl.h>
 #include <sys/resource.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
@@ -285,9 +286,12 @@ LoadedEpisode CollectAnswer(pid_t pid, int fd, int deadline_ms) {
   while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
   }
   if (timed_out) {
-    return Failed("HDF5 did not finish reading it within " + std::to_string(deadline_ms / 1000) +
-                  " s (corrupt file?)");
+    return Failed("HDF5 did not finish reading it within " +
+                  (deadline_ms % 1000 == 0 ? std::to_string(deadline_ms / 1000) + " s"
+                                           : std::to_string(deadline_ms) + " ms") +
+                  " (corrupt file?)");
   }
+  if (too_long) return Failed("the HDF5 reader's answer for it was longer than any file's");
   if (WIFSIGNALED(status)) {
     return Failed("HDF5 crashed reading it (signal " + std::to_string(WTERMSIG(status)) + ", " +
                   strsignal(WTERMSIG(status)) + "): the file is corrupt");
@@ -298,7 +302,7 @@ LoadedEpisode CollectAnswer(pid_t pid, int fd, int deadline_ms) {
                   "): the file is corrupt");
   }
   LoadedEpisode out;
-  if (too_long || !DeserializeLoadedEpisode(answer, out)) {
+  if (!DeserializeLoadedEpisode(answer, out)) {
     return Failed("the HDF5 reader returned a malformed answer for it");
   }
   return out;
@@ -349,8 +353,25 @@ LoadedEpisode LoadEpisodeSpawned(std::string_view bytes, bool with_images,
   posix_spawn_file_actions_adddup2(&actions, image, STDIN_FILENO);
   posix_spawn_file_actions_adddup2(&actions, fds[1], STDOUT_FILENO);
   posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, "/dev/null", O_WRONLY, 0);
+  // The child starts with no signal blocked and default dispositions (the coordinator blocks
+  // SIGTERM to wait for it), and without the admin token: it parses untrusted files.
+  posix_spawnattr_t attr;
+  posix_spawnattr_init(&attr);
+  sigset_t none, defaults;
+  sigemptyset(&none);
+  sigemptyset(&defaults);
+  for (int sig : {SIGINT, SIGTERM, SIGPIPE, SIGHUP}) sigaddset(&defaults, sig);
+  posix_spawnattr_setsigmask(&attr, &none);
+  posix_spawnattr_setsigdefault(&attr, &defaults);
+  posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
+  std::vector<char*> env;
+  for (char** e = environ; *e != nullptr; ++e) {
+    if (std::strncmp(*e, "HILUMI_ADMIN_TOKEN=", 19) != 0) env.push_back(*e);
+  }
+  env.push_back(nullptr);
   pid_t pid = -1;
-  const int err = ::posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
+  const int err = ::posix_spawn(&pid, argv[0], &actions, &attr, argv.data(), env.data());
+  posix_spawnattr_destroy(&attr);
   posix_spawn_file_actions_destroy(&actions);
   ::close(image);
   ::close(fds[1]);
@@ -409,6 +430,11 @@ LoadedEpisode LoadEpisodeIsolated(std::string_view bytes, bool with_images) {
 }
 
 int RunEpisodeReader(int argc, char** argv) {
+  // Nothing of the parent's but the three standard streams (libraries there open sockets
+  // without CLOEXEC), and no life beyond it: a reader stuck in libhdf5 after its parent was
+  // killed would otherwise run on, unwatched.
+  ::close_range(3, ~0U, 0);
+  ::prctl(PR_SET_PDEATHSIG, SIGKILL);
   bool with_images = false;
   for (int i = 1; i < argc; ++i) {
     const std::string_view arg = argv[i];
