@@ -335,7 +335,7 @@ TEST_F(IsolatedReaderTest, HilumiEpisodeReaderInTheEnvironmentIsTheProgramStarte
   EXPECT_TRUE(InspectEpisode(ValidFileBytes()).defects.empty());
 }
 
-TEST_F(IsolatedReaderTest, TheReaderProgramRefusesWhatIsNotAnEpisodeFileOnItsInput) {
+TEST_F(IsolatedReaderTest, TheReaderProgramRefusesUnknownArgumentsAndInputNotARegularFile) {
   const std::string reader = HILUMI_EPISODE_READER_BUILD_PATH;
   auto status_of = [&](const std::string& input, const std::string& args) {
     const int rc = std::system((input + " | " + reader + " " + args + " >/dev/null 2>&1").c_str());
@@ -347,9 +347,9 @@ TEST_F(IsolatedReaderTest, TheReaderProgramRefusesWhatIsNotAnEpisodeFileOnItsInp
   EXPECT_EQ(status_of("true", "--images"), 2);
 }
 
-// Episodes read by four threads at once (no HDF5 lock is held around a spawned reader) while
-// two others allocate without pause: every one of the 40 reads gives the episode.
-TEST_F(IsolatedReaderTest, ManyThreadsReadAtOnceWhileOthersAllocate) {
+// Four threads read 10 episodes each while two others allocate without pause: every one of
+// the 40 reads gives the episode. (That the reads overlap in time is not checked.)
+TEST_F(IsolatedReaderTest, FourThreadsReadingWhileTwoAllocateAllGetTheEpisode) {
   const std::string bytes = ValidFileBytes();
   std::atomic<bool> stop{false};
   std::vector<std::thread> churn;
