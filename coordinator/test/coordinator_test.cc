@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <future>
+#include <initializer_list>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
@@ -79,13 +80,23 @@ class CoordinatorTest : public ::testing::Test {
     return p.ok() ? std::move(*p) : nullptr;
   }
 
-  uint32_t PlanAndStart(uint32_t budget, uint32_t lease_frames = 10) {
-    for (const char* site : {"a", "b"}) {
-      SiteSpec s;
-      s.name = site;
-      EXPECT_TRUE(coordinator_->AddSite(s).ok());
-      EXPECT_TRUE(coordinator_->EnrollStation(std::string(site) + "/st1", site).ok());
+  // Adds each site to `c` with one station, "<site>/st1"; false if any of it failed.
+  static bool AddSitesWithStations(Coordinator& c, std::initializer_list<const char*> sites) {
+    bool ok = true;
+    for (const char* site : sites) {
+      SiteSpec spec;
+      spec.name = site;
+      const Status added = c.AddSite(spec);
+      const Status enrolled = c.EnrollStation(std::string(site) + "/st1", site);
+      EXPECT_TRUE(added.ok()) << added.ToString();
+      EXPECT_TRUE(enrolled.ok()) << enrolled.ToString();
+      ok = ok && added.ok() && enrolled.ok();
     }
+    return ok;
+  }
+
+  uint32_t PlanAndStart(uint32_t budget, uint32_t lease_frames = 10) {
+    AddSitesWithStations(*coordinator_, {"a", "b"});
     RoundPlan p;
     p.task = "stack";
     p.budget = budget;
@@ -319,12 +330,7 @@ TEST_F(CoordinatorTest, FilesTheLedgerDoesNotListAreMovedAsideAndTheRoundStillSe
 // policy), and once its lease expires, the lease's 3 frames follow; each move is recorded
 // with the cause; both streams end with exactly B frames.
 TEST_F(CoordinatorTest, SitesOfVeryDifferentSpeedAndOneThatDiesFillTheRoundExactly) {
-  for (const char* site : {"a", "b", "c"}) {
-    SiteSpec spec;
-    spec.name = site;
-    ASSERT_TRUE(coordinator_->AddSite(spec).ok());
-    ASSERT_TRUE(coordinator_->EnrollStation(std::string(site) + "/st1", site).ok());
-  }
+  ASSERT_TRUE(AddSitesWithStations(*coordinator_, {"a", "b", "c"}));
   RoundPlan plan;
   plan.task = "stack";
   plan.budget = 30;
@@ -423,12 +429,7 @@ TEST_F(CoordinatorTest, MetricsAndHealthAreServedOverHttp) {
   ASSERT_TRUE(c.ok()) << c.status().ToString();
   const std::string url = (*c)->http_url();
   ASSERT_EQ(url.rfind("http://127.0.0.1:", 0), 0u) << url;
-  for (const char* site : {"a", "b"}) {
-    SiteSpec spec;
-    spec.name = site;
-    ASSERT_TRUE((*c)->AddSite(spec).ok());
-    ASSERT_TRUE((*c)->EnrollStation(std::string(site) + "/st1", site).ok());
-  }
+  ASSERT_TRUE(AddSitesWithStations(**c, {"a", "b"}));
   RoundPlan plan;
   plan.task = "stack";
   plan.budget = 20;
@@ -468,12 +469,7 @@ TEST_F(CoordinatorTest, MetricsAndHealthAreServedOverHttp) {
 // A site heard from long before a round starts is not idle in it: the idle clocks start
 // afresh with each round (b's lease request 3.5 s before the start would otherwise count).
 TEST_F(CoordinatorTest, IdleClocksStartAfreshWithEachRound) {
-  for (const char* site : {"a", "b"}) {
-    SiteSpec spec;
-    spec.name = site;
-    ASSERT_TRUE(coordinator_->AddSite(spec).ok());
-    ASSERT_TRUE(coordinator_->EnrollStation(std::string(site) + "/st1", site).ok());
-  }
+  ASSERT_TRUE(AddSitesWithStations(*coordinator_, {"a", "b"}));
   RoundPlan plan;
   plan.task = "stack";
   plan.budget = 20;
