@@ -1,8 +1,8 @@
 // Request validation shared by every backend (backend.h).
-#include <cmath>
 #include <string>
 
 #include "hilumi/inference/backend.h"
+#include "hilumi/math/action.h"
 
 namespace hilumi::inference {
 namespace {
@@ -26,24 +26,15 @@ Status CheckImage(const msg::Image& image, const std::string& where) {
   return Status::Ok();
 }
 
+// The system's one pose rule (math/action.h): finite, within
+// math::kMaxPositionMetres, a unit quaternion, gripper in [0, 1].
 Status CheckPose(const msg::ActionPose& p, const std::string& where) {
-  const double values[] = {p.position().x(),    p.position().y(),    p.position().z(),
-                           p.orientation().w(), p.orientation().x(), p.orientation().y(),
-                           p.orientation().z(), p.gripper()};
-  for (double v : values) {
-    if (!std::isfinite(v)) return InvalidArgumentError(where + " has a non-finite value");
-  }
-  const auto& q = p.orientation();
-  const double norm = std::sqrt(q.w() * q.w() + q.x() * q.x() + q.y() * q.y() + q.z() * q.z());
-  if (std::abs(norm - 1.0) > 1e-3) {
-    return InvalidArgumentError(
-        where + ".orientation is not a unit quaternion (|q| = " + std::to_string(norm) + ")");
-  }
-  if (p.gripper() < 0.0 || p.gripper() > 1.0) {
-    return InvalidArgumentError(where + ".gripper must be in [0, 1], got " +
-                                std::to_string(p.gripper()));
-  }
-  return Status::Ok();
+  const double flat[] = {p.position().x(),    p.position().y(),    p.position().z(),
+                         p.orientation().w(), p.orientation().x(), p.orientation().y(),
+                         p.orientation().z(), p.gripper()};
+  const std::string why = math::ActionDefect(flat);
+  if (why.empty()) return Status::Ok();
+  return InvalidArgumentError(where + ": " + why);
 }
 
 Status CheckObservation(const msg::Observation& o, const std::string& where) {

@@ -42,16 +42,27 @@ TEST(ValidatePolicyRequest, RefusesZeroOrHugeChunkLength) {
 TEST(ValidatePolicyRequest, RefusesNonFinitePose) {
   auto r = MakePolicyRequest(60);
   r.observation().state().position().y(NAN);
-  ExpectRefused(r, "observation.state has a non-finite value");
+  ExpectRefused(r, "observation.state: position py is nan, expected a finite number of metres");
+}
+
+// The server applies the system's one pose rule (math::ActionDefect), the
+// same that `score energy` and `dataset check` apply.
+TEST(ValidatePolicyRequest, RefusesAPositionBeyondTheFrameBound) {
+  auto r = MakePolicyRequest(60);
+  r.observation().state().position().x(1e300);
+  ExpectRefused(r, "observation.state: position px is 1e+300, expected metres within +-1000");
+  r = MakePolicyRequest(60);
+  r.observation().state().position().z(-1000.5);
+  ExpectRefused(r, "position pz is -1000.5");
 }
 
 TEST(ValidatePolicyRequest, RefusesANonUnitQuaternionAndGripperOutOfRange) {
   auto r = MakePolicyRequest(60);
   r.observation().state().orientation().w(0.5);
-  ExpectRefused(r, "not a unit quaternion");
+  ExpectRefused(r, "observation.state: quaternion (w,x,y,z) has norm");
   r = MakePolicyRequest(60);
   r.observation().state().gripper(1.5);
-  ExpectRefused(r, "gripper must be in [0, 1]");
+  ExpectRefused(r, "observation.state: gripper is 1.5, expected an opening in [0, 1]");
 }
 
 TEST(ValidatePolicyRequest, RefusesMissingOrUnknownImages) {
