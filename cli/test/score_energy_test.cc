@@ -46,6 +46,13 @@ TEST(ParseWeightsTest, ParsesThreeNumbersAndRejectsOthers) {
   EXPECT_FALSE(ParseWeights("1,2,3,4").ok());
   EXPECT_FALSE(ParseWeights("1,x,3").ok());
   EXPECT_FALSE(ParseWeights("-1,0,0").ok());
+  // Above kMaxWeight a sound action could overflow the Energy Score.
+  EXPECT_TRUE(ParseWeights("1e6,1e6,1e6").ok());
+  const auto huge = ParseWeights("1,1e308,1");
+  ASSERT_FALSE(huge.ok());
+  EXPECT_NE(huge.status().message().find("lambda_R is 1e+308, expected a value in [0, 1e+06]"),
+            std::string::npos)
+      << huge.status().message();
 }
 
 }  // namespace

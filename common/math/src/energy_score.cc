@@ -1,6 +1,7 @@
 #include "hilumi/math/energy_score.h"
 
 #include <cmath>
+#include <cstdio>
 #include <string>
 
 namespace hilumi::math {
@@ -27,9 +28,11 @@ Status ValidateWeights(const ChunkWeights& w) {
   const double values[3] = {w.position, w.rotation, w.gripper};
   static constexpr const char* kNames[3] = {"lambda_p", "lambda_R", "lambda_g"};
   for (int i = 0; i < 3; ++i) {
-    if (!std::isfinite(values[i]) || values[i] < 0.0) {
-      return InvalidArgumentError(std::string("weights: ") + kNames[i] + " is " +
-                                  std::to_string(values[i]) + ", expected a finite value >= 0");
+    if (!std::isfinite(values[i]) || values[i] < 0.0 || values[i] > kMaxWeight) {
+      char text[80];
+      std::snprintf(text, sizeof text, " is %g, expected a value in [0, %g]", values[i],
+                    kMaxWeight);
+      return InvalidArgumentError(std::string("weights: ") + kNames[i] + text);
     }
   }
   if (values[0] == 0.0 && values[1] == 0.0 && values[2] == 0.0) {

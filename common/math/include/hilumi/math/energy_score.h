@@ -40,7 +40,12 @@ inline constexpr size_t kMaxChunkLength = 256;
 // The policy OOD threshold tau_P shared across tasks in the paper.
 inline constexpr double kDefaultTauP = 1.2;
 
-// Checks that weights are finite, non-negative and not all zero.
+// The largest weight accepted. With sound actions (positions within
+// kMaxPositionMetres, T <= kMaxChunkLength) every weighted distance, and so
+// the Energy Score, stays finite below it.
+inline constexpr double kMaxWeight = 1e6;
+
+// Checks that weights are finite, in [0, kMaxWeight] and not all zero.
 Status ValidateWeights(const ChunkWeights& weights);
 
 // rho^2(a, b). Chunks must have equal, non-zero length.
