@@ -225,6 +225,10 @@ ManifestParse ParseManifest(std::string_view text, const std::string& name) {
     auto e = EntryFromJson((*episodes)[i], i);
     if (!e.ok()) {
       out.defects.push_back(name + ": " + e.status().message());
+      const json& entry = (*episodes)[i];
+      if (entry.is_object() && entry.contains("file") && entry["file"].is_string()) {
+        out.malformed_files.push_back(entry["file"].get<std::string>());
+      }
       entries_ok = false;
       continue;
     }
@@ -279,6 +283,7 @@ DatasetReport CheckDataset(const std::string& dir) {
   // The manifest, with every defect of its own.
   const std::string manifest_path = (fs::path(dir) / kManifestFileName).string();
   std::optional<Manifest> manifest;
+  std::set<std::string> malformed;  // files named by entries already reported as malformed
   if (!has_manifest) {
     defects.push_back(manifest_path +
                       ": missing or not a regular file (run `hilumi dataset "
@@ -289,6 +294,7 @@ DatasetReport CheckDataset(const std::string& dir) {
     ManifestParse parsed = ParseManifest(*text, manifest_path);
     defects.insert(defects.end(), parsed.defects.begin(), parsed.defects.end());
     manifest = std::move(parsed.manifest);
+    malformed.insert(parsed.malformed_files.begin(), parsed.malformed_files.end());
   }
   std::map<std::string, const ManifestEntry*> listed;
   if (manifest) {
@@ -319,7 +325,7 @@ DatasetReport CheckDataset(const std::string& dir) {
     if (!manifest) continue;
     auto it = listed.find(file);
     if (it == listed.end()) {
-      defects.push_back(file + ": on disk but not in the manifest");
+      if (!malformed.count(file)) defects.push_back(file + ": on disk but not in the manifest");
       continue;
     }
     const ManifestEntry& e = *it->second;

@@ -162,8 +162,13 @@ TEST(Manifest, EveryMalformedEntryIsListedAndTheRestChecked) {
       Mentions(parsed.defects, "m.json: episodes[0].frames: is -5, expected a frame count"));
   EXPECT_TRUE(Mentions(parsed.defects, "m.json: episodes[2].sha256: missing"));
   EXPECT_EQ(parsed.defects.size(), 2u);
+  EXPECT_EQ(parsed.malformed_files,
+            (std::vector<std::string>{"episode_000.hdf5", "episode_zz.hdf5"}));
+  // The file of the malformed entry is reported once, as that entry; it is
+  // not also called unlisted.
   const auto defects = CheckDataset(dir).defects;
-  EXPECT_TRUE(Mentions(defects, "episode_000.hdf5: on disk but not in the manifest"));
+  EXPECT_TRUE(Mentions(defects, "episodes[0].frames: is -5"));
+  EXPECT_FALSE(Mentions(defects, "episode_000.hdf5: on disk but not in the manifest"));
   EXPECT_FALSE(ReadManifest(dir).ok());
 }
 

@@ -63,6 +63,9 @@ Result<Manifest> IndexDataset(const std::string& dir, const std::string& name);
 struct ManifestParse {
   std::optional<Manifest> manifest;
   std::vector<std::string> defects;
+  // The "file" strings of the malformed entries that have one: listed, but
+  // only as a defect (CheckDataset does not call such a file unlisted).
+  std::vector<std::string> malformed_files;
 };
 ManifestParse ParseManifest(std::string_view text, const std::string& name);
 
