@@ -83,6 +83,13 @@ int Run(const EpisodeArgs& a) {
     return Fail(what, InvalidArgumentError("--tau-a not given and the advantage model has no "
                                            "calibration for the task '" +
                                            task + "' of " + a.file));
+  } else if (options.horizon_k != calibration->horizon_k) {
+    // tau_A = kappa_0 / 2 holds for the K it was measured at only.
+    return Fail(what, InvalidArgumentError(
+                          "--horizon-k " + std::to_string(options.horizon_k) +
+                          " differs from the K = " + std::to_string(calibration->horizon_k) +
+                          " the advantage model's tau_A was calibrated at; give --tau-a too, "
+                          "or leave --horizon-k out"));
   } else {
     options.tau_a = c->tau_a;
     tau_a_source = "the advantage model's calibration for this task (kappa_0 / 2)";

@@ -127,6 +127,15 @@ grep -q "tau_A calibration (carried from --init)" adv1.txt ||
   fail "policy training failed"
 expect 0 "from the advantage model's calibration for this task" -- \
   "$bin" score episode d/episode_000000.hdf5 --policy p1.hlm --advantage adv1.hlm --out s1
+# tau_A holds only at the K it was calibrated at: another K needs --tau-a.
+k=$(grep -o ' K=[0-9]* pairs' adv.txt | head -1 | grep -o '[0-9]*')
+[ -n "$k" ] || fail "no calibration K in: $(cat adv.txt)"
+expect 2 "calibrated at" -- \
+  "$bin" score episode d/episode_000000.hdf5 --policy p1.hlm --advantage adv1.hlm --out s3 \
+  --horizon-k $((k + 1))
+expect 0 "from --tau-a" -- \
+  "$bin" score episode d/episode_000000.hdf5 --policy p1.hlm --advantage adv1.hlm --out s4 \
+  --horizon-k $((k + 1)) --tau-a 0.2
 expect 2 "carried over" -- "$bin" train-reference advantage --data r1 --history d --init adv.hlm \
   --out adv2.hlm --eta 0.5
 
