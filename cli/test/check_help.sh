@@ -38,9 +38,11 @@ for words in "bogus" "sim bogus" "dataset chek" "score energyy --input x"; do
   [ $rc -eq 2 ] || fail "'hilumi $words' exited $rc, expected 2"
   grep -q "'$bad' is not a subcommand of" <<<"$err" || fail "'hilumi $words' said: $err"
 done
-echo '{"human": [[0,0,0,1,0,0,0,0]], "samples": [[[0,0,0,1,0,0,0,0]]]}' > /tmp/hilumi_one_sample.json
-"$bin" score energy --input /tmp/hilumi_one_sample.json 2>/tmp/hilumi_err.txt; rc=$?
+tmp=$(mktemp -d /tmp/hilumi-check-help.XXXXXX)  # one per run: parallel runs do not collide
+trap 'rm -rf "$tmp"' EXIT
+echo '{"human": [[0,0,0,1,0,0,0,0]], "samples": [[[0,0,0,1,0,0,0,0]]]}' > "$tmp/one_sample.json"
+"$bin" score energy --input "$tmp/one_sample.json" 2> "$tmp/err.txt"; rc=$?
 [ $rc -eq 2 ] || fail "N = 1 exited $rc, expected 2"
-grep -q "N >= 2" /tmp/hilumi_err.txt || fail "N = 1 error does not explain: $(cat /tmp/hilumi_err.txt)"
+grep -q "N >= 2" "$tmp/err.txt" || fail "N = 1 error does not explain: $(cat "$tmp/err.txt")"
 [ $failed = 0 ] || exit 1
 echo "help and refusals OK"

@@ -60,6 +60,8 @@ def check_dir(d):
             n = state.shape[0]
             if stamps.shape != (n,) or not np.all(np.diff(stamps) > 0):
                 fail(f"{path}: timestamp not (T,) strictly increasing")
+            # docs/dataset-format.md's rule, restated here on purpose: this
+            # reader shares nothing with hilumi (math::kQuaternionNormTolerance).
             if not np.allclose(np.linalg.norm(state[:, 3:7], axis=1), 1.0, atol=1e-3):
                 fail(f"{path}: qpos quaternions not unit")
             if np.any(state[:, 7] < 0) or np.any(state[:, 7] > 1):
