@@ -161,12 +161,19 @@ Status AddressedWriters::Publish(const std::string& partition, const OutgoingSam
   // The caller holds the participant, so Close() (which deletes the writer)
   // cannot run during this write.
   if (entry->ready.load()) {
+    const auto started = Clock::now();
     Status written = entry->writer->Write(sample);
     // A reliable history still full after max_blocking_time: measured with
     // Fast DDS when a reader's process left and came back in the same
     // process, its history never drained again. A new writer starts empty
-    // (and probes its readers first); the next Publish makes it.
-    if (written.code() == StatusCode::kUnavailable) Retire(partition, entry);
+    // (and probes its readers first); the next Publish makes it. A write
+    // that failed well before max_blocking_time is not that: Fast DDS 2.9
+    // fails about 1 bulk write in 64 within 15-110 ms and the next write
+    // succeeds, and replacing the writer each time (a new match, samples
+    // waiting for it) cost more than the failure (docs/performance.md).
+    if (written.code() == StatusCode::kUnavailable && Clock::now() - started >= max_blocking_ / 2) {
+      Retire(partition, entry);
+    }
     return written;
   }
   Waiting waiting;

@@ -113,6 +113,11 @@ void InProcessBus::RemoveWriter(uint64_t writer) {
   for (auto& fn : notify) fn();
 }
 
+void InProcessBus::FailWrites(const std::string& topic_name, uint64_t skip, uint64_t count) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  fault_ = WriteFault{topic_name, skip, count};
+}
+
 Status InProcessBus::Write(uint64_t writer, const OutgoingSample& sample) {
   auto bytes = std::make_shared<std::vector<uint8_t>>(sample.max_size);
   const size_t written = sample.write(sample.context, bytes->data(), bytes->size());
@@ -127,6 +132,15 @@ Status InProcessBus::Write(uint64_t writer, const OutgoingSample& sample) {
     if (it == writers_.end()) return FailedPreconditionError("inproc: writer was removed");
     const TopicSpec topic = it->second.topic;
     const QosSettings qos = SettingsFor(topic.qos);
+    if (fault_.count > 0 && fault_.topic_name == topic.topic_name) {
+      if (fault_.skip > 0) {
+        --fault_.skip;
+      } else {
+        --fault_.count;
+        return UnavailableError("inproc: write on '" + topic.topic_name +
+                                "' failed (injected by FailWrites)");
+      }
+    }
     if (qos.keep_all) {
       // A reliable KEEP_ALL writer waits for room in every matched history.
       const auto full = [&] {

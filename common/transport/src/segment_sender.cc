@@ -69,6 +69,10 @@ namespace {
 
 enum class ChunkState : uint8_t { kUnsent, kSent, kHeld };
 
+// A chunk whose publish failed is sent again this long after the failure
+// (once an ack lists it as missing).
+constexpr std::chrono::milliseconds kFailedPublishRetry{20};
+
 struct Transfer {
   msg::SegmentManifest manifest;
   std::string path;
@@ -268,13 +272,19 @@ void SegmentSender::State::Loop() {
       chunk.offset(offset);
       chunk.data().assign(buffer.begin(), buffer.begin() + static_cast<std::ptrdiff_t>(length));
       chunk.crc32c(Crc32c(chunk.data()));
-      // A failed publish (a full history past max_blocking_time) leaves the
-      // chunk in flight: it is missing in the next ack and sent again.
+      // A failed publish (a full history past max_blocking_time; Fast DDS
+      // 2.9 fails about 1 bulk write in 64 well before it) leaves the chunk
+      // in flight: it is missing in the next ack and is sent again
+      // kFailedPublishRetry after the failure, not resend_after (which is
+      // for chunks lost on the way and would stall the transfer's end).
       const bool published =
           chunks->Publish(partition, CdrSample(chunk), now + options.resend_after).ok();
       const bool resend = t.state[c] == ChunkState::kSent;
       t.state[c] = ChunkState::kSent;
-      t.sent_at[c] = now;
+      t.sent_at[c] = published
+                         ? now
+                         : now - options.resend_after +
+                               std::min<Clock::duration>(kFailedPublishRetry, options.resend_after);
       std::lock_guard<std::mutex> lock(mutex);
       if (!published) ++stats.publish_errors;
       ++(resend ? stats.chunks_resent : stats.chunks_sent);

@@ -463,6 +463,47 @@ TEST(Crc32cTest, MatchesTheStandardCheckValueAndTheTable) {
   }
 }
 
+// A chunk whose publish fails (as Fast DDS 2.9 does for about 1 bulk write
+// in 64) is sent again soon, not after resend_after: here resend_after is
+// 20 s, so a transfer that waited for it could not finish inside 8 s.
+class SegmentPublishFaultTest : public SegmentTransferTest {};
+
+TEST_P(SegmentPublishFaultTest, AFailedChunkPublishIsSentAgainWithoutWaitingResendAfter) {
+  auto a = Join(GetParam().a, 0, "station"), b = Join(GetParam().b, 0, "coordinator");
+  auto receiver = Receiver(*b);
+  SegmentSender::Options o;
+  o.manifest_every = 300ms;
+  o.resend_after = 20s;
+  auto sender = SegmentSender::Create(*a, o);
+  ASSERT_TRUE(sender.ok()) << sender.status().ToString();
+  // A first segment makes the chunk writer ready (probed), so that the
+  // failure below hits a write the sender makes itself, not one replayed
+  // from the queue of a writer still being matched.
+  const std::string first = (root_ / "out" / "first.hdf5").string();
+  WriteRandom(first, 1000, 6);
+  ASSERT_TRUE(SendAndWait(**sender, "lab-a/st-1/ep-8/0", first).ok());
+  const SegmentSender::Stats before = (*sender)->stats();
+  const std::string file = (root_ / "out" / "seg.hdf5").string();
+  WriteRandom(file, 1000 * 1000, 7);                                      // 16 chunks
+  bus_->FailWrites(topics::kSegmentChunk.name, /*skip=*/3, /*count=*/1);  // the 4th chunk
+  const auto start = std::chrono::steady_clock::now();
+  auto ack = SendAndWait(**sender, "lab-a/st-1/ep-9/0", file, 8s);
+  const auto took = std::chrono::steady_clock::now() - start;
+  ASSERT_TRUE(ack.ok()) << ack.status().ToString();
+  EXPECT_EQ(ack->code(), msg::ACK_STORED);
+  EXPECT_LT(took, 8s);
+  EXPECT_EQ(ReadAll((root_ / "store" / "lab-a_st-1_ep-9_0").string()), ReadAll(file));
+  const SegmentSender::Stats stats = (*sender)->stats();
+  EXPECT_EQ(stats.publish_errors - before.publish_errors, 1u);
+  EXPECT_EQ(stats.chunks_sent - before.chunks_sent, 16u);
+  EXPECT_EQ(stats.chunks_resent - before.chunks_resent, 1u);
+  EXPECT_EQ(Handled("lab-a/st-1/ep-9/0"), 1);
+}
+
+INSTANTIATE_TEST_SUITE_P(InProcess, SegmentPublishFaultTest,
+                         ::testing::Values(Combo{Vendor::kInProcess, Vendor::kInProcess, 170}),
+                         ComboName);
+
 INSTANTIATE_TEST_SUITE_P(Transports, SegmentTransferTest,
                          ::testing::Values(Combo{Vendor::kInProcess, Vendor::kInProcess, 170},
                                            Combo{Vendor::kFastDds, Vendor::kFastDds, 180},

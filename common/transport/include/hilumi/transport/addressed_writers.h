@@ -17,9 +17,10 @@
 // Writers unused for `idle_ms` whose readers are gone (a client process that
 // ended) are deleted by a sweep every few seconds; at most `max_writers` exist
 // (the least recently used goes first). A writer whose reliable write fails
-// on a full history (UNAVAILABLE) is replaced by a new one on the next
-// Publish (measured: a Fast DDS writer whose reader's participant left and
-// came back in the same process never drained its history again).
+// on a full history (UNAVAILABLE) after blocking at least half the profile's
+// max_blocking_ms is replaced by a new one on the next Publish (measured: a
+// Fast DDS writer whose reader's participant left and came back in the same
+// process never drained its history again); one that fails sooner is kept.
 //
 // Ownership: a service of its ParticipantCore (core.h), one per topic.
 // Threading: all methods are thread-safe. Publish() may block like a DDS
@@ -102,7 +103,10 @@ class AddressedWriters final : public ParticipantService {
   };
 
   AddressedWriters(ParticipantCore& participant, TopicSpec topic, Options options)
-      : participant_(&participant), topic_(std::move(topic)), options_(std::move(options)) {}
+      : participant_(&participant),
+        topic_(std::move(topic)),
+        options_(std::move(options)),
+        max_blocking_(std::chrono::milliseconds(SettingsFor(topic_.qos).max_blocking_ms)) {}
   Result<std::shared_ptr<Entry>> GetOrCreate(const std::string& partition);
   void Flush(const std::shared_ptr<Entry>& entry);
   void StartProbe(const std::shared_ptr<Entry>& entry);
@@ -121,6 +125,7 @@ class AddressedWriters final : public ParticipantService {
   std::map<std::string, std::shared_ptr<Entry>> entries_;
   bool closed_ = false;
   std::atomic<uint64_t> expired_{0}, evicted_{0}, swept_{0}, failed_{0}, retired_{0};
+  Clock::duration max_blocking_;  // of the topic's profile
 };
 
 }  // namespace hilumi::transport

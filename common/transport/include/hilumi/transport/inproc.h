@@ -14,7 +14,10 @@
 // reader's executor. So, as with DDS, user callbacks never run inside
 // Publish().
 //
-// What it does not model: loss, reordering, QoS mismatch, bandwidth.
+// What it does not model: loss, reordering, QoS mismatch, bandwidth. For
+// tests of what sits above, FailWrites() makes writes fail as a reliable DDS
+// writer's do when its history stays full (Fast DDS 2.9 does so for about 1
+// bulk write in 64, docs/performance.md).
 //
 // Ownership: the bus must outlive every participant using it (they hold a
 // shared_ptr, so this is automatic).
@@ -31,6 +34,7 @@
 #include <memory>
 #include <mutex>
 #include <set>
+#include <string>
 #include <vector>
 
 #include "hilumi/transport/backend.h"
@@ -57,6 +61,11 @@ class InProcessBus {
 
   static WriterId IdOf(uint64_t writer);
 
+  // --- fault injection for tests ---
+  // Writes on `topic_name` that pass `skip` more writes on it fail, `count`
+  // of them, with UNAVAILABLE and nothing delivered. Replaces an earlier call.
+  void FailWrites(const std::string& topic_name, uint64_t skip, uint64_t count);
+
  private:
   struct Item {
     std::shared_ptr<const std::vector<uint8_t>> bytes;
@@ -73,6 +82,13 @@ class InProcessBus {
     RawReaderListener listener;
     std::deque<Item> queue;  // the reader history
   };
+
+  struct WriteFault {
+    std::string topic_name;
+    uint64_t skip = 0;
+    uint64_t count = 0;
+  };
+  WriteFault fault_;  // guarded by mutex_
 
   static bool Matches(const TopicSpec& a, const TopicSpec& b);
   size_t MatchedReadersLocked(const TopicSpec& topic) const;

@@ -23,8 +23,10 @@
 //
 // Resource limits are the same on both vendors: the bulk QoS caps every
 // reader and writer history at 64 samples, and the sender's window (32 by
-// default) keeps below it, so neither vendor's writer ever blocks on a full
-// history in normal operation.
+// default) keeps below it. Cyclone writers then never fail; Fast DDS 2.9
+// still fails about 1 bulk write in 64 (docs/performance.md), and such a
+// chunk is sent again 20 ms later, as soon as an ack lists it as missing,
+// rather than after resend_after.
 //
 // Ownership: both keep their participant alive. Threading: each has one
 // worker thread for file and DDS I/O (it never blocks the participant's
@@ -66,7 +68,7 @@ class SegmentSender {
     uint64_t chunks_resent = 0;  // sent again because an ack said missing
     uint64_t bytes_sent = 0;     // chunk data bytes, both kinds
     uint64_t manifests_sent = 0;
-    uint64_t publish_errors = 0;  // chunk or manifest writes that failed (sent again later)
+    uint64_t publish_errors = 0;  // chunk or manifest writes that failed (sent again soon)
     uint64_t acks_received = 0;
     uint64_t stored = 0;    // transfers ended ACK_STORED
     uint64_t rejected = 0;  // transfers ended ACK_REJECTED
