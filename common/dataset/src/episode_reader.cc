@@ -156,6 +156,13 @@ LoadedEpisode Failed(std::string why) {
   return out;
 }
 
+// The reader did not get to the file (see LoadedEpisode::reader_failed).
+LoadedEpisode ReaderFailed(std::string why) {
+  LoadedEpisode out = Failed(std::move(why));
+  out.reader_failed = true;
+  return out;
+}
+
 }  // namespace
 
 void SetIsolatedReaderHooks(const IsolatedReaderHooks& hooks) { Hooks() = hooks; }
@@ -296,6 +303,13 @@ LoadedEpisode CollectAnswer(pid_t pid, int fd, int deadline_ms) {
     return Failed("HDF5 crashed reading it (signal " + std::to_string(WTERMSIG(status)) + ", " +
                   strsignal(WTERMSIG(status)) + "): the file is corrupt");
   }
+  if (WIFEXITED(status) && (WEXITSTATUS(status) == 2 || WEXITSTATUS(status) == 3)) {
+    // RunEpisodeReader(): 2 = it could not take its input, 3 = it could not write its answer.
+    return ReaderFailed(
+        "the HDF5 reader could not " +
+        std::string(WEXITSTATUS(status) == 2 ? "read its input" : "send its answer") +
+        " (exit status " + std::to_string(WEXITSTATUS(status)) + "); not a defect of the file");
+  }
   if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
     return Failed("the HDF5 reader failed on it (exit status " +
                   std::to_string(WIFEXITED(status) ? WEXITSTATUS(status) : -1) +
@@ -334,19 +348,21 @@ LoadedEpisode LoadEpisodeSpawned(std::string_view bytes, bool with_images,
   // The file image goes to the child as its standard input, a memory file it maps.
   const int image = ::memfd_create("hilumi-episode", MFD_CLOEXEC);
   if (image < 0) {
-    return Failed(std::string("cannot create a memory file for the HDF5 reader: ") +
-                  std::strerror(errno));
+    return ReaderFailed(std::string("cannot create a memory file for the HDF5 reader: ") +
+                        std::strerror(errno));
   }
   if (!WriteAll(image, bytes.data(), bytes.size())) {
     const int e = errno;
     ::close(image);
-    return Failed(std::string("cannot copy the file for the HDF5 reader: ") + std::strerror(e));
+    return ReaderFailed(std::string("cannot copy the file for the HDF5 reader: ") +
+                        std::strerror(e));
   }
   int fds[2];
   if (::pipe2(fds, O_CLOEXEC) != 0) {
     const int e = errno;
     ::close(image);
-    return Failed(std::string("cannot create a pipe for the HDF5 reader: ") + std::strerror(e));
+    return ReaderFailed(std::string("cannot create a pipe for the HDF5 reader: ") +
+                        std::strerror(e));
   }
   posix_spawn_file_actions_t actions;
   posix_spawn_file_actions_init(&actions);
@@ -377,9 +393,9 @@ LoadedEpisode LoadEpisodeSpawned(std::string_view bytes, bool with_images,
   ::close(fds[1]);
   if (err != 0) {
     ::close(fds[0]);
-    return Failed("cannot start the HDF5 reader program " + command[0] + ": " + std::strerror(err) +
-                  " (build the " + kReaderProgramName +
-                  " target, or name it in HILUMI_EPISODE_READER)");
+    return ReaderFailed("cannot start the HDF5 reader program " + command[0] + ": " +
+                        std::strerror(err) + " (build the " + kReaderProgramName +
+                        " target, or name it in HILUMI_EPISODE_READER)");
   }
   return CollectAnswer(pid, fds[0], hooks.deadline_ms);
 }
@@ -388,7 +404,8 @@ LoadedEpisode LoadEpisodeForked(std::string_view bytes, bool with_images,
                                 const IsolatedReaderHooks& hooks) {
   int fds[2];
   if (::pipe2(fds, O_CLOEXEC) != 0) {
-    return Failed(std::string("cannot create a pipe for the HDF5 reader: ") + std::strerror(errno));
+    return ReaderFailed(std::string("cannot create a pipe for the HDF5 reader: ") +
+                        std::strerror(errno));
   }
   // Holding the HDF5 lock across fork() means no other thread is inside HDF5, so the child's
   // copy of the library is consistent; the child then uses the lock it inherited.
@@ -416,7 +433,8 @@ LoadedEpisode LoadEpisodeForked(std::string_view bytes, bool with_images,
   ::close(fds[1]);
   if (pid < 0) {
     ::close(fds[0]);
-    return Failed(std::string("cannot start the HDF5 reader process: ") + std::strerror(errno));
+    return ReaderFailed(std::string("cannot start the HDF5 reader process: ") +
+                        std::strerror(errno));
   }
   return CollectAnswer(pid, fds[0], hooks.deadline_ms);
 }

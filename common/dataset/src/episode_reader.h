@@ -8,7 +8,9 @@
 // for the fuzzer, a fork of the (single-threaded) process. It sends back a
 // LoadedEpisode, serialised; the parent checks it like any untrusted input. A
 // child that crashes, or does not finish within the deadline, becomes a
-// defect of the file. Raw RGB frames come back raw; the parent encodes them
+// defect of the file; a reader that cannot be started, or that exits 2 or 3
+// (it could not read its input or write its answer), is not the file's fault
+// and sets reader_failed instead. Raw RGB frames come back raw; the parent encodes them
 // (OpenCV's thread pool is not safe to use in a forked child).
 #ifndef HILUMI_DATASET_SRC_EPISODE_READER_H_
 #define HILUMI_DATASET_SRC_EPISODE_READER_H_
@@ -28,6 +30,9 @@ struct LoadedEpisode {
   Episode episode;
   std::vector<std::string> defects;
   bool header_ok = false;  // attributes and frame count readable (what ReadEpisodeHeader needs)
+  // Set by the parent (never sent): the reader could not be run or could not read its input
+  // (defects[0] says why). Not the file's fault: reading it again later may succeed.
+  bool reader_failed = false;
   // Per camera (wrist, third): non-zero when its frames are raw RGB of this size, in which case
   // the frame vectors hold H*W*3 bytes each instead of encoded images.
   std::array<int, 2> raw_height{0, 0};

@@ -204,6 +204,7 @@ Status WriteEpisodeFile(const std::string& path, const Episode& episode) {
 
 Result<Episode> ParseEpisode(std::string_view bytes, const std::string& name) {
   Loaded loaded = Load(bytes, /*with_images=*/true);
+  if (loaded.reader_failed) return UnavailableError(name + ": " + loaded.defects.front());
   if (!loaded.defects.empty()) {
     std::string more = loaded.defects.size() > 1
                            ? " (and " + std::to_string(loaded.defects.size() - 1) +
@@ -223,6 +224,7 @@ Result<Episode> ReadEpisodeFile(const std::string& path) {
 
 Result<EpisodeHeader> ParseEpisodeHeader(std::string_view bytes, const std::string& name) {
   Loaded loaded = Load(bytes, /*with_images=*/false);
+  if (loaded.reader_failed) return UnavailableError(name + ": " + loaded.defects.front());
   if (!loaded.defects.empty()) return DataLossError(name + ": " + loaded.defects.front());
   return EpisodeHeader{loaded.episode.meta, loaded.episode.qpos.size()};
 }
@@ -237,7 +239,8 @@ EpisodeInspection InspectEpisode(std::string_view bytes) {
   Loaded loaded = Load(bytes, /*with_images=*/true);
   EpisodeInspection out;
   if (loaded.header_ok) out.header = EpisodeHeader{loaded.episode.meta, loaded.episode.qpos.size()};
-  CheckValues(loaded);
+  out.reader_failed = loaded.reader_failed;
+  if (!loaded.reader_failed) CheckValues(loaded);
   out.defects = std::move(loaded.defects);
   return out;
 }

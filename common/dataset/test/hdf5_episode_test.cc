@@ -294,6 +294,7 @@ TEST_F(IsolatedReaderTest, ACrashOfTheReaderProgramIsADefectOfTheFileNotOfThePro
   EXPECT_NE(inspection.defects[0].find("HDF5 crashed reading it (signal 11"), std::string::npos)
       << inspection.defects[0];
   EXPECT_FALSE(inspection.header.has_value());
+  EXPECT_FALSE(inspection.reader_failed);
 }
 
 TEST_F(IsolatedReaderTest, AReaderProgramThatDoesNotFinishIsKilledAtTheDeadline) {
@@ -322,6 +323,45 @@ TEST_F(IsolatedReaderTest, AMissingReaderProgramIsNamedWithHowToProvideIt) {
             std::string::npos)
       << d;
   EXPECT_NE(d.find("HILUMI_EPISODE_READER"), std::string::npos) << d;
+  // Not the file's fault: flagged, and reading it fails UNAVAILABLE, not DATA_LOSS.
+  EXPECT_TRUE(inspection.reader_failed);
+  EXPECT_FALSE(inspection.header.has_value());
+  auto episode = ParseEpisode(ValidFileBytes(), "e.hdf5");
+  ASSERT_FALSE(episode.ok());
+  EXPECT_EQ(episode.status().code(), StatusCode::kUnavailable) << episode.status().ToString();
+}
+
+// RunEpisodeReader() exits 2 when it cannot take its input and 3 when it
+// cannot send its answer: neither is the file's fault. Any other failing
+// exit status is (libhdf5 aborting on a corrupt file).
+TEST_F(IsolatedReaderTest, ReaderExitStatusesTwoAndThreeAreNotDefectsOfTheFile) {
+  for (const char* code : {"2", "3"}) {
+    IsolatedReaderHooks hooks;
+    hooks.reader_command = {"/bin/sh", "-c", std::string("exit ") + code, "sh"};
+    SetIsolatedReaderHooks(hooks);
+    const EpisodeInspection inspection = InspectEpisode(ValidFileBytes());
+    EXPECT_TRUE(inspection.reader_failed) << code;
+    ASSERT_EQ(inspection.defects.size(), 1u);
+    EXPECT_NE(inspection.defects[0].find(std::string("(exit status ") + code +
+                                         "); not a defect of the file"),
+              std::string::npos)
+        << inspection.defects[0];
+    auto header = ParseEpisodeHeader(ValidFileBytes(), "e.hdf5");
+    ASSERT_FALSE(header.ok());
+    EXPECT_EQ(header.status().code(), StatusCode::kUnavailable) << header.status().ToString();
+  }
+  IsolatedReaderHooks hooks;
+  hooks.reader_command = {"/bin/sh", "-c", "exit 1", "sh"};
+  SetIsolatedReaderHooks(hooks);
+  const EpisodeInspection inspection = InspectEpisode(ValidFileBytes());
+  EXPECT_FALSE(inspection.reader_failed);
+  ASSERT_EQ(inspection.defects.size(), 1u);
+  EXPECT_NE(inspection.defects[0].find("the HDF5 reader failed on it (exit status 1)"),
+            std::string::npos)
+      << inspection.defects[0];
+  auto header = ParseEpisodeHeader(ValidFileBytes(), "e.hdf5");
+  ASSERT_FALSE(header.ok());
+  EXPECT_EQ(header.status().code(), StatusCode::kDataLoss) << header.status().ToString();
 }
 
 TEST_F(IsolatedReaderTest, HilumiEpisodeReaderInTheEnvironmentIsTheProgramStarted) {

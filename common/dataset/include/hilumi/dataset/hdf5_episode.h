@@ -82,7 +82,9 @@ struct IsolatedReaderHooks {
 };
 void SetIsolatedReaderHooks(const IsolatedReaderHooks& hooks);
 
-// Reads a whole episode; errors name the file and the missing or bad array.
+// Reads a whole episode; errors name the file and the missing or bad array
+// (DATA_LOSS for a defective file; UNAVAILABLE when the HDF5 reader process
+// could not run, which is not the file's fault).
 Result<Episode> ReadEpisodeFile(const std::string& path);
 // The same from the file's bytes; `name` labels errors.
 Result<Episode> ParseEpisode(std::string_view bytes, const std::string& name);
@@ -103,9 +105,13 @@ std::vector<std::string> FindEpisodeDefects(const std::string& path);
 // FindEpisodeDefects() and the header in one read of the file: `header` is set
 // when the file's attributes and arrays are structurally sound (what
 // ReadEpisodeHeader() would return), even if values are defective.
+// `reader_failed`: the HDF5 reader process could not be started or could not
+// read its input (defects[0] says why); that is not a defect of the file, and
+// inspecting it again later may succeed.
 struct EpisodeInspection {
   std::optional<EpisodeHeader> header;
   std::vector<std::string> defects;
+  bool reader_failed = false;
 };
 EpisodeInspection InspectEpisodeFile(const std::string& path);
 EpisodeInspection InspectEpisode(std::string_view bytes);
