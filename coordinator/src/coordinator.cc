@@ -237,7 +237,8 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
          {},
          &CoordinatorStats::leases_expired},
         {"hilumi_coordinator_segments_total",
-         "Segments answered: stored, stored before (acknowledged again), rejected",
+         "Segments answered: stored, stored before (acknowledged again), rejected, deferred "
+         "(not now: kept by the receiver and tried again)",
          {{"outcome", "stored"}},
          &CoordinatorStats::segments_stored},
         {"hilumi_coordinator_segments_total",
@@ -248,6 +249,10 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
          "",
          {{"outcome", "rejected"}},
          &CoordinatorStats::segments_rejected},
+        {"hilumi_coordinator_segments_total",
+         "",
+         {{"outcome", "deferred"}},
+         &CoordinatorStats::segments_deferred},
         {"hilumi_coordinator_frames_rebalanced_total",
          "Frames moved from idle sites' shares to live sites",
          {},
@@ -418,13 +423,22 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
 
   // ----------------------------------------------------------- ingest
 
+  // A failure that is not the segment's (the episode reader would not run,
+  // a disk or SQLite error, shutting down) answers UNAVAILABLE: the receiver
+  // keeps the file and the sender's next announcement tries again. Only what
+  // the segment itself gets wrong rejects it.
   Result<uint32_t> Ingest(const msg::SegmentManifest& m, const std::string& path) {
     Result<uint32_t> out = IngestChecked(m, path);
+    const StatusCode code = out.ok() ? StatusCode::kOk : out.status().code();
+    const bool later = code == StatusCode::kUnavailable || code == StatusCode::kInternal ||
+                       code == StatusCode::kDeadlineExceeded;
+    if (later && code != StatusCode::kUnavailable) out = UnavailableError(out.status().message());
     std::lock_guard<std::mutex> lock(mutex_);
     if (!out.ok()) {
-      ++stats_.segments_rejected;
-      std::fprintf(stderr, "[%s] segment %s rejected: %s\n", options_.coordinator_id.c_str(),
-                   m.segment_id().c_str(), out.status().message().c_str());
+      ++(later ? stats_.segments_deferred : stats_.segments_rejected);
+      std::fprintf(stderr, "[%s] segment %s %s: %s\n", options_.coordinator_id.c_str(),
+                   m.segment_id().c_str(), later ? "deferred (tried again)" : "rejected",
+                   out.status().message().c_str());
     }
     return out;
   }
@@ -435,6 +449,9 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
     dataset::EpisodeHeader header;
     if (options_.check_episodes) {
       dataset::EpisodeInspection inspection = dataset::InspectEpisodeFile(path);
+      if (inspection.reader_failed) {
+        return UnavailableError(what + ": " + inspection.defects.front());
+      }
       if (!inspection.defects.empty()) {
         return InvalidArgumentError(
             what + ": " + inspection.defects.front() +

@@ -197,6 +197,32 @@ TEST_F(CoordinatorTest, ASegmentUploadedAgainIsAcknowledgedWithoutBeingCountedTw
   EXPECT_EQ(coordinator_->Progress(round)->stored_advantage, 6u);
 }
 
+// The episode reader failing to start is not the segment's fault: the
+// coordinator answers "not now", the receiver keeps the file, and the
+// station's next announcement (about a second later) stores it.
+TEST_F(CoordinatorTest, ASegmentTheReaderCouldNotCheckIsDeferredNotRejectedAndStoredLater) {
+  const uint32_t round = PlanAndStart(40);
+  auto sp = Join();
+  StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+  auto lease = a.Lease(round, msg::STREAM_ADVANTAGE, 10);
+  ASSERT_TRUE(lease.ok());
+  dataset::IsolatedReaderHooks broken;
+  broken.reader_command = {"/nonexistent/hilumi-episode-reader"};
+  dataset::SetIsolatedReaderHooks(broken);
+  auto upload =
+      std::async(std::launch::async, [&] { return a.Upload(*lease, 6, "later", -1, 30s); });
+  const bool deferred = WaitUntil([&] { return coordinator_->stats().segments_deferred >= 1; });
+  dataset::SetIsolatedReaderHooks({});
+  ASSERT_TRUE(deferred);
+  auto ack = upload.get();
+  ASSERT_TRUE(ack.ok()) << ack.status().ToString();
+  EXPECT_EQ(ack->code(), msg::ACK_STORED);
+  EXPECT_EQ(ack->frames_counted(), 6u);
+  EXPECT_EQ(coordinator_->stats().segments_rejected, 0u);
+  EXPECT_EQ(coordinator_->stats().segments_stored, 1u);
+  EXPECT_EQ(coordinator_->Progress(round)->stored_advantage, 6u);
+}
+
 TEST_F(CoordinatorTest, BadLeasesAndSegmentsAreRefusedWithTheReasonAndNothingIsCounted) {
   const uint32_t round = PlanAndStart(40);
   auto sp = Join();

@@ -386,6 +386,13 @@ void SegmentReceiver::State::Complete(Partial& p) {
     return;
   }
   Result<uint32_t> frames = on_segment(m, p.base + ".data");
+  if (!frames.ok() && frames.status().code() == StatusCode::kUnavailable) {
+    // Not now: the complete partial stays, and the sender's next
+    // announcement of the manifest runs the handler again.
+    Count(&Stats::segments_deferred);
+    Ack(m, msg::ACK_INCOMPLETE, frames.status().message(), 0, &p);
+    return;
+  }
   if (!frames.ok()) {
     Count(&Stats::segments_rejected);
     Ack(m, msg::ACK_REJECTED, frames.status().message(), 0, nullptr);

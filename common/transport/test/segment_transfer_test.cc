@@ -500,6 +500,38 @@ TEST_P(SegmentPublishFaultTest, AFailedChunkPublishIsSentAgainWithoutWaitingRese
   EXPECT_EQ(Handled("lab-a/st-1/ep-9/0"), 1);
 }
 
+// A handler that answers UNAVAILABLE ("not now") keeps the segment: the
+// sender is not told it was rejected, and its next announcement runs the
+// handler again, which now stores it.
+TEST_P(SegmentPublishFaultTest, AHandlerThatSaysUnavailableIsAskedAgainAndTheSegmentIsStored) {
+  auto a = Join(GetParam().a, 0, "station"), b = Join(GetParam().b, 0, "coordinator");
+  std::atomic<int> calls{0};
+  SegmentReceiver::Options ro;
+  ro.dir = (root_ / "receiver").string();
+  auto receiver = SegmentReceiver::Create(
+      *b, ro, [&](const msg::SegmentManifest&, const std::string& path) -> Result<uint32_t> {
+        if (calls.fetch_add(1) == 0) return UnavailableError("the checker would not start");
+        std::error_code ec;
+        fs::create_hard_link(path, root_ / "store" / "kept", ec);
+        if (ec) return InternalError("link: " + ec.message());
+        return 7u;
+      });
+  ASSERT_TRUE(receiver.ok()) << receiver.status().ToString();
+  auto sender = Sender(*a);
+  const std::string file = (root_ / "out" / "seg.hdf5").string();
+  WriteRandom(file, 200 * 1000, 8);
+  auto ack = SendAndWait(*sender, "lab-a/st-1/ep-7/0", file, 10s);
+  ASSERT_TRUE(ack.ok()) << ack.status().ToString();
+  EXPECT_EQ(ack->code(), msg::ACK_STORED);
+  EXPECT_EQ(ack->frames_counted(), 7u);
+  EXPECT_EQ(calls.load(), 2);
+  EXPECT_EQ(ReadAll((root_ / "store" / "kept").string()), ReadAll(file));
+  const SegmentReceiver::Stats stats = (*receiver)->stats();
+  EXPECT_EQ(stats.segments_deferred, 1u);
+  EXPECT_EQ(stats.segments_rejected, 0u);
+  EXPECT_EQ(stats.segments_stored, 1u);
+}
+
 INSTANTIATE_TEST_SUITE_P(InProcess, SegmentPublishFaultTest,
                          ::testing::Values(Combo{Vendor::kInProcess, Vendor::kInProcess, 170}),
                          ComboName);

@@ -70,6 +70,7 @@ struct CoordinatorStats {
   uint64_t segments_stored = 0;
   uint64_t segments_again = 0;  // stored before: acknowledged again, not counted
   uint64_t segments_rejected = 0;
+  uint64_t segments_deferred = 0;  // not now (checker or disk or ledger failed): tried again
   uint64_t frames_rebalanced = 0;  // moved from idle sites' shares to live ones
   uint64_t orphans_moved = 0;      // files in a round directory the ledger did not list
   uint64_t phase_changes = 0;      // made by the coordinator itself

@@ -127,6 +127,7 @@ class SegmentReceiver {
     uint64_t index_errors = 0;       // stored.index could not be appended (not acked; retried)
     uint64_t segments_stored = 0;
     uint64_t segments_rejected = 0;
+    uint64_t segments_deferred = 0;  // the handler said UNAVAILABLE: kept, tried again
     uint64_t acks_sent = 0;
     size_t partial = 0;  // segments being assembled now
   };
@@ -135,7 +136,11 @@ class SegmentReceiver {
   // keep it (hard-link or copy it; do not move or change it, the receiver
   // removes it once it has recorded the segment) and return the frames it
   // counts, or return an error to reject the segment (the sender hears
-  // ACK_REJECTED with it). Must be idempotent: if the receiver is killed
+  // ACK_REJECTED with it), or UNAVAILABLE for "not now" (the handler could
+  // not do its work for a reason that is not the segment's: a checker that
+  // would not start, a busy disk): the complete file is kept, the sender
+  // hears ACK_INCOMPLETE with the reason and keeps announcing, and each
+  // announcement tries the handler again. Must be idempotent: if the receiver is killed
   // after the handler returned but before its record is durable, the handler
   // is called again for the same segment id and SHA-256 after the restart,
   // and must give the same answer without counting the segment twice.
