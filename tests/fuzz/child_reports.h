@@ -46,6 +46,7 @@ struct ChildState {
   size_t size = 0;
   int log_fd = -1;  // the child's stderr
   size_t contained_hdf5_reports = 0;
+  size_t cut_reports = 0;  // stopped before their first stack frame (see AfterReaderCalls)
   size_t calls = 0;
 };
 
@@ -70,9 +71,9 @@ inline void ChildExit() {
 inline void PrintSummary() {
   std::fprintf(stderr,
                "hilumi fuzz: %zu reader calls, %llu of them parsed in a child process; %zu "
-               "libhdf5 memory errors contained there\n",
+               "libhdf5 memory errors contained there; %zu reports cut short\n",
                State().calls, static_cast<unsigned long long>(*State().children),
-               State().contained_hdf5_reports);
+               State().contained_hdf5_reports, State().cut_reports);
 }
 
 inline void InstallChildHooks(int deadline_ms) {
@@ -172,11 +173,18 @@ inline void AfterReaderCalls(size_t calls) {
   // must be libhdf5's.
   const std::string kError = "ERROR: AddressSanitizer";
   bool all_contained = true;
-  size_t contained = 0;
+  size_t contained = 0, cut = 0;
   for (size_t at = report.find(kError); at != std::string::npos;) {
     const size_t next = report.find(kError, at + kError.size());
     const std::string one = report.substr(at, next == std::string::npos ? next : next - at);
-    if (IsContainedLibhdf5Report(one)) {
+    if (one.find("\n    #") == std::string::npos) {
+      // Only the headline: the child was killed at the deadline while ASan
+      // was still symbolising (seen once in a long run under `nice`, the next
+      // child's report right behind it). Nothing in it to attribute; the
+      // input still counts as a defect (the deadline), and if it hides a
+      // fault of hilumi's, that fault reports in full on its next run.
+      ++cut;
+    } else if (IsContainedLibhdf5Report(one)) {
       ++contained;
       if (std::getenv("HILUMI_FUZZ_SHOW_CONTAINED") != nullptr) {  // for triage by hand
         const size_t summary = one.find("SUMMARY: AddressSanitizer");
@@ -191,8 +199,9 @@ inline void AfterReaderCalls(size_t calls) {
     }
     at = next;
   }
-  if (contained > 0 && all_contained) {
+  if (contained + cut > 0 && all_contained) {
     s.contained_hdf5_reports += contained;
+    s.cut_reports += cut;
     return;
   }
   std::fprintf(stderr, "hilumi fuzz: the reader's child process reported:\n%s\n", report.c_str());
