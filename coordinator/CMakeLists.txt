@@ -14,9 +14,11 @@ target_link_libraries(hilumi_coordinator
 hilumi_strict_warnings(hilumi_coordinator)
 
 if(HILUMI_BUILD_TRANSPORT)
-  target_sources(hilumi_coordinator PRIVATE src/coordinator.cc)
+  pkg_check_modules(CPP_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+  target_sources(hilumi_coordinator PRIVATE src/coordinator.cc src/dashboard.cc)
   target_link_libraries(hilumi_coordinator PUBLIC hilumi_transport hilumi_msg
-                        PRIVATE hilumi_metrics nlohmann_json::nlohmann_json)
+                        PRIVATE hilumi_metrics nlohmann_json::nlohmann_json
+                                PkgConfig::CPP_HTTPLIB)
 endif()
 
 if(HILUMI_BUILD_TESTS)
@@ -26,7 +28,6 @@ if(HILUMI_BUILD_TESTS)
   target_include_directories(hilumi_coordinator_test PRIVATE src)
   if(HILUMI_BUILD_TRANSPORT)
     find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
-    pkg_check_modules(CPP_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
     target_sources(hilumi_coordinator_test PRIVATE test/coordinator_test.cc)
     target_link_libraries(hilumi_coordinator_test PRIVATE opencv_core opencv_imgcodecs
                           PkgConfig::CPP_HTTPLIB)
@@ -37,5 +38,12 @@ if(HILUMI_BUILD_TESTS)
     target_compile_definitions(hilumi_coordinator_kill_test PRIVATE
       HILUMI_BIN="$<TARGET_FILE:hilumi>")
     add_dependencies(hilumi_coordinator_kill_test hilumi)
+    # The dashboard in Debian's headless chromium (deploy/packages.txt); the screenshot
+    # goes to build/artifacts/dashboard.png.
+    hilumi_add_gtest(hilumi_dashboard_test
+      SOURCES test/dashboard_test.cc
+      LIBS hilumi_coordinator opencv_core opencv_imgcodecs)
+    target_compile_definitions(hilumi_dashboard_test PRIVATE
+      HILUMI_ARTIFACT_DIR_DEFAULT="${PROJECT_BINARY_DIR}/artifacts")
   endif()
 endif()

@@ -1,6 +1,7 @@
 // The coordinator service (coordinator.h).
 #include "hilumi/coordinator/coordinator.h"
 
+#include <httplib.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -14,6 +15,7 @@
 #include <set>
 #include <type_traits>
 
+#include "dashboard.h"
 #include "hilumi/base/file_util.h"
 #include "hilumi/base/json.h"
 #include "hilumi/base/sha256.h"
@@ -180,13 +182,16 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
     HILUMI_RETURN_IF_ERROR(SetUpMetrics());
     if (options_.http_port >= 0) {
       std::weak_ptr<Impl> self = weak_from_this();
-      HILUMI_ASSIGN_OR_RETURN(
-          http_, metrics::HttpEndpoint::Create({options_.http_address, options_.http_port},
-                                               metrics_, [self]() -> Status {
-                                                 auto impl = self.lock();
-                                                 if (!impl) return UnavailableError("stopping");
-                                                 return impl->Health();
-                                               }));
+      metrics::HttpOptions http;
+      http.address = options_.http_address;
+      http.port = options_.http_port;
+      http.add_routes = [self](httplib::Server& server) { AddDashboardRoutes(server, self); };
+      HILUMI_ASSIGN_OR_RETURN(http_,
+                              metrics::HttpEndpoint::Create(http, metrics_, [self]() -> Status {
+                                auto impl = self.lock();
+                                if (!impl) return UnavailableError("stopping");
+                                return impl->Health();
+                              }));
     }
     last_tick_at_ = Clock::now();
     ScheduleTick();
@@ -343,6 +348,45 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
 
   Result<std::string> Admin(const std::string& verb, const std::string& args_json,
                             const std::string& client_id);
+
+  // GET / (the dashboard page) and POST /api/admin: {"verb": "round.status",
+  // "args": {...}} with "Authorization: Bearer <admin token>", answered with
+  // Admin()'s JSON (200), or {"error": ...} with 403 for a wrong or missing
+  // token, 400 for a bad command, 503 while stopping.
+  static void AddDashboardRoutes(httplib::Server& server, std::weak_ptr<Impl> self) {
+    server.set_payload_max_length(64 * 1024);
+    server.Get("/", [](const httplib::Request&, httplib::Response& res) {
+      res.set_header("Cache-Control", "no-store");
+      res.set_content(std::string(DashboardHtml()), "text/html; charset=utf-8");
+    });
+    server.Post("/api/admin", [self](const httplib::Request& req, httplib::Response& res) {
+      auto answer = [&res](int code, const std::string& error) {
+        res.status = code;
+        res.set_content(nlohmann::json{{"error", error}}.dump(), "application/json");
+      };
+      auto impl = self.lock();
+      if (!impl) return answer(503, "coordinator stopping");
+      auto body = ParseJson(req.body, "request body");
+      if (!body.ok()) return answer(400, body.status().message());
+      if (!body->is_object() || !body->contains("verb") || !(*body)["verb"].is_string()) {
+        return answer(400, "expected {\"verb\": \"...\", \"args\": {...}}");
+      }
+      nlohmann::json args = body->value("args", nlohmann::json::object());
+      if (!args.is_object()) return answer(400, "\"args\" must be a JSON object");
+      const std::string auth = req.get_header_value("Authorization");
+      args["token"] = auth.rfind("Bearer ", 0) == 0 ? auth.substr(7) : std::string();
+      const std::string verb = (*body)["verb"].get<std::string>();
+      Result<std::string> out = impl->Admin(verb, args.dump(), "http:" + req.remote_addr);
+      if (out.ok()) {
+        res.set_header("Cache-Control", "no-store");
+        res.set_content(*out, "application/json");
+        return;
+      }
+      const std::string& why = out.status().message();
+      if (why.rfind("admin command refused", 0) == 0) return answer(403, why);
+      answer(out.status().code() == StatusCode::kUnavailable ? 503 : 400, why);
+    });
+  }
 
   void Shutdown() {
     // The endpoints first, while everything still works: an upload being checked now finishes

@@ -492,6 +492,64 @@ TEST_F(CoordinatorTest, MetricsAndHealthAreServedOverHttp) {
   }
 }
 
+// The dashboard's API: every call needs the admin token (as a Bearer header);
+// with it, the admin verbs answer as over DDS. GET / is the page itself.
+TEST_F(CoordinatorTest, TheDashboardApiNeedsTheTokenAndAnswersTheAdminVerbs) {
+  coordinator_.reset();
+  CoordinatorOptions o;
+  o.ledger_path = dir_ + "/dash.db";
+  o.data_dir = dir_ + "/dash";
+  o.http_port = 0;
+  o.admin_token = "s3cret";
+  auto p = Join();
+  auto c = Coordinator::Create(*p, o);
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  ASSERT_TRUE(AddSitesWithStations(**c, {"a", "b"}));
+  const std::string url = (*c)->http_url();
+  httplib::Client http("127.0.0.1", std::stoi(url.substr(url.rfind(':') + 1)));
+  const std::string plan =
+      R"({"verb": "round.plan", "args": {"task": "stack", "budget": 8, "sites": ["a", "b"]}})";
+  auto no_token = http.Post("/api/admin", plan, "application/json");
+  ASSERT_TRUE(no_token);
+  EXPECT_EQ(no_token->status, 403);
+  EXPECT_NE(no_token->body.find("wrong or missing admin token"), std::string::npos)
+      << no_token->body;
+  const httplib::Headers wrong = {{"Authorization", "Bearer nope"}};
+  auto wrong_token = http.Post("/api/admin", wrong, plan, "application/json");
+  ASSERT_TRUE(wrong_token);
+  EXPECT_EQ(wrong_token->status, 403);
+  const httplib::Headers auth = {{"Authorization", "Bearer s3cret"}};
+  auto planned = http.Post("/api/admin", auth, plan, "application/json");
+  ASSERT_TRUE(planned);
+  EXPECT_EQ(planned->status, 200) << planned->body;
+  EXPECT_EQ(planned->body, R"({"phase":"planned","round":1})");
+  auto status = http.Post("/api/admin", auth, R"({"verb": "round.status", "args": {"round": 1}})",
+                          "application/json");
+  ASSERT_TRUE(status);
+  ASSERT_EQ(status->status, 200) << status->body;
+  auto j = nlohmann::json::parse(status->body);
+  EXPECT_EQ(j["phase"], "planned");
+  EXPECT_EQ(j["budget_frames"], 8);
+  EXPECT_EQ(j["transitions"][0]["actor"], "admin:http:127.0.0.1");
+  for (const auto& [body, words] : std::vector<std::pair<std::string, std::string>>{
+           {"not json", "request body"},
+           {R"({"args": {}})", R"(expected {\"verb\")"},  // as JSON escapes it
+           {R"({"verb": "round.status", "args": {"round": 7}})", "there is no round 7"},
+           {R"({"verb": "round.fly"})", "unknown admin verb 'round.fly'"}}) {
+    auto bad = http.Post("/api/admin", auth, body, "application/json");
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 400) << body;
+    EXPECT_NE(bad->body.find(words), std::string::npos) << body << " -> " << bad->body;
+  }
+  auto page = http.Get("/");
+  ASSERT_TRUE(page);
+  EXPECT_EQ(page->status, 200);
+  EXPECT_EQ(page->get_header_value("Content-Type"), "text/html; charset=utf-8");
+  EXPECT_NE(page->body.find("<title>hilumi coordinator</title>"), std::string::npos);
+  EXPECT_EQ(page->body.find("src=\"http"), std::string::npos);  // no external assets
+  EXPECT_GE((*c)->stats().admin_refused, 2u);
+}
+
 // A site heard from long before a round starts is not idle in it: the idle clocks start
 // afresh with each round (b's lease request 3.5 s before the start would otherwise count).
 TEST_F(CoordinatorTest, IdleClocksStartAfreshWithEachRound) {

@@ -34,6 +34,7 @@ Result<std::unique_ptr<HttpEndpoint>> HttpEndpoint::Create(const HttpOptions& op
     res.status = st.ok() ? 200 : 503;
     res.set_content(st.ok() ? "ok\n" : st.message() + "\n", "text/plain; charset=utf-8");
   });
+  if (options.add_routes) options.add_routes(s);
   if (options.port == 0) {
     self->port_ = s.bind_to_any_port(options.address);
     if (self->port_ <= 0) {

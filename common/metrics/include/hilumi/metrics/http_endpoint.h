@@ -30,6 +30,9 @@ using HealthFn = std::function<Status()>;
 struct HttpOptions {
   std::string address = "127.0.0.1";  // interface to bind; "0.0.0.0" for every one
   int port = 0;                       // 0 = any free port (see HttpEndpoint::port())
+  // Adds a component's own routes (the coordinator's dashboard); called in
+  // Create() before the server starts, so no request can race the route table.
+  std::function<void(httplib::Server&)> add_routes = nullptr;
 };
 
 class HttpEndpoint {
@@ -45,8 +48,6 @@ class HttpEndpoint {
   int port() const { return port_; }
   // "http://<address>:<port>".
   std::string url() const;
-  // The underlying server, to add routes before traffic matters (coordinator dashboard).
-  httplib::Server& server() { return *server_; }
 
  private:
   HttpEndpoint() = default;

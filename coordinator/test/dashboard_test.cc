@@ -1,0 +1,129 @@
+// The coordinator's dashboard as a browser shows it: Debian's headless
+// Chromium loads the page from a coordinator serving HTTP, the page's script
+// asks /api/admin with the token given in the address, and the test reads the
+// DOM Chromium rendered (not the HTML the server sent) and a screenshot.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <sstream>
+#include <string>
+
+#include "hilumi/coordinator/coordinator.h"
+#include "hilumi/testing/temp_dir.h"
+#include "hilumi/transport/inproc.h"
+#include "stand_in_station.h"
+
+namespace hilumi::coordinator {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::StandInStation;
+const Actor kAdmin{"admin:test"};
+
+std::string ReadText(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// Runs Debian's chromium headless on `url` with `what` (--dump-dom or
+// --screenshot=...), output to `out`; its exit status.
+int Chromium(const std::string& url, const std::string& what, const std::string& out,
+             const std::string& log) {
+  const std::string command =
+      "timeout -k 5 90 chromium --headless --no-sandbox --disable-gpu --no-first-run "
+      "--disable-extensions --window-size=1200,1000 --virtual-time-budget=8000 " +
+      what + " '" + url + "' > '" + out + "' 2>> '" + log + "'";
+  return std::system(command.c_str());
+}
+
+TEST(DashboardTest, HeadlessChromiumRendersTheRoundItsSitesProgressStationsAndQueue) {
+  const std::string dir = hilumi::testing::FreshTempDir("dashboard");
+  auto bus = std::make_shared<transport::InProcessBus>();
+  transport::ParticipantOptions po;
+  po.vendor = transport::Vendor::kInProcess;
+  po.bus = bus;
+  auto p = transport::Participant::Create(po);
+  ASSERT_TRUE(p.ok()) << p.status().ToString();
+  CoordinatorOptions o;
+  o.ledger_path = dir + "/ledger.db";
+  o.data_dir = dir + "/data";
+  o.http_port = 0;
+  o.admin_token = "dash-token";
+  auto c = Coordinator::Create(**p, o);
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  for (const char* site : {"lab-a", "lab-b"}) {
+    SiteSpec spec;
+    spec.name = site;
+    ASSERT_TRUE((*c)->AddSite(spec).ok());
+    ASSERT_TRUE((*c)->EnrollStation(std::string(site) + "/st1", site).ok());
+  }
+  RoundPlan plan;
+  plan.task = "stack";
+  plan.budget = 20;
+  plan.sites = {"lab-a", "lab-b"};
+  plan.order = StreamOrder::kParallel;
+  auto round = (*c)->Plan(plan, kAdmin);
+  ASSERT_TRUE(round.ok());
+  ASSERT_TRUE((*c)->Start(*round, kAdmin).ok());
+  plan.task = "pour";
+  ASSERT_TRUE((*c)->Plan(plan, kAdmin).ok());  // queued behind it
+  fs::create_directories(dir + "/station");
+  StandInStation a(**p, "lab-a", "lab-a/st1", dir + "/station");
+  StandInStation b(**p, "lab-b", "lab-b/st1", dir + "/station");
+  auto la = a.Lease(*round, msg::STREAM_ADVANTAGE, 10);
+  auto lb = b.Lease(*round, msg::STREAM_ADVANTAGE, 10);
+  ASSERT_TRUE(la.ok() && lb.ok());
+  ASSERT_TRUE(a.Upload(*la, 4, "s1").ok());
+  ASSERT_TRUE(b.Upload(*lb, 6, "s1").ok());
+
+  const std::string url = (*c)->http_url() + "/#token=dash-token";
+  const std::string log = dir + "/chromium.log";
+  const std::string dom_path = dir + "/dom.html";
+  ASSERT_EQ(Chromium(url, "--dump-dom", dom_path, log), 0) << ReadText(log);
+  const std::string dom = ReadText(dom_path);
+  // What the script rendered from /api/admin; none of it is in the page's source.
+  for (const std::string words :
+       {"round 1 (stack): collecting, B = 20 per stream, stored 10 advantage and 0 policy",
+        "site lab-a", "site lab-b",
+        "4 / 10 stored, 6 leased",  // lab-a advantage: 4 stored of its 10, 6 more leased
+        "6 / 10 stored, 4 leased",  // lab-b advantage
+        "0 / 10 stored, 0 leased",  // the policy streams
+        "<td>lab-a/st1</td><td>lab-a</td>", "<td>lab-b/st1</td><td>lab-b</td>",
+        "<td>pour</td><td class=\"phase\">planned</td>", ">pause</button>",
+        "planned -&gt; collecting"}) {
+    EXPECT_NE(dom.find(words), std::string::npos) << "'" << words << "' not rendered in:\n" << dom;
+  }
+  // No error shown, and the token form hidden once the token worked.
+  EXPECT_NE(dom.find("<div class=\"error\" id=\"error\"></div>"), std::string::npos) << dom;
+  EXPECT_NE(dom.find("<div id=\"login\" style=\"display: none;\">"), std::string::npos) << dom;
+
+  // The screenshot: kept (build/artifacts/dashboard.png, or $HILUMI_ARTIFACT_DIR) for CI,
+  // and it shows the progress bars' green.
+  const char* artefacts = std::getenv("HILUMI_ARTIFACT_DIR");
+  const std::string shot_dir = artefacts != nullptr ? artefacts : HILUMI_ARTIFACT_DIR_DEFAULT;
+  fs::create_directories(shot_dir);
+  const std::string shot = shot_dir + "/dashboard.png";
+  fs::remove(shot);
+  ASSERT_EQ(Chromium(url, "--screenshot=" + shot, "/dev/null", log), 0) << ReadText(log);
+  const cv::Mat image = cv::imread(shot, cv::IMREAD_COLOR);
+  ASSERT_FALSE(image.empty()) << shot << " is not an image";
+  EXPECT_EQ(image.cols, 1200);
+  int green = 0;
+  for (int y = 0; y < image.rows; ++y) {
+    for (int x = 0; x < image.cols; ++x) {
+      const cv::Vec3b px = image.at<cv::Vec3b>(y, x);  // BGR; the bars are #33aa77
+      green += px[2] == 0x33 && px[1] == 0xaa && px[0] == 0x77;
+    }
+  }
+  EXPECT_GT(green, 500) << "no progress bar in " << shot;
+  std::printf("dashboard screenshot: %s (%d bar pixels)\n", shot.c_str(), green);
+}
+
+}  // namespace
+}  // namespace hilumi::coordinator
