@@ -531,7 +531,13 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
     }
     const std::string dir = SiteDir(m.round(), stream, m.site());
     const std::string file = dir + "/" + dataset::EpisodeFileName(e.episode_id);
-    HILUMI_ASSIGN_OR_RETURN(const bool created, Place(path, file, m.sha256()));
+    // The coordinator's own disk (full, read-only, EIO) is never the segment's fault; only
+    // another file already in its place is.
+    Result<bool> placed = Place(path, file, m.sha256());
+    if (!placed.ok() && placed.status().code() != StatusCode::kAlreadyExists) {
+      return UnavailableError(placed.status().message());
+    }
+    HILUMI_ASSIGN_OR_RETURN(const bool created, std::move(placed));
     std::lock_guard<std::mutex> lock(mutex_);
     if (stopped_) return UnavailableError("coordinator stopping");
     SegmentRecord rec;
@@ -547,6 +553,11 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
     Result<SegmentOutcome> stored = ledger_->RecordSegment(rec, transport::UnixNanos());
     if (!stored.ok()) {
       if (created) ::unlink(file.c_str());
+      // A damaged ledger (DATA_LOSS) is not the segment's fault either; its refusals (round
+      // over, lease mismatch, too many frames, reused id) are.
+      if (stored.status().code() == StatusCode::kDataLoss) {
+        return UnavailableError(stored.status().message());
+      }
       return stored.status();
     }
     last_seen_[m.site()] = Clock::now();
@@ -945,6 +956,16 @@ nlohmann::json RoundJson(const RoundInfo& r, const RoundProgress* p) {
   return j;
 }
 
+// `text` fit for one log line: at most 64 characters, control characters as '?' (a verb from
+// HTTP must not write lines of its own into the log).
+std::string Printable(const std::string& text) {
+  std::string out = text.substr(0, 64);
+  for (char& c : out) {
+    if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) c = '?';
+  }
+  return text.size() > 64 ? out + "..." : out;
+}
+
 // A typed read of one optional argument; a wrong type is INVALID_ARGUMENT naming it.
 template <typename T>
 Status Arg(const nlohmann::json& args, const char* key, T* out) {
@@ -995,7 +1016,8 @@ Result<std::string> Coordinator::Impl::Admin(const std::string& verb, const std:
     if (options_.admin_token.empty() || token != options_.admin_token) {
       ++stats_.admin_refused;
       std::fprintf(stderr, "[%s] admin command '%s' from '%s' refused: wrong or missing token\n",
-                   options_.coordinator_id.c_str(), verb.c_str(), client_id.c_str());
+                   options_.coordinator_id.c_str(), Printable(verb).c_str(),
+                   Printable(client_id).c_str());
       return InvalidArgumentError(
           "admin command refused: wrong or missing admin token (not an enrolled admin)");
     }

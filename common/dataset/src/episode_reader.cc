@@ -36,9 +36,18 @@ constexpr uint32_t kWireMagic = 0x48454531;  // "HEE1"
 // A child's answer is at most the episode (bounded by the file size) plus bookkeeping.
 constexpr size_t kMaxWireBytes = 2 * kMaxEpisodeFileBytes + (size_t{1} << 20);
 
-IsolatedReaderHooks& Hooks() {
+// Guarded: a test may change the hooks while another thread reads (the coordinator's).
+std::mutex& HooksMutex() {
+  static std::mutex m;
+  return m;
+}
+IsolatedReaderHooks& HooksLocked() {
   static IsolatedReaderHooks hooks;
   return hooks;
+}
+IsolatedReaderHooks Hooks() {
+  std::lock_guard<std::mutex> lock(HooksMutex());
+  return HooksLocked();
 }
 
 bool WriteAll(int fd, const char* data, size_t size) {
@@ -165,7 +174,10 @@ LoadedEpisode ReaderFailed(std::string why) {
 
 }  // namespace
 
-void SetIsolatedReaderHooks(const IsolatedReaderHooks& hooks) { Hooks() = hooks; }
+void SetIsolatedReaderHooks(const IsolatedReaderHooks& hooks) {
+  std::lock_guard<std::mutex> lock(HooksMutex());
+  HooksLocked() = hooks;
+}
 
 namespace {
 

@@ -247,7 +247,14 @@ EpisodeInspection InspectEpisode(std::string_view bytes) {
 
 EpisodeInspection InspectEpisodeFile(const std::string& path) {
   auto bytes = ReadEpisodeBytes(path);
-  if (!bytes.ok()) return EpisodeInspection{std::nullopt, {bytes.status().message()}};
+  if (!bytes.ok()) {
+    EpisodeInspection out{std::nullopt, {bytes.status().message()}};
+    // Missing, a directory or too large is the file's doing; an I/O or resource error
+    // (EIO, EMFILE, ENOMEM, ...) while reading it is not.
+    const StatusCode code = bytes.status().code();
+    out.reader_failed = code != StatusCode::kNotFound && code != StatusCode::kInvalidArgument;
+    return out;
+  }
   return InspectEpisode(*bytes);
 }
 

@@ -63,7 +63,8 @@ inline constexpr size_t kMaxEpisodeFrames = 100000;
 // Validates first; an invalid episode writes nothing.
 Status WriteEpisodeFile(const std::string& path, const Episode& episode);
 
-// Testing seam for the child process that parses files. Set it before reading, from one thread.
+// Testing seam for the child process that parses files. Thread-safe: each read takes a copy of
+// the hooks set at its start.
 //
 // By default the child is the program hilumi-episode-reader, started with posix_spawn (no
 // fork of this process, so any number of threads may read at once): HILUMI_EPISODE_READER
@@ -105,9 +106,10 @@ std::vector<std::string> FindEpisodeDefects(const std::string& path);
 // FindEpisodeDefects() and the header in one read of the file: `header` is set
 // when the file's attributes and arrays are structurally sound (what
 // ReadEpisodeHeader() would return), even if values are defective.
-// `reader_failed`: the HDF5 reader process could not be started or could not
-// read its input (defects[0] says why); that is not a defect of the file, and
-// inspecting it again later may succeed.
+// `reader_failed`: the file could not be read (an I/O or resource error, not
+// a missing or oversized file), or the HDF5 reader process could not be
+// started or could not read its input (defects[0] says why); that is not a
+// defect of the file, and inspecting it again later may succeed.
 struct EpisodeInspection {
   std::optional<EpisodeHeader> header;
   std::vector<std::string> defects;
