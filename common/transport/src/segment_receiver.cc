@@ -55,6 +55,11 @@ struct Partial {
   std::vector<uint32_t> unsynced;
   bool ack_due = false;
   Clock::time_point last_activity;
+  // Deferred by the handler ("not now"): not asked again before deferred_until, which
+  // backs off from 1 s, doubling to 30 s, so a lasting failure costs little.
+  Clock::time_point deferred_until;
+  std::chrono::milliseconds defer_backoff{0};
+  std::string deferred_why;
   ~Partial() {
     if (data_fd >= 0) ::close(data_fd);
     if (journal_fd >= 0) ::close(journal_fd);
@@ -280,7 +285,9 @@ void SegmentReceiver::State::HandleManifest(const msg::SegmentManifest& m) {
   }
   p->manifest.reply_to(m.reply_to());  // a restarted sender answers elsewhere
   p->last_activity = Clock::now();
-  if (p->durable_count == p->manifest.chunk_count()) {
+  if (p->durable_count == p->manifest.chunk_count() && Clock::now() < p->deferred_until) {
+    Ack(p->manifest, msg::ACK_INCOMPLETE, p->deferred_why, 0, p);  // still backing off
+  } else if (p->durable_count == p->manifest.chunk_count()) {
     Complete(*p);
   } else {
     Ack(p->manifest, msg::ACK_INCOMPLETE, "", 0, p);
@@ -387,10 +394,15 @@ void SegmentReceiver::State::Complete(Partial& p) {
   }
   Result<uint32_t> frames = on_segment(m, p.base + ".data");
   if (!frames.ok() && frames.status().code() == StatusCode::kUnavailable) {
-    // Not now: the complete partial stays, and the sender's next
-    // announcement of the manifest runs the handler again.
+    // Not now: the complete partial stays, and a later announcement of the
+    // manifest runs the handler again, after the back-off.
     Count(&Stats::segments_deferred);
-    Ack(m, msg::ACK_INCOMPLETE, frames.status().message(), 0, &p);
+    p.defer_backoff = std::min<std::chrono::milliseconds>(
+        std::chrono::seconds(30),
+        std::max<std::chrono::milliseconds>(std::chrono::seconds(1), 2 * p.defer_backoff));
+    p.deferred_until = Clock::now() + p.defer_backoff;
+    p.deferred_why = frames.status().message();
+    Ack(m, msg::ACK_INCOMPLETE, p.deferred_why, 0, &p);
     return;
   }
   if (!frames.ok()) {

@@ -176,10 +176,17 @@ void SegmentSender::State::Loop() {
     std::deque<msg::SegmentAck> acked;
     {
       std::unique_lock<std::mutex> lock(mutex);
-      // Sleep until new work, an ack, or the next re-announcement is due.
+      // Sleep until new work, an ack, the next re-announcement, or the next
+      // chunk the latest ack lists as missing is due to be sent again (a
+      // failed publish is due 20 ms after it failed).
       auto wake = Clock::now() + options.manifest_every;
       for (const auto& [id, t] : active) {
         wake = std::min(wake, std::max(t->last_manifest, t->last_heard) + options.manifest_every);
+        for (uint32_t c : t->missing) {
+          if (t->state[c] == ChunkState::kSent) {
+            wake = std::min(wake, t->sent_at[c] + options.resend_after);
+          }
+        }
       }
       cv.wait_until(lock, wake, [&] { return stopping || !incoming.empty() || !inbox.empty(); });
       if (stopping) break;

@@ -464,15 +464,18 @@ TEST(Crc32cTest, MatchesTheStandardCheckValueAndTheTable) {
 }
 
 // A chunk whose publish fails (as Fast DDS 2.9 does for about 1 bulk write
-// in 64) is sent again soon, not after resend_after: here resend_after is
-// 20 s, so a transfer that waited for it could not finish inside 8 s.
+// in 64) is sent again soon, not after resend_after: here resend_after and
+// manifest_every are 20 s, so a transfer that waited for either could not
+// finish inside 8 s. The failed chunk is the last one (whether the resend
+// then starts from the receiver's next commit ack or from the sender's own
+// timer depends on timing; this test does not tell the two apart).
 class SegmentPublishFaultTest : public SegmentTransferTest {};
 
 TEST_P(SegmentPublishFaultTest, AFailedChunkPublishIsSentAgainWithoutWaitingResendAfter) {
   auto a = Join(GetParam().a, 0, "station"), b = Join(GetParam().b, 0, "coordinator");
   auto receiver = Receiver(*b);
   SegmentSender::Options o;
-  o.manifest_every = 300ms;
+  o.manifest_every = 20s;
   o.resend_after = 20s;
   auto sender = SegmentSender::Create(*a, o);
   ASSERT_TRUE(sender.ok()) << sender.status().ToString();
@@ -484,8 +487,8 @@ TEST_P(SegmentPublishFaultTest, AFailedChunkPublishIsSentAgainWithoutWaitingRese
   ASSERT_TRUE(SendAndWait(**sender, "lab-a/st-1/ep-8/0", first).ok());
   const SegmentSender::Stats before = (*sender)->stats();
   const std::string file = (root_ / "out" / "seg.hdf5").string();
-  WriteRandom(file, 1000 * 1000, 7);                                      // 16 chunks
-  bus_->FailWrites(topics::kSegmentChunk.name, /*skip=*/3, /*count=*/1);  // the 4th chunk
+  WriteRandom(file, 1000 * 1000, 7);                                       // 16 chunks
+  bus_->FailWrites(topics::kSegmentChunk.name, /*skip=*/15, /*count=*/1);  // the 16th, last
   const auto start = std::chrono::steady_clock::now();
   auto ack = SendAndWait(**sender, "lab-a/st-1/ep-9/0", file, 8s);
   const auto took = std::chrono::steady_clock::now() - start;

@@ -127,7 +127,7 @@ class SegmentReceiver {
     uint64_t index_errors = 0;       // stored.index could not be appended (not acked; retried)
     uint64_t segments_stored = 0;
     uint64_t segments_rejected = 0;
-    uint64_t segments_deferred = 0;  // the handler said UNAVAILABLE: kept, tried again
+    uint64_t segments_deferred = 0;  // handler calls that said UNAVAILABLE (kept, tried again)
     uint64_t acks_sent = 0;
     size_t partial = 0;  // segments being assembled now
   };
@@ -138,9 +138,10 @@ class SegmentReceiver {
   // counts, or return an error to reject the segment (the sender hears
   // ACK_REJECTED with it), or UNAVAILABLE for "not now" (the handler could
   // not do its work for a reason that is not the segment's: a checker that
-  // would not start, a busy disk): the complete file is kept, the sender
-  // hears ACK_INCOMPLETE with the reason and keeps announcing, and each
-  // announcement tries the handler again. Must be idempotent: if the receiver is killed
+  // would not start, a full disk): the complete file is kept, the sender
+  // hears ACK_INCOMPLETE with the reason and keeps announcing, and an
+  // announcement tries the handler again once a back-off has passed (1 s
+  // after the first deferral, doubling up to 30 s). Must be idempotent: if the receiver is killed
   // after the handler returned but before its record is durable, the handler
   // is called again for the same segment id and SHA-256 after the restart,
   // and must give the same answer without counting the segment twice.
