@@ -147,7 +147,9 @@ TEST_F(PoolTest, BadRequestsAreRefusedWithTheReasonAndCountedPerCause) {
   auto out = Ask(*client, nan, 3000ms, "s1");
   ASSERT_FALSE(out.result.ok());
   EXPECT_EQ(out.result.status().code(), StatusCode::kInvalidArgument);
-  EXPECT_NE(out.result.status().message().find("non-finite"), std::string::npos);
+  EXPECT_NE(out.result.status().message().find("position px is nan, expected a finite number"),
+            std::string::npos)
+      << out.result.status().message();
 
   // The client does not send for a version no server lists; it says so at the end of the budget.
   out = Ask(*client, MakePolicyRequest(60, "v9"), 300ms, "s1");
