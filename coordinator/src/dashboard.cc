@@ -61,15 +61,17 @@ button { margin-right: 0.3em; }
 <script>
 "use strict";
 let token = sessionStorage.getItem("hilumi-token") || "";
+let refused = false;  // the token was refused: stop asking until another is entered
 const fromHash = /(?:^#|&)token=([^&]*)/.exec(location.hash);
 if (fromHash) {
-  token = decodeURIComponent(fromHash[1]);
+  try { token = decodeURIComponent(fromHash[1]); } catch (e) { token = fromHash[1]; }
   sessionStorage.setItem("hilumi-token", token);
   history.replaceState(null, "", location.pathname);  // keep the token out of the address bar
 }
 const $ = (id) => document.getElementById(id);
 $("use").onclick = () => {
   token = $("token").value;
+  refused = false;
   sessionStorage.setItem("hilumi-token", token);
   refresh();
 };
@@ -81,6 +83,7 @@ async function call(verb, args) {
     body: JSON.stringify({verb: verb, args: args || {}}),
   });
   const body = await r.json();
+  if (r.status === 403) refused = true;
   if (!r.ok) throw new Error(body.error || ("HTTP " + r.status));
   return body;
 }
@@ -152,14 +155,15 @@ function bar(name, s) {
   row.appendChild(outer);
   const leases = document.createElement("span");
   leases.className = "muted";
-  leases.textContent = s.open_leases + " open leases";
+  leases.textContent = s.open_leases + (s.open_leases === 1 ? " open lease" : " open leases");
   row.appendChild(leases);
   return row;
 }
 
 async function refresh() {
-  if (!token) {
-    $("error").textContent = "enter the admin token to see the coordinator";
+  if (!token || refused) {
+    if (!token) $("error").textContent = "enter the admin token to see the coordinator";
+    $("login").style.display = "";
     return;
   }
   try {
@@ -192,8 +196,7 @@ async function refresh() {
     fill("stations", stations.stations, (tr, s) => { cell(tr, s.station); cell(tr, s.site); });
     const live = rounds.rounds.filter((r) => ["collecting", "paused", "sealing"].includes(r.phase));
     const current = live.length > 0 ? live[0] : rounds.rounds[rounds.rounds.length - 1];
-    $("progress").replaceChildren();
-    $("transitions").replaceChildren();
+    const bars = [], changes = [];  // built first, swapped in at once (no blinking)
     if (current) {
       const st = await call("round.status", {round: current.round});
       $("current").className = "";
@@ -209,7 +212,7 @@ async function refresh() {
         div.appendChild(h);
         div.appendChild(bar("advantage", p.advantage));
         div.appendChild(bar("policy", p.policy));
-        $("progress").appendChild(div);
+        bars.push(div);
       }
       const recent = st.transitions.slice(-5);
       for (const t of recent) {
@@ -217,12 +220,14 @@ async function refresh() {
         line.className = "muted";
         line.textContent = new Date(t.stamp_ns / 1e6).toISOString() + "  " + t.from + " -> " +
             t.to + ": " + t.cause + " (" + t.actor + ")";
-        $("transitions").appendChild(line);
+        changes.push(line);
       }
     } else {
       $("current").className = "muted";
       $("current").textContent = "no round planned yet";
     }
+    $("progress").replaceChildren(...bars);
+    $("transitions").replaceChildren(...changes);
     $("updated").textContent = "updated " + new Date().toISOString();
   } catch (e) {
     $("error").textContent = e.message;
