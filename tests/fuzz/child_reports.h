@@ -178,11 +178,13 @@ inline void AfterReaderCalls(size_t calls) {
     const size_t next = report.find(kError, at + kError.size());
     const std::string one = report.substr(at, next == std::string::npos ? next : next - at);
     if (one.find("\n    #") == std::string::npos) {
-      // Only the headline: the child was killed at the deadline while ASan
-      // was still symbolising (seen once in a long run under `nice`, the next
-      // child's report right behind it). Nothing in it to attribute; the
-      // input still counts as a defect (the deadline), and if it hides a
-      // fault of hilumi's, that fault reports in full on its next run.
+      // Only a headline, no stack frame: the child stopped before ASan printed
+      // one (seen once in a long run under `nice`: killed at the deadline
+      // while symbolising, the next child's report right behind it; ASan
+      // giving up on an allocation under the child's address-space cap would
+      // look the same). Nothing in it can be attributed, so it is counted,
+      // not blamed; a fault of hilumi's hidden this way is only found again
+      // if the fuzzer reaches it again with time to print.
       ++cut;
     } else if (IsContainedLibhdf5Report(one)) {
       ++contained;

@@ -6,6 +6,7 @@
 // sanitizer reports.
 #include <cstdint>
 #include <cstdlib>
+#include <string>
 #include <string_view>
 
 #include "child_reports.h"
@@ -21,9 +22,17 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string_view bytes(reinterpret_cast<const char*>(data), size);
   hilumi::fuzz::BeforeReaderCalls();
   const ds::EpisodeInspection inspection = ds::InspectEpisode(bytes);
+  // A child killed at the deadline (a slow input on a loaded machine) answers nothing about
+  // the file, so the two reads of one input are compared only when neither timed out.
+  const auto timed_out = [](const std::string& text) {
+    return text.find("did not finish reading it within") != std::string::npos;
+  };
+  bool any_timeout = false;
+  for (const std::string& d : inspection.defects) any_timeout = any_timeout || timed_out(d);
   if (size % 2 == 0) {
     auto episode = ds::ParseEpisode(bytes, "fuzz.hdf5");
     hilumi::fuzz::AfterReaderCalls(2);
+    if (any_timeout || (!episode.ok() && timed_out(episode.status().message()))) return 0;
     // A file the full reader accepts has a header the check can read, with the same frames.
     if (episode.ok()) {
       if (!inspection.header || inspection.header->frames != episode->size()) std::abort();
@@ -32,6 +41,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   } else {
     auto header = ds::ParseEpisodeHeader(bytes, "fuzz.hdf5");
     hilumi::fuzz::AfterReaderCalls(2);
+    if (any_timeout || (!header.ok() && timed_out(header.status().message()))) return 0;
     // The header reader accepts exactly the files whose header the check can read.
     if (header.ok() != inspection.header.has_value()) std::abort();
     if (header.ok() && header->frames != inspection.header->frames) std::abort();
