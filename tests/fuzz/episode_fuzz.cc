@@ -13,7 +13,9 @@
 #include "hilumi/dataset/hdf5_episode.h"
 
 extern "C" int LLVMFuzzerInitialize(int* /*argc*/, char*** /*argv*/) {
-  hilumi::fuzz::InstallChildHooks(/*deadline_ms=*/3000);
+  // Generous: a child killed at its deadline while ASan still prints leaves a torn report
+  // (seen twice under load at 3 s); a hanging input then costs 20 s, which is rare.
+  hilumi::fuzz::InstallChildHooks(/*deadline_ms=*/20000);
   return 0;
 }
 

@@ -493,7 +493,7 @@ TEST_F(IsolatedReaderTest, TheLibhdf5CrashesFoundByTheFuzzerAreContained) {
     EXPECT_FALSE(ParseEpisode(*bytes, "regression").ok());
     ++files;
   }
-  EXPECT_GE(files, 7u);
+  EXPECT_GE(files, 8u);
 }
 
 }  // namespace
