@@ -37,6 +37,7 @@ namespace {
 using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 namespace topics = transport::topics;
+using testing::AddSitesWithStations;
 using testing::StandInStation;
 const Actor kAdmin{"admin:test"};
 
@@ -78,21 +79,6 @@ class CoordinatorTest : public ::testing::Test {
     auto p = transport::Participant::Create(o);
     EXPECT_TRUE(p.ok());
     return p.ok() ? std::move(*p) : nullptr;
-  }
-
-  // Adds each site to `c` with one station, "<site>/st1"; false if any of it failed.
-  static bool AddSitesWithStations(Coordinator& c, std::initializer_list<const char*> sites) {
-    bool ok = true;
-    for (const char* site : sites) {
-      SiteSpec spec;
-      spec.name = site;
-      const Status added = c.AddSite(spec);
-      const Status enrolled = c.EnrollStation(std::string(site) + "/st1", site);
-      EXPECT_TRUE(added.ok()) << added.ToString();
-      EXPECT_TRUE(enrolled.ok()) << enrolled.ToString();
-      ok = ok && added.ok() && enrolled.ok();
-    }
-    return ok;
   }
 
   uint32_t PlanAndStart(uint32_t budget, uint32_t lease_frames = 10) {

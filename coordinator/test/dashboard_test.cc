@@ -21,6 +21,7 @@ namespace hilumi::coordinator {
 namespace {
 
 namespace fs = std::filesystem;
+using testing::AddSitesWithStations;
 using testing::StandInStation;
 const Actor kAdmin{"admin:test"};
 
@@ -57,12 +58,7 @@ TEST(DashboardTest, HeadlessChromiumRendersTheRoundItsSitesProgressStationsAndQu
   o.admin_token = "dash-token";
   auto c = Coordinator::Create(**p, o);
   ASSERT_TRUE(c.ok()) << c.status().ToString();
-  for (const char* site : {"lab-a", "lab-b"}) {
-    SiteSpec spec;
-    spec.name = site;
-    ASSERT_TRUE((*c)->AddSite(spec).ok());
-    ASSERT_TRUE((*c)->EnrollStation(std::string(site) + "/st1", site).ok());
-  }
+  ASSERT_TRUE(AddSitesWithStations(**c, {"lab-a", "lab-b"}));
   RoundPlan plan;
   plan.task = "stack";
   plan.budget = 20;

@@ -8,12 +8,14 @@
 
 #include <chrono>
 #include <future>
+#include <initializer_list>
 #include <memory>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <string>
 #include <vector>
 
+#include "hilumi/coordinator/coordinator.h"
 #include "hilumi/dataset/hdf5_episode.h"
 #include "hilumi/transport/request_reply.h"
 #include "hilumi/transport/segment_transfer.h"
@@ -122,6 +124,22 @@ class StandInStation {
   std::unique_ptr<transport::SegmentSender> sender_;
   std::unique_ptr<transport::Publisher<msg::LeaseReturn>> returns_;
 };
+
+// Adds each site to `c` with one station, "<site>/st1"; false if any of it failed
+// (each failure is also reported as a test failure).
+inline bool AddSitesWithStations(Coordinator& c, std::initializer_list<const char*> sites) {
+  bool ok = true;
+  for (const char* site : sites) {
+    SiteSpec spec;
+    spec.name = site;
+    const Status added = c.AddSite(spec);
+    const Status enrolled = c.EnrollStation(std::string(site) + "/st1", site);
+    EXPECT_TRUE(added.ok()) << added.ToString();
+    EXPECT_TRUE(enrolled.ok()) << enrolled.ToString();
+    ok = ok && added.ok() && enrolled.ok();
+  }
+  return ok;
+}
 
 }  // namespace hilumi::coordinator::testing
 
