@@ -4,6 +4,7 @@
 #include <httplib.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstdio>
 #include <filesystem>
@@ -14,6 +15,7 @@
 #include <optional>
 #include <set>
 #include <type_traits>
+#include <vector>
 
 #include "dashboard.h"
 #include "hilumi/base/file_util.h"
@@ -525,6 +527,17 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
       return mismatch("episode id", e.episode_id, m.episode());
     }
     if (e.station != m.station()) return mismatch("station", e.station, m.station());
+    if (e.task != m.task()) return mismatch("task", e.task, m.task());
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      // An unknown round is the ledger's to refuse, below.
+      auto info = ledger_->Round(m.round());
+      if (info.ok() && info->plan.task != m.task()) {
+        return InvalidArgumentError(what + ": its task is " + m.task() + "; round " +
+                                    std::to_string(m.round()) + " collects task " +
+                                    info->plan.task);
+      }
+    }
     if (header.frames != m.frame_count()) {
       return mismatch("frame count", std::to_string(header.frames),
                       std::to_string(m.frame_count()));
@@ -820,9 +833,78 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
       }
       round[std::string(dataset::EpisodeStreamName(s))] = {{"frames", frames}, {"sites", sites}};
     }
+    nlohmann::json unions = nlohmann::json::object();
+    for (EpisodeStream s : {EpisodeStream::kAdvantage, EpisodeStream::kPolicy}) {
+      HILUMI_ASSIGN_OR_RETURN(nlohmann::json u, WriteUnion(r, s));
+      unions[std::string(dataset::EpisodeStreamName(s))] = std::move(u);
+    }
+    round["union"] = std::move(unions);
     return WriteFileAtomically(
         options_.data_dir + "/rounds/" + std::to_string(r.round) + "/round.json",
         round.dump(2) + "\n");
+  }
+
+  // rounds/<r>/union/<stream>/: the cumulative union of that stream over every round of r's
+  // task that reached READY (or went on to TRAINING or DONE) up to and including r, as one
+  // flat dataset of hard links (copies across file systems) with its own manifest.json,
+  // built from the rounds' site manifests (nothing is hashed again). Segment ids are unique
+  // in the ledger, so the file names cannot clash. Safe to run again after a crash: files
+  // already in place are kept, stray ones removed. Returns its entry for round.json
+  // (mutex_ held; r's site manifests are written).
+  Result<nlohmann::json> WriteUnion(const RoundInfo& r, EpisodeStream s) {
+    const std::string stream(dataset::EpisodeStreamName(s));
+    HILUMI_ASSIGN_OR_RETURN(const std::vector<RoundInfo> rounds, ledger_->Rounds());
+    dataset::Manifest u;
+    u.name = "r" + std::to_string(r.round) + "-" + stream + "-union";
+    std::vector<uint32_t> members;
+    std::map<std::string, std::string> sources;  // union file name -> where it is
+    for (const RoundInfo& j : rounds) {
+      const bool finished =
+          j.phase == Phase::kReady || j.phase == Phase::kTraining || j.phase == Phase::kDone;
+      if (j.round > r.round || j.plan.task != r.plan.task || (j.round != r.round && !finished)) {
+        continue;
+      }
+      members.push_back(j.round);
+      for (const std::string& site : j.plan.sites) {
+        const std::string dir = SiteDir(j.round, s, site);
+        auto m = dataset::ReadManifest(dir);
+        if (!m.ok()) {
+          return InternalError("round " + std::to_string(r.round) + ": the " + stream +
+                               " union needs round " + std::to_string(j.round) +
+                               "'s manifest: " + m.status().message());
+        }
+        for (dataset::ManifestEntry& e : m->episodes) {
+          if (!sources.emplace(e.file, dir + "/" + e.file).second) {
+            return InternalError("round " + std::to_string(r.round) + ": " + e.file +
+                                 " is in two rounds' " + stream + " datasets");
+          }
+          u.total_frames += e.frames;
+          u.episodes.push_back(std::move(e));
+        }
+      }
+    }
+    std::sort(u.episodes.begin(), u.episodes.end(),
+              [](const auto& a, const auto& b) { return a.file < b.file; });
+    const fs::path dir =
+        fs::path(options_.data_dir) / "rounds" / std::to_string(r.round) / "union" / stream;
+    std::error_code ec;
+    fs::create_directories(dir, ec);
+    if (ec) return UnavailableError("cannot create " + dir.string() + ": " + ec.message());
+    std::vector<fs::path> stray;
+    for (const auto& f : fs::directory_iterator(dir, ec)) {
+      const std::string name = f.path().filename().string();
+      if (name != dataset::kManifestFileName && !sources.count(name)) stray.push_back(f.path());
+    }
+    if (ec) return UnavailableError("cannot list " + dir.string() + ": " + ec.message());
+    for (const fs::path& f : stray) fs::remove_all(f, ec);
+    for (const dataset::ManifestEntry& e : u.episodes) {
+      HILUMI_RETURN_IF_ERROR(Place(sources[e.file], (dir / e.file).string(), e.sha256).status());
+    }
+    HILUMI_RETURN_IF_ERROR(dataset::WriteManifest(dir.string(), u));
+    return nlohmann::json{{"dir", fs::relative(dir, options_.data_dir).string()},
+                          {"rounds", members},
+                          {"frames", u.total_frames},
+                          {"episodes", u.episodes.size()}};
   }
 
   void PublishState() {

@@ -16,6 +16,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <set>
 #include <string>
 #include <thread>
 #include <vector>
@@ -166,6 +167,103 @@ TEST_F(CoordinatorTest, TwoSitesFillARoundExactlyAndItBecomesReadyWithManifests)
   EXPECT_EQ((*json)["advantage"]["frames"], 24);
   EXPECT_EQ((*json)["policy"]["frames"], 24);
   EXPECT_EQ((*json)["advantage"]["sites"]["a"]["frames"], 12);
+}
+
+// Rounds 1 (stack), 2 (stack, aborted), 3 (wipe) and 4 (stack) in turn: each
+// ready round's union directory per stream holds every ready round of its task
+// so far, as a dataset that passes the checks; a segment of another task than
+// its round's is refused.
+TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne) {
+  auto sp = Join();
+  StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
+  StandInStation b(*sp, "b", "b/st1", dir_ + "/station");
+  int n = 0;
+  // Plans and starts a round of `task` over sites a and b, fills it and waits for READY.
+  auto run_round = [&](const std::string& task, uint32_t budget) -> uint32_t {
+    RoundPlan p;
+    p.task = task;
+    p.budget = budget;
+    p.sites = {"a", "b"};
+    p.order = StreamOrder::kParallel;
+    auto r = coordinator_->Plan(p, kAdmin);
+    EXPECT_TRUE(r.ok()) << r.status().ToString();
+    if (!r.ok()) return 0;
+    EXPECT_TRUE(coordinator_->Start(*r, kAdmin).ok());
+    for (msg::Stream stream : {msg::STREAM_ADVANTAGE, msg::STREAM_POLICY}) {
+      for (StandInStation* st : {&a, &b}) {
+        st->set_task(task);
+        auto lease = st->Lease(*r, stream, budget / 2);
+        EXPECT_TRUE(lease.ok() && lease->frames_granted() == budget / 2);
+        if (!lease.ok()) return 0;
+        auto ack = st->Upload(*lease, lease->frames_granted(), "u" + std::to_string(++n));
+        EXPECT_TRUE(ack.ok() && ack->code() == msg::ACK_STORED)
+            << (ack.ok() ? ack->error() : ack.status().ToString());
+      }
+    }
+    EXPECT_TRUE(WaitUntil([&] { return coordinator_->Round(*r)->phase == Phase::kReady; }))
+        << "round " << *r << ": " << PhaseName(coordinator_->Round(*r)->phase);
+    return *r;
+  };
+  ASSERT_TRUE(AddSitesWithStations(*coordinator_, {"a", "b"}));
+  const uint32_t r1 = run_round("stack", 4);
+  RoundPlan aborted;
+  aborted.task = "stack";
+  aborted.budget = 4;
+  aborted.sites = {"a", "b"};
+  auto r2 = coordinator_->Plan(aborted, kAdmin);
+  ASSERT_TRUE(r2.ok());
+  ASSERT_TRUE(coordinator_->Abort(*r2, kAdmin, "not needed").ok());
+  const uint32_t r3 = run_round("wipe", 2);
+  // Round 4 collects stack: a wipe segment is refused, naming both tasks.
+  RoundPlan p4;
+  p4.task = "stack";
+  p4.budget = 6;
+  p4.sites = {"a", "b"};
+  p4.order = StreamOrder::kParallel;
+  auto r4 = coordinator_->Plan(p4, kAdmin);
+  ASSERT_TRUE(r4.ok());
+  ASSERT_TRUE(coordinator_->Start(*r4, kAdmin).ok());
+  a.set_task("wipe");
+  auto lease = a.Lease(*r4, msg::STREAM_ADVANTAGE, 1);
+  ASSERT_TRUE(lease.ok());
+  auto wrong = a.Upload(*lease, 1, "wrong-task");
+  ASSERT_FALSE(wrong.ok());
+  EXPECT_NE(wrong.status().message().find("its task is wipe; round 4 collects task stack"),
+            std::string::npos)
+      << wrong.status().message();
+  a.Return(*lease, 0);
+  ASSERT_TRUE(coordinator_->Abort(*r4, kAdmin, "replanned").ok());
+  const uint32_t r5 = run_round("stack", 6);
+  ASSERT_EQ(r5, 5u);
+
+  // (round, stream) -> the rounds its union must hold and their frames.
+  struct Want {
+    uint32_t round;
+    const char* stream;
+    std::vector<uint32_t> rounds;
+    size_t frames;
+  };
+  for (const Want& w : {Want{r1, "advantage", {r1}, 4}, Want{r3, "policy", {r3}, 2},
+                        Want{r5, "advantage", {r1, r5}, 10}, Want{r5, "policy", {r1, r5}, 10}}) {
+    SCOPED_TRACE("round " + std::to_string(w.round) + " " + w.stream);
+    const std::string dir =
+        dir_ + "/data/rounds/" + std::to_string(w.round) + "/union/" + w.stream;
+    const dataset::DatasetReport report = dataset::CheckDataset(dir);
+    EXPECT_TRUE(report.defects.empty()) << report.defects.front();
+    EXPECT_EQ(report.frames, w.frames);
+    auto m = dataset::ReadManifest(dir);
+    ASSERT_TRUE(m.ok()) << m.status().ToString();
+    std::set<uint32_t> rounds;
+    for (const auto& e : m->episodes) rounds.insert(static_cast<uint32_t>(e.round));
+    EXPECT_EQ(rounds, std::set<uint32_t>(w.rounds.begin(), w.rounds.end()));
+    auto summary =
+        ReadFileBytes(dir_ + "/data/rounds/" + std::to_string(w.round) + "/round.json", 1 << 20);
+    ASSERT_TRUE(summary.ok());
+    auto json = ParseJson(*summary, "round.json");
+    ASSERT_TRUE(json.ok());
+    EXPECT_EQ((*json)["union"][w.stream]["frames"], w.frames);
+    EXPECT_EQ((*json)["union"][w.stream]["rounds"].get<std::vector<uint32_t>>(), w.rounds);
+  }
 }
 
 TEST_F(CoordinatorTest, ASegmentUploadedAgainIsAcknowledgedWithoutBeingCountedTwice) {

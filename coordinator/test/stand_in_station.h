@@ -67,7 +67,7 @@ class StandInStation {
                                  std::chrono::milliseconds wait = 60s) {
     dataset::Episode e;
     e.meta.episode_id = site_ + "-" + station_.substr(station_.find('/') + 1) + "-" + tag;
-    e.meta.task = "stack";
+    e.meta.task = task_;
     e.meta.site = site_;
     e.meta.station = station_;
     e.meta.round = file_round >= 0 ? file_round : lease.round();
@@ -93,7 +93,7 @@ class StandInStation {
     m.episode(e.meta.episode_id);
     m.round(lease.round());
     m.stream(lease.stream());
-    m.task("stack");
+    m.task(task_);
     m.frame_count(frames);
     // Shared with the callback, which may still run after a wait that gave up.
     auto done = std::make_shared<std::promise<Result<msg::SegmentAck>>>();
@@ -106,6 +106,9 @@ class StandInStation {
     }
     return answer.get();
   }
+
+  // The task its segments are of ("stack" unless set).
+  void set_task(std::string task) { task_ = std::move(task); }
 
   void Return(const msg::LeaseGrant& lease, uint32_t used) {
     msg::LeaseReturn r;
@@ -120,6 +123,7 @@ class StandInStation {
 
  private:
   std::string site_, station_, dir_;
+  std::string task_ = "stack";
   std::unique_ptr<transport::Requester<msg::LeaseRequest, msg::LeaseGrant>> leases_;
   std::unique_ptr<transport::SegmentSender> sender_;
   std::unique_ptr<transport::Publisher<msg::LeaseReturn>> returns_;
