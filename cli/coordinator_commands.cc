@@ -1,6 +1,7 @@
 // `hilumi coordinator` (the round coordinator) and `hilumi admin` (the lab
 // admin's commands to it). Thin shells over coordinator/.
 #include <signal.h>
+#include <unistd.h>
 
 #include <chrono>
 #include <cstdio>
@@ -196,32 +197,55 @@ struct AdminFlags {
   bool json = false;
 };
 
-// Sends one verb and returns the result's JSON.
+// One admin connection: a participant and a requester, joined once and kept for a watch.
+class AdminSession {
+ public:
+  static Result<std::unique_ptr<AdminSession>> Open(const AdminFlags& f) {
+    auto session = std::unique_ptr<AdminSession>(new AdminSession(f));
+    if (session->token_.empty()) {
+      if (const char* env = std::getenv("HILUMI_ADMIN_TOKEN"); env != nullptr) {
+        session->token_ = env;
+      }
+    }
+    if (session->token_.empty()) {
+      return InvalidArgumentError("no admin token: give --token or set HILUMI_ADMIN_TOKEN");
+    }
+    HILUMI_ASSIGN_OR_RETURN(session->participant_, JoinDomain(f.dds, "hilumi-admin"));
+    HILUMI_ASSIGN_OR_RETURN(session->requester_,
+                            (transport::Requester<msg::AdminCommand, msg::AdminReply>::Create(
+                                *session->participant_, {f.client, transport::topics::kAdminCommand,
+                                                         transport::topics::kAdminReply})));
+    return session;
+  }
+
+  // Sends one verb and returns the result's JSON; waits at most --timeout-ms in all.
+  Result<nlohmann::json> Call(const std::string& verb, nlohmann::json args) {
+    args["token"] = token_;
+    const auto budget = std::chrono::milliseconds(f_.timeout_ms);
+    if (!requester_->WaitForServer(f_.coordinator, budget)) {
+      return UnavailableError("no coordinator '" + f_.coordinator + "' answered within " +
+                              std::to_string(f_.timeout_ms) + " ms on " + f_.dds.dds + " domain " +
+                              std::to_string(f_.dds.domain));
+    }
+    msg::AdminCommand c;
+    c.verb(verb);
+    c.args_json(args.dump());
+    HILUMI_ASSIGN_OR_RETURN(msg::AdminReply reply, requester_->Call(c, f_.coordinator, budget));
+    return ParseJson(reply.result_json(), "the coordinator's reply");
+  }
+
+ private:
+  explicit AdminSession(const AdminFlags& f) : f_(f), token_(f.token) {}
+  const AdminFlags& f_;
+  std::string token_;
+  std::unique_ptr<transport::Participant> participant_;
+  std::unique_ptr<transport::Requester<msg::AdminCommand, msg::AdminReply>> requester_;
+};
+
+// Sends one verb on a connection of its own.
 Result<nlohmann::json> Send(const AdminFlags& f, const std::string& verb, nlohmann::json args) {
-  std::string token = f.token;
-  if (token.empty()) {
-    if (const char* env = std::getenv("HILUMI_ADMIN_TOKEN"); env != nullptr) token = env;
-  }
-  if (token.empty()) {
-    return InvalidArgumentError("no admin token: give --token or set HILUMI_ADMIN_TOKEN");
-  }
-  args["token"] = token;
-  HILUMI_ASSIGN_OR_RETURN(auto participant, JoinDomain(f.dds, "hilumi-admin"));
-  HILUMI_ASSIGN_OR_RETURN(auto requester,
-                          (transport::Requester<msg::AdminCommand, msg::AdminReply>::Create(
-                              *participant, {f.client, transport::topics::kAdminCommand,
-                                             transport::topics::kAdminReply})));
-  const auto budget = std::chrono::milliseconds(f.timeout_ms);
-  if (!requester->WaitForServer(f.coordinator, budget)) {
-    return UnavailableError("no coordinator '" + f.coordinator + "' answered within " +
-                            std::to_string(f.timeout_ms) + " ms on " + f.dds.dds + " domain " +
-                            std::to_string(f.dds.domain));
-  }
-  msg::AdminCommand c;
-  c.verb(verb);
-  c.args_json(args.dump());
-  HILUMI_ASSIGN_OR_RETURN(msg::AdminReply reply, requester->Call(c, f.coordinator, budget));
-  return ParseJson(reply.result_json(), "the coordinator's reply");
+  HILUMI_ASSIGN_OR_RETURN(auto session, AdminSession::Open(f));
+  return session->Call(verb, std::move(args));
 }
 
 std::string Table(const nlohmann::json& rounds) {
@@ -265,6 +289,95 @@ std::string StatusText(const nlohmann::json& r) {
     }
   }
   return out;
+}
+
+// A number of a JSON answer for a table: null (none yet) is "-".
+std::string Num(const nlohmann::json& v, const char* fmt) {
+  if (!v.is_number()) return "-";
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), fmt, v.get<double>());
+  return buf;
+}
+
+// round status --watch: the round line, then per site and stream the ledger's counts next to
+// what the stations say (docs/coordinator.md, "Watching a round").
+std::string WatchText(const nlohmann::json& r) {
+  const std::time_t now = std::time(nullptr);
+  char when[32];
+  std::strftime(when, sizeof(when), "%H:%M:%S UTC", std::gmtime(&now));
+  char head[256];
+  std::snprintf(head, sizeof(head), "round %u  %s  %s  B=%u  D^A %u/%u  D^P %u/%u  %s\n",
+                r.value("round", 0u), r.value("task", "").c_str(), r.value("phase", "").c_str(),
+                r.value("budget_frames", 0u), r.value("stored_advantage", 0u),
+                r.value("budget_frames", 0u), r.value("stored_policy", 0u),
+                r.value("budget_frames", 0u), when);
+  std::string out = head;
+  out += "site         stream     share   leased  recorded  uploaded  ms/frame  trig/min  online\n";
+  for (const auto& site : r.value("progress", nlohmann::json::array())) {
+    for (const char* stream : {"advantage", "policy"}) {
+      const auto& p = site[stream];
+      const nlohmann::json live = site.contains("live") ? site["live"][stream] : nlohmann::json();
+      char line[256];
+      std::snprintf(
+          line, sizeof(line), "%-12s %-10s %-7u %-7u %-9s %-9u %-9s %-9s %s\n",
+          site.value("site", "").substr(0, 12).c_str(), stream, p.value("share", 0u),
+          p.value("reserved", 0u), Num(live.value("recorded", nlohmann::json()), "%.0f").c_str(),
+          p.value("stored", 0u), Num(live.value("ms_per_frame", nlohmann::json()), "%.1f").c_str(),
+          Num(live.value("triggers_per_min", nlohmann::json()), "%.0f").c_str(),
+          Num(live.value("stations_online", nlohmann::json()), "%.0f").c_str());
+      out += line;
+    }
+  }
+  return out;
+}
+
+// Re-asks round.status every `interval_ms` and redraws (a TTY) or prints a block per refresh
+// (a pipe; with --json one JSON line each). Ends when the round is ready, training, done or
+// aborted (exit 0), on SIGINT/SIGTERM (exit 0), or when the coordinator has not answered for
+// `give_up_ms` (exit 1).
+int WatchRound(const AdminFlags& f, uint32_t round, int interval_ms, int give_up_ms) {
+  sigset_t stop;
+  sigemptyset(&stop);
+  sigaddset(&stop, SIGINT);
+  sigaddset(&stop, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &stop, nullptr);
+  auto session = AdminSession::Open(f);
+  if (!session.ok()) return Fail("admin round status --watch", session.status());
+  const bool tty = isatty(STDOUT_FILENO) == 1;
+  auto last_answer = std::chrono::steady_clock::now();
+  while (true) {
+    Result<nlohmann::json> r = (*session)->Call("round.status", {{"round", round}});
+    if (r.ok()) {
+      last_answer = std::chrono::steady_clock::now();
+      if (f.json) {
+        std::printf("%s\n", r->dump().c_str());
+      } else {
+        std::printf("%s%s%s", tty ? "\033[H\033[2J" : "", WatchText(*r).c_str(), tty ? "" : "\n");
+      }
+      std::fflush(stdout);
+      const std::string phase = r->value("phase", "");
+      if (phase == "ready" || phase == "training" || phase == "done" || phase == "aborted") {
+        return kExitOk;
+      }
+    } else if (r.status().code() != StatusCode::kUnavailable &&
+               r.status().code() != StatusCode::kDeadlineExceeded) {
+      return Fail("admin round status --watch", r.status());  // unknown round, wrong token
+    } else {
+      const auto quiet = std::chrono::duration_cast<std::chrono::milliseconds>(
+                             std::chrono::steady_clock::now() - last_answer)
+                             .count();
+      std::fprintf(stderr, "hilumi admin round status --watch: %s (no answer for %lld ms)\n",
+                   r.status().message().c_str(), static_cast<long long>(quiet));
+      if (quiet >= give_up_ms) {
+        return Fail("admin round status --watch",
+                    UnavailableError("the coordinator has not answered for " +
+                                     std::to_string(quiet) + " ms; giving up"));
+      }
+    }
+    const timespec wait{interval_ms / 1000, (interval_ms % 1000) * 1000000L};
+    const int sig = sigtimedwait(&stop, nullptr, &wait);
+    if (sig == SIGINT || sig == SIGTERM) return kExitOk;
+  }
 }
 
 int Print(const AdminFlags& f, const std::string& what, const Result<nlohmann::json>& r,
@@ -447,9 +560,25 @@ void AddCoordinatorCommands(CLI::App& root, Commands& out) {
   }
   {
     auto n = std::make_shared<uint32_t>(0);
-    CLI::App* sub = round->add_subcommand("status", "one round: shares, progress, phase changes");
+    auto watch = std::make_shared<bool>(false);
+    auto interval = std::make_shared<int>(2000);
+    auto give_up = std::make_shared<int>(60000);
+    CLI::App* sub = round->add_subcommand(
+        "status",
+        "one round: shares, progress, phase changes; with --watch a live table per site and\n"
+        "stream (share, leased, recorded by the stations, uploaded, collection ms per recorded\n"
+        "frame, triggers per minute, stations online) until the round is ready or aborted");
     sub->add_option("round", *n, "round number")->required();
-    out.push_back({sub, [af, n] {
+    sub->add_flag("--watch", *watch, "refresh until the round ends (Ctrl-C stops)");
+    sub->add_option("--interval-ms", *interval, "refresh period of --watch")
+        ->check(CLI::Range(100, 3600000))
+        ->capture_default_str();
+    sub->add_option("--give-up-ms", *give_up,
+                    "--watch exits 1 once the coordinator has not answered for this long")
+        ->check(CLI::Range(1000, 86400000))
+        ->capture_default_str();
+    out.push_back({sub, [af, n, watch, interval, give_up] {
+                     if (*watch) return WatchRound(*af, *n, *interval, *give_up);
                      return Print(*af, "round status", Send(*af, "round.status", {{"round", *n}}),
                                   StatusText);
                    }});
@@ -488,21 +617,94 @@ void AddCoordinatorCommands(CLI::App& root, Commands& out) {
                  }});
   CLI::App* station = admin->add_subcommand("station", "stations");
   station->require_subcommand(1);
-  out.push_back({station->add_subcommand("list", "enrolled stations"), [af] {
-                   return Print(*af, "station list",
-                                Send(*af, "station.list", nlohmann::json::object()),
-                                [](const nlohmann::json& j) {
-                                  std::string t = "station                        site\n";
-                                  for (const auto& s : j["stations"]) {
-                                    char line[160];
-                                    std::snprintf(line, sizeof(line), "%-30s %s\n",
-                                                  s.value("station", "").c_str(),
-                                                  s.value("site", "").c_str());
-                                    t += line;
-                                  }
-                                  return t;
-                                });
-                 }});
+  out.push_back(
+      {station->add_subcommand("list",
+                               "enrolled stations, and stations heard but not enrolled, with "
+                               "what each last announced (hilumi/station_status)"),
+       [af] {
+         return Print(
+             *af, "station list", Send(*af, "station.list", nlohmann::json::object()),
+             [](const nlohmann::json& j) {
+               std::string t =
+                   "station                        site         enrolled online state      "
+                   "round stream     recorded spooled acked\n";
+               for (const auto& s : j["stations"]) {
+                 char line[256];
+                 const bool heard = !s["state"].is_null();
+                 std::snprintf(
+                     line, sizeof(line), "%-30s %-12s %-8s %-6s %-10s %-5s %-10s %-8s %-7s %s\n",
+                     s.value("station", "").c_str(), s.value("site", "").substr(0, 12).c_str(),
+                     s.value("enrolled", false) ? "yes" : "NO",
+                     s.value("online", false) ? "yes" : "no",
+                     heard ? s.value("state", "").c_str() : "never heard",
+                     heard ? std::to_string(s.value("round", 0u)).c_str() : "-",
+                     heard ? s.value("stream", "").c_str() : "-",
+                     Num(s.value("frames_recorded", nlohmann::json()), "%.0f").c_str(),
+                     Num(s.value("frames_spooled", nlohmann::json()), "%.0f").c_str(),
+                     Num(s.value("frames_acked", nlohmann::json()), "%.0f").c_str());
+                 t += line;
+               }
+               return t;
+             });
+       }});
+  CLI::App* server = admin->add_subcommand("server", "inference servers");
+  server->require_subcommand(1);
+  out.push_back(
+      {server->add_subcommand("list",
+                              "inference servers the coordinator hears (hilumi/server_status): "
+                              "state, models, queue, latency; lost after 3 silent heartbeats"),
+       [af] {
+         return Print(*af, "server list", Send(*af, "server.list", nlohmann::json::object()),
+                      [](const nlohmann::json& j) {
+                        if (j["servers"].empty()) return std::string("no inference server heard\n");
+                        std::string t =
+                            "server               alive state     queue     latency ms  policy / "
+                            "advantage versions\n";
+                        for (const auto& s : j["servers"]) {
+                          std::string versions;
+                          for (const auto& v : s["policy_versions"])
+                            versions += v.get<std::string>() + " ";
+                          versions += "/";
+                          for (const auto& v : s["advantage_versions"])
+                            versions += " " + v.get<std::string>();
+                          char line[512];
+                          std::snprintf(line, sizeof(line), "%-20s %-5s %-9s %-9s %-11s %s\n",
+                                        s.value("server", "").substr(0, 20).c_str(),
+                                        s.value("alive", false) ? "yes" : "LOST",
+                                        s.value("state", "").c_str(),
+                                        (std::to_string(s.value("queue_depth", 0u)) + "/" +
+                                         std::to_string(s.value("capacity", 0u)))
+                                            .c_str(),
+                                        Num(s["mean_latency_ms"], "%.1f").c_str(),
+                                        versions.c_str());
+                          t += line;
+                        }
+                        return t;
+                      });
+       }});
+  CLI::App* trigger = admin->add_subcommand("trigger", "operator cues");
+  trigger->require_subcommand(1);
+  out.push_back(
+      {trigger->add_subcommand("list", "the latest triggers the stations announced, newest first"),
+       [af] {
+         return Print(
+             *af, "trigger list", Send(*af, "trigger.list", nlohmann::json::object()),
+             [](const nlohmann::json& j) {
+               if (j["triggers"].empty()) return std::string("no trigger heard\n");
+               std::string t =
+                   "site/station                   frame    kind       score     threshold\n";
+               for (const auto& e : j["triggers"]) {
+                 char line[256];
+                 std::snprintf(line, sizeof(line), "%-30s %-8s %-10s %-9s %s\n",
+                               (e.value("site", "") + "/" + e.value("station", "")).c_str(),
+                               std::to_string(e.value("frame", 0ull)).c_str(),
+                               e.value("kind", "").c_str(), Num(e["score"], "%.4f").c_str(),
+                               Num(e["threshold"], "%.4f").c_str());
+                 t += line;
+               }
+               return t;
+             });
+       }});
 }
 
 }  // namespace hilumi::cli

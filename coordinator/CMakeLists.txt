@@ -15,9 +15,9 @@ hilumi_strict_warnings(hilumi_coordinator)
 
 if(HILUMI_BUILD_TRANSPORT)
   pkg_check_modules(CPP_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
-  target_sources(hilumi_coordinator PRIVATE src/coordinator.cc src/dashboard.cc)
+  target_sources(hilumi_coordinator PRIVATE src/coordinator.cc src/dashboard.cc src/fleet.cc)
   target_link_libraries(hilumi_coordinator PUBLIC hilumi_transport hilumi_msg
-                        PRIVATE hilumi_metrics nlohmann_json::nlohmann_json
+                        PRIVATE hilumi_inference hilumi_metrics nlohmann_json::nlohmann_json
                                 PkgConfig::CPP_HTTPLIB)
 endif()
 
@@ -28,7 +28,7 @@ if(HILUMI_BUILD_TESTS)
   target_include_directories(hilumi_coordinator_test PRIVATE src)
   if(HILUMI_BUILD_TRANSPORT)
     find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
-    target_sources(hilumi_coordinator_test PRIVATE test/coordinator_test.cc)
+    target_sources(hilumi_coordinator_test PRIVATE test/coordinator_test.cc test/fleet_test.cc)
     target_link_libraries(hilumi_coordinator_test PRIVATE opencv_core opencv_imgcodecs
                           PkgConfig::CPP_HTTPLIB)
     # The coordinator as a process, killed and restarted while stations upload over DDS.

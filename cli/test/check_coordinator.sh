@@ -3,7 +3,9 @@
 # a coordinator from a config with two sites (one with a collection window)
 # and their stations; admin commands with a wrong token refused, a round
 # planned, started, paused with a cause, shown by `round status` (text and
-# --json) and `round list`; sites and stations listed; a coordinator
+# --json) and `round list`; sites and stations listed; an inference server
+# in `server list`; `round status --watch` into a pipe ending by itself when
+# the round is aborted; a coordinator
 # restarted on the same ledger keeps the round and raises the epoch; /healthz
 # and /metrics (checked by promtool); and
 # refusals: a config typo with its line, a missing --db, an unknown round.
@@ -78,7 +80,53 @@ PY
 "$bin" admin "${d[@]}" round list | grep -q '^1 *paused *stack *10' || fail "round list"
 "$bin" admin "${d[@]}" site list > "$work/sites.txt"
 grep -q '^tokyo  *540  *08:00-18:00$' "$work/sites.txt" || fail "site list: $(cat "$work/sites.txt")"
-"$bin" admin "${d[@]}" station list | grep -q '^zurich/st1  *zurich$' || fail "station list"
+"$bin" admin "${d[@]}" station list > "$work/stations.txt"
+grep -q '^zurich/st1  *zurich  *yes  *no  *never heard' "$work/stations.txt" ||
+  fail "station list: $(cat "$work/stations.txt")"
+# An inference server on the same domain is listed once its status is heard.
+"$bin" serve --backend synthetic --server-id check-gpu --policy-version v1 "${d[@]}" \
+  > "$work/serve.log" 2>&1 &
+serve=$!
+for _ in $(seq 1 100); do
+  "$bin" admin "${d[@]}" server list > "$work/servers.txt" 2>&1
+  grep -q '^check-gpu  *yes  *serving  *0/64 .* v1 /$' "$work/servers.txt" && break
+  sleep 0.1
+done
+grep -q '^check-gpu  *yes  *serving' "$work/servers.txt" ||
+  fail "server list: $(cat "$work/servers.txt")"
+kill -TERM $serve
+wait $serve
+"$bin" admin "${d[@]}" trigger list | grep -q '^no trigger heard$' || fail "trigger list"
+# round status --watch on a terminal (tmux, as an admin sees it): redrawn in place, so after
+# several refreshes the screen holds one table, not a scroll of them.
+sock="$work/tmux.sock"
+tmux -S "$sock" new-session -d -x 110 -y 24 \
+  "HILUMI_ADMIN_TOKEN=$HILUMI_ADMIN_TOKEN '$bin' admin --domain 129 round status 1 --watch --interval-ms 200 2> '$work/tty_err.txt'; sleep 30" ||
+  fail "tmux would not start"
+sleep 2
+tmux -S "$sock" capture-pane -p > "$work/screen.txt"
+tmux -S "$sock" kill-server
+[ "$(grep -c '^site  *stream  *share' "$work/screen.txt")" -eq 1 ] &&
+  grep -q '^round 1  stack  paused  B=10  D^A 0/10  D^P 0/10  [0-9:]* UTC$' "$work/screen.txt" &&
+  [ "$(grep -c '^[a-z]*  *\(advantage\|policy\)  ' "$work/screen.txt")" -eq 4 ] ||
+  fail "round status --watch on a terminal: $(cat "$work/screen.txt" "$work/tty_err.txt")"
+# round status --watch into a pipe: a block per refresh, until the round ends by itself.
+timeout 20 "$bin" admin "${d[@]}" round status 1 --watch --interval-ms 200 > "$work/watch.txt" &
+watch=$!
+sleep 1.5
+"$bin" admin "${d[@]}" round resume 1 > /dev/null || fail "round resume"
+"$bin" admin "${d[@]}" round abort 1 --cause "watch check" > /dev/null || fail "round abort"
+wait $watch
+rc=$?
+[ $rc -eq 0 ] || fail "round status --watch did not end by itself when the round was aborted (exit $rc)"
+[ "$(grep -c '^site  *stream  *share  *leased  *recorded  *uploaded  *ms/frame  *trig/min  *online$' "$work/watch.txt")" -ge 3 ] ||
+  fail "round status --watch printed fewer than 3 refreshes: $(cat "$work/watch.txt")"
+grep -q '^round 1  stack  paused  B=10' "$work/watch.txt" && grep -q '^round 1  stack  aborted  B=10' "$work/watch.txt" &&
+  grep -q '^zurich  *policy  *5  *0  *0  *0  *-  *0  *0$' "$work/watch.txt" ||
+  fail "round status --watch: $(cat "$work/watch.txt")"
+"$bin" admin "${d[@]}" round status 9 --watch > /dev/null 2> "$work/err.txt"
+[ $? -eq 2 ] && grep -q "there is no round 9" "$work/err.txt" ||
+  fail "round status --watch of an unknown round: $(cat "$work/err.txt")"
 "$bin" admin "${d[@]}" round start 9 > /dev/null 2> "$work/err.txt"
 [ $? -eq 2 ] && grep -q "there is no round 9" "$work/err.txt" ||
   fail "an unknown round: $(cat "$work/err.txt")"
@@ -90,7 +138,7 @@ grep -q '^coordinator coordinator epoch=1 ' "$work/coord.log" || fail "first epo
 start
 grep -q '^coordinator coordinator epoch=2 ' "$work/coord.log" ||
   fail "the restarted coordinator did not raise the epoch: $(head -1 "$work/coord.log")"
-"$bin" admin "${d[@]}" --json round status 1 | grep -q '"phase":"paused"' ||
+"$bin" admin "${d[@]}" --json round status 1 | grep -q '"phase":"aborted"' ||
   fail "the restarted coordinator lost the round"
 timeout 20 "$bin" coordinator --config "$work/coordinator.yaml" --db "$work/ledger.db" \
   --data "$work/data" "${d[@]}" > /dev/null 2> "$work/err.txt"

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <limits>
@@ -18,11 +19,13 @@
 #include <vector>
 
 #include "dashboard.h"
+#include "fleet.h"
 #include "hilumi/base/file_util.h"
 #include "hilumi/base/json.h"
 #include "hilumi/base/sha256.h"
 #include "hilumi/dataset/hdf5_episode.h"
 #include "hilumi/dataset/manifest.h"
+#include "hilumi/inference/pool_client.h"
 #include "hilumi/metrics/http_endpoint.h"
 #include "hilumi/metrics/registry.h"
 #include "hilumi/transport/request_reply.h"
@@ -181,6 +184,24 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
                       reply.result_json(*out);
                       (void)h.Send(std::move(reply));
                     })));
+    // The fleet: servers (a directory like the stations' pool clients keep), stations'
+    // statuses and operator cues, for the admin verbs and the dashboard.
+    HILUMI_ASSIGN_OR_RETURN(servers_, inference::ServerDirectory::Create(participant_));
+    transport::SubscriberCallbacks<msg::StationStatus> sc;
+    sc.on_sample = [weak](const msg::StationStatus& st, const transport::SampleInfo&) {
+      if (auto self = weak.lock()) self->fleet_.OnStatus(st, Clock::now());
+    };
+    sc.on_instance_gone = [weak](const msg::StationStatus& last, transport::InstanceState) {
+      if (auto self = weak.lock()) self->fleet_.OnGone(last.station_key());
+    };
+    HILUMI_ASSIGN_OR_RETURN(station_status_, participant_.CreateSubscriber<msg::StationStatus>(
+                                                 topics::kStationStatus, sc));
+    transport::SubscriberCallbacks<msg::OperatorEvent> oc;
+    oc.on_sample = [weak](const msg::OperatorEvent& e, const transport::SampleInfo&) {
+      if (auto self = weak.lock()) self->fleet_.OnEvent(e, Clock::now(), transport::UnixNanos());
+    };
+    HILUMI_ASSIGN_OR_RETURN(operator_events_, participant_.CreateSubscriber<msg::OperatorEvent>(
+                                                  topics::kOperatorEvent, oc));
     HILUMI_RETURN_IF_ERROR(SetUpMetrics());
     if (options_.http_port >= 0) {
       std::weak_ptr<Impl> self = weak_from_this();
@@ -399,6 +420,9 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
     admin_.reset();
     leases_.reset();
     returns_.reset();
+    station_status_.reset();
+    operator_events_.reset();
+    servers_.reset();
     // Then the ledger is closed here, not when the last reference goes (a tick running now
     // holds one): once the Coordinator is destroyed, its ledger is closed and its lock
     // released, so a new one can open it at once. Every later tick sees stopped_.
@@ -995,6 +1019,10 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
   std::unique_ptr<transport::Subscriber<msg::LeaseReturn>> returns_;
   std::unique_ptr<transport::SegmentReceiver> receiver_;
   std::unique_ptr<transport::Replier<msg::AdminCommand, msg::AdminReply>> admin_;
+  FleetView fleet_;  // thread-safe on its own; not guarded by mutex_
+  std::shared_ptr<inference::ServerDirectory> servers_;
+  std::unique_ptr<transport::Subscriber<msg::StationStatus>> station_status_;
+  std::unique_ptr<transport::Subscriber<msg::OperatorEvent>> operator_events_;
 
   friend class Coordinator;
 };
@@ -1037,6 +1065,63 @@ nlohmann::json RoundJson(const RoundInfo& r, const RoundProgress* p) {
   }
   return j;
 }
+
+const char* StationStateName(msg::StationState s) {
+  switch (s) {
+    case msg::STATION_IDLE:
+      return "idle";
+    case msg::STATION_OBSERVING:
+      return "observing";
+    case msg::STATION_RECORDING:
+      return "recording";
+    case msg::STATION_UPLOADING:
+      return "uploading";
+    case msg::STATION_FAULT:
+      return "fault";
+  }
+  return "unknown";
+}
+
+const char* ServerStateName(msg::ServerState s) {
+  switch (s) {
+    case msg::SERVER_LOADING:
+      return "loading";
+    case msg::SERVER_SERVING:
+      return "serving";
+    case msg::SERVER_DRAINING:
+      return "draining";
+  }
+  return "unknown";
+}
+
+const char* StreamMsgName(msg::Stream s) {
+  switch (s) {
+    case msg::STREAM_BASE:
+      return "base";
+    case msg::STREAM_ADVANTAGE:
+      return "advantage";
+    case msg::STREAM_POLICY:
+      return "policy";
+  }
+  return "unknown";
+}
+
+const char* TriggerKindName(msg::TriggerKind k) {
+  switch (k) {
+    case msg::TRIGGER_NONE:
+      return "none";
+    case msg::TRIGGER_POLICY:
+      return "policy";
+    case msg::TRIGGER_ADVANTAGE:
+      return "advantage";
+    case msg::TRIGGER_MANUAL:
+      return "manual";
+  }
+  return "unknown";
+}
+
+// JSON has no NaN: null stands for "none yet".
+nlohmann::json Number(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
 
 // `text` fit for one log line: at most 64 characters, control characters as '?' (a verb from
 // HTTP must not write lines of its own into the log).
@@ -1177,7 +1262,57 @@ Result<std::string> Coordinator::Impl::Admin(const std::string& verb, const std:
     }
     j["rebalances"] = mv;
     j["epoch"] = ledger_->epoch();
+    // What the stations say, next to what the ledger counts.
+    const auto now = Clock::now();
+    for (auto& site : j["progress"]) {
+      nlohmann::json live = nlohmann::json::object();
+      for (msg::Stream stream : {msg::STREAM_ADVANTAGE, msg::STREAM_POLICY}) {
+        const FleetView::SiteLive l = fleet_.Site(site["site"], round, stream, now);
+        live[StreamMsgName(stream)] = {{"recorded", l.recorded},
+                                       {"collecting_ms", l.collecting_ms},
+                                       {"ms_per_frame", Number(l.ms_per_frame)},
+                                       {"triggers_per_min", l.triggers_per_min},
+                                       {"stations_online", l.online}};
+      }
+      site["live"] = std::move(live);
+    }
     return j.dump();
+  }
+  if (verb == "server.list") {
+    nlohmann::json list = nlohmann::json::array();
+    for (const inference::ServerView& v : servers_->Servers()) {
+      const msg::ServerStatus& st = v.status;
+      list.push_back({{"server", st.server_id()},
+                      {"host", st.host()},
+                      {"backend", st.backend()},
+                      {"state", ServerStateName(st.state())},
+                      {"alive", v.alive},
+                      {"silent_ms", v.silent_ms},
+                      {"policy_versions", st.policy_versions()},
+                      {"advantage_versions", st.advantage_versions()},
+                      {"queue_depth", st.queue_depth()},
+                      {"capacity", st.capacity()},
+                      {"max_batch", st.max_batch()},
+                      {"mean_latency_ms", Number(st.mean_latency_ms())},
+                      {"metrics_url", st.metrics_url()}});
+    }
+    return nlohmann::json{{"servers", list}}.dump();
+  }
+  if (verb == "trigger.list") {
+    nlohmann::json list = nlohmann::json::array();
+    for (const FleetView::Trigger& t : fleet_.RecentTriggers()) {
+      const msg::OperatorEvent& e = t.event;
+      list.push_back({{"site", e.id().site()},
+                      {"station", e.id().station()},
+                      {"episode", e.id().episode()},
+                      {"frame", e.id().frame()},
+                      {"kind", TriggerKindName(e.trigger().kind())},
+                      {"score", Number(e.trigger().score())},
+                      {"threshold", Number(e.trigger().threshold())},
+                      {"message", e.message()},
+                      {"heard_ns", t.heard_ns}});
+    }
+    return nlohmann::json{{"triggers", list}}.dump();
   }
   if (verb == "round.list") {
     HILUMI_ASSIGN_OR_RETURN(auto rounds, ledger_->Rounds());
@@ -1204,14 +1339,44 @@ Result<std::string> Coordinator::Impl::Admin(const std::string& verb, const std:
   if (verb == "station.list") {
     HILUMI_ASSIGN_OR_RETURN(auto stations, ledger_->Stations());
     nlohmann::json list = nlohmann::json::array();
-    for (const auto& [station, site] : stations) {
-      list.push_back({{"station", station}, {"site", site}});
-    }
+    // Enrolled stations with what they last said (a station's status key is
+    // "<site>/<station>"; enrolled ids are that key), then stations heard but not enrolled.
+    std::map<std::string, FleetView::StationSeen> heard = fleet_.Stations();
+    const auto now = Clock::now();
+    auto entry = [&](const std::string& station, const std::string& site, bool enrolled) {
+      nlohmann::json j = {{"station", station}, {"site", site}, {"enrolled", enrolled}};
+      auto it = heard.find(station);
+      if (it == heard.end()) {
+        j["online"] = false;
+        j["state"] = nullptr;
+        return j;
+      }
+      const msg::StationStatus& st = it->second.status;
+      j["online"] = fleet_.Online(it->second, now);
+      j["state"] = StationStateName(st.state());
+      j["detail"] = st.detail();
+      j["operator"] = st.operator_id();
+      j["round"] = st.round();
+      j["stream"] = StreamMsgName(st.stream());
+      j["frames_recorded"] = st.frames_recorded();
+      j["frames_spooled"] = st.frames_spooled();
+      j["frames_acked"] = st.frames_acked();
+      j["last_energy_score"] = Number(st.last_energy_score());
+      j["last_advantage"] = Number(st.last_advantage());
+      j["silent_ms"] = std::chrono::duration<double, std::milli>(now - it->second.heard).count();
+      heard.erase(it);
+      return j;
+    };
+    for (const auto& [station, site] : stations) list.push_back(entry(station, site, true));
+    std::vector<std::pair<std::string, std::string>> strangers;
+    for (const auto& [key, seen] : heard) strangers.emplace_back(key, seen.status.site());
+    for (const auto& [key, site] : strangers) list.push_back(entry(key, site, false));
     return nlohmann::json{{"stations", list}}.dump();
   }
   return InvalidArgumentError("unknown admin verb '" + verb +
                               "' (round.plan, round.start, round.pause, round.resume, "
-                              "round.abort, round.status, round.list, site.list, station.list)");
+                              "round.abort, round.status, round.list, site.list, station.list, "
+                              "server.list, trigger.list)");
 }
 
 Coordinator::Coordinator(std::shared_ptr<Impl> impl) : impl_(std::move(impl)) {}

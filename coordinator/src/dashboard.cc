@@ -13,7 +13,7 @@ std::string_view DashboardHtml() {
 <meta charset="utf-8">
 <title>hilumi coordinator</title>
 <style>
-body { font-family: sans-serif; margin: 1.5em; color: #222; max-width: 70em; }
+body { font-family: sans-serif; margin: 1.5em; color: #222; max-width: 80em; }
 h1 { font-size: 1.4em; margin-bottom: 0.2em; }
 h2 { font-size: 1.1em; margin-top: 1.4em; border-bottom: 1px solid #ccc; }
 table { border-collapse: collapse; }
@@ -21,12 +21,13 @@ th, td { text-align: left; padding: 0.2em 0.8em 0.2em 0; vertical-align: top; }
 .error { color: #a00; font-weight: bold; min-height: 1.2em; }
 .muted { color: #777; }
 .site { margin: 0.6em 0; }
-.bar { position: relative; width: 30em; height: 1.2em; background: #eee; border: 1px solid #bbb; }
+.bar { flex: none; position: relative; width: 30em; height: 1.2em; background: #eee; border: 1px solid #bbb; }
 .bar .stored { position: absolute; left: 0; top: 0; bottom: 0; background: #3a7; }
 .bar .reserved { position: absolute; top: 0; bottom: 0; background: #bdb; }
 .bar .label { position: absolute; left: 0.4em; top: 0; font-size: 0.85em; line-height: 1.2em; }
 .stream { display: flex; gap: 0.8em; align-items: center; margin: 0.15em 0; }
 .stream .name { width: 6em; }
+.stream .muted { white-space: nowrap; }
 button { margin-right: 0.3em; }
 </style>
 </head>
@@ -56,7 +57,20 @@ button { margin-right: 0.3em; }
 </tr></thead><tbody></tbody></table>
 
 <h2>Stations</h2>
-<table id="stations"><thead><tr><th>station</th><th>site</th></tr></thead><tbody></tbody></table>
+<table id="stations"><thead><tr><th>station</th><th>site</th><th>enrolled</th><th>online</th>
+  <th>state</th><th>round / stream</th><th>recorded</th><th>spooled</th><th>acked</th>
+  <th>last ES</th><th>last advantage</th>
+</tr></thead><tbody></tbody></table>
+
+<h2>Inference servers</h2>
+<table id="servers"><thead><tr><th>server</th><th>alive</th><th>state</th><th>backend</th>
+  <th>queue</th><th>mean latency</th><th>policy versions</th><th>advantage versions</th>
+</tr></thead><tbody></tbody></table>
+
+<h2>Recent triggers</h2>
+<table id="triggers"><thead><tr><th>heard (UTC)</th><th>station</th><th>frame</th>
+  <th>detector</th><th>score / threshold</th><th>message</th>
+</tr></thead><tbody></tbody></table>
 
 <script>
 "use strict";
@@ -131,7 +145,16 @@ function action(td, label, verb, round, ask) {
   td.appendChild(b);
 }
 
-function bar(name, s) {
+function num(v, digits) { return v === null || v === undefined ? "-" : Number(v).toFixed(digits); }
+
+// What the stations say about one site and stream of the round.
+function liveText(l) {
+  if (!l) return "";
+  return l.stations_online + " online, " + l.recorded + " recorded, " +
+      num(l.ms_per_frame, 1) + " ms/frame, " + num(l.triggers_per_min, 0) + " triggers/min";
+}
+
+function bar(name, s, live) {
   const row = document.createElement("div");
   row.className = "stream";
   const label = document.createElement("span");
@@ -157,6 +180,10 @@ function bar(name, s) {
   leases.className = "muted";
   leases.textContent = s.open_leases + (s.open_leases === 1 ? " open lease" : " open leases");
   row.appendChild(leases);
+  const heard = document.createElement("span");
+  heard.className = "muted live";
+  heard.textContent = liveText(live);
+  row.appendChild(heard);
   return row;
 }
 
@@ -167,8 +194,9 @@ async function refresh() {
     return;
   }
   try {
-    const [rounds, sites, stations] = await Promise.all(
-        [call("round.list"), call("site.list"), call("station.list")]);
+    const [rounds, sites, stations, servers, triggers] = await Promise.all(
+        [call("round.list"), call("site.list"), call("station.list"), call("server.list"),
+         call("trigger.list")]);
     $("error").textContent = "";
     $("login").style.display = "none";
     fill("rounds", rounds.rounds, (tr, r) => {
@@ -193,7 +221,38 @@ async function refresh() {
                                                 : minutes(s.window_start_min) + "-" +
                                                   minutes(s.window_end_min));
     });
-    fill("stations", stations.stations, (tr, s) => { cell(tr, s.station); cell(tr, s.site); });
+    fill("stations", stations.stations, (tr, s) => {
+      cell(tr, s.station);
+      cell(tr, s.site);
+      cell(tr, s.enrolled ? "yes" : "NOT ENROLLED");
+      const online = cell(tr, s.online ? "online" : "offline");
+      if (!s.online) online.className = "muted";
+      cell(tr, s.state === null ? "never heard" : s.state + (s.detail ? ": " + s.detail : ""));
+      cell(tr, s.state === null ? "-" : s.round + " / " + s.stream);
+      cell(tr, s.state === null ? "-" : s.frames_recorded);
+      cell(tr, s.state === null ? "-" : s.frames_spooled);
+      cell(tr, s.state === null ? "-" : s.frames_acked);
+      cell(tr, num(s.last_energy_score, 4));
+      cell(tr, num(s.last_advantage, 4));
+    });
+    fill("servers", servers.servers, (tr, s) => {
+      cell(tr, s.server);
+      cell(tr, s.alive ? "yes" : "LOST");
+      cell(tr, s.state);
+      cell(tr, s.backend);
+      cell(tr, s.queue_depth + " / " + s.capacity);
+      cell(tr, num(s.mean_latency_ms, 1) + " ms");
+      cell(tr, s.policy_versions.join(", "));
+      cell(tr, s.advantage_versions.join(", "));
+    });
+    fill("triggers", triggers.triggers, (tr, t) => {
+      cell(tr, new Date(t.heard_ns / 1e6).toISOString().slice(11, 19));
+      cell(tr, t.site + "/" + t.station);
+      cell(tr, t.frame);
+      cell(tr, t.kind);
+      cell(tr, num(t.score, 4) + " / " + num(t.threshold, 4));
+      cell(tr, t.message);
+    });
     const live = rounds.rounds.filter((r) => ["collecting", "paused", "sealing"].includes(r.phase));
     const current = live.length > 0 ? live[0] : rounds.rounds[rounds.rounds.length - 1];
     const bars = [], changes = [];  // built first, swapped in at once (no blinking)
@@ -210,8 +269,8 @@ async function refresh() {
         const h = document.createElement("strong");
         h.textContent = "site " + p.site;
         div.appendChild(h);
-        div.appendChild(bar("advantage", p.advantage));
-        div.appendChild(bar("policy", p.policy));
+        div.appendChild(bar("advantage", p.advantage, p.live && p.live.advantage));
+        div.appendChild(bar("policy", p.policy, p.live && p.live.policy));
         bars.push(div);
       }
       const recent = st.transitions.slice(-5);

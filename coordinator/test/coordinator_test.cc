@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <future>
@@ -246,8 +247,7 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
   for (const Want& w : {Want{r1, "advantage", {r1}, 4}, Want{r3, "policy", {r3}, 2},
                         Want{r5, "advantage", {r1, r5}, 10}, Want{r5, "policy", {r1, r5}, 10}}) {
     SCOPED_TRACE("round " + std::to_string(w.round) + " " + w.stream);
-    const std::string dir =
-        dir_ + "/data/rounds/" + std::to_string(w.round) + "/union/" + w.stream;
+    const std::string dir = dir_ + "/data/rounds/" + std::to_string(w.round) + "/union/" + w.stream;
     const dataset::DatasetReport report = dataset::CheckDataset(dir);
     EXPECT_TRUE(report.defects.empty()) << report.defects.front();
     EXPECT_EQ(report.frames, w.frames);
@@ -264,6 +264,100 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
     EXPECT_EQ((*json)["union"][w.stream]["frames"], w.frames);
     EXPECT_EQ((*json)["union"][w.stream]["rounds"].get<std::vector<uint32_t>>(), w.rounds);
   }
+}
+
+// A server's, two stations' and a trigger's announcements on their topics show up in
+// server.list, station.list (enrolled or not, online or not), round.status's live
+// columns and trigger.list.
+TEST_F(CoordinatorTest, ServersStationsAndTriggersHeardOnTheirTopicsAreInTheAdminAnswers) {
+  const uint32_t round = PlanAndStart(20);
+  auto sp = Join();
+  auto servers = sp->CreatePublisher<msg::ServerStatus>(topics::kServerStatus);
+  auto stations = sp->CreatePublisher<msg::StationStatus>(topics::kStationStatus);
+  auto events = sp->CreatePublisher<msg::OperatorEvent>(topics::kOperatorEvent);
+  ASSERT_TRUE(servers.ok() && stations.ok() && events.ok());
+  msg::ServerStatus server;
+  server.server_id("gpu-1");
+  server.host("box");
+  server.backend("reference");
+  server.state(msg::SERVER_SERVING);
+  server.policy_versions().push_back("stack/r0/policy");
+  server.queue_depth(2);
+  server.capacity(64);
+  server.heartbeat_ms(200);
+  server.mean_latency_ms(std::nan(""));
+  auto status_of = [&](const std::string& site, const std::string& station, uint64_t recorded) {
+    msg::StationStatus st;
+    st.station_key(site + "/" + station);
+    st.site(site);
+    st.station(station);
+    st.state(msg::STATION_RECORDING);
+    st.round(round);
+    st.stream(msg::STREAM_POLICY);
+    st.frames_recorded(recorded);
+    st.last_energy_score(0.31);
+    st.last_advantage(std::nan(""));
+    return st;
+  };
+  msg::OperatorEvent trigger;
+  trigger.kind(msg::EVENT_TRIGGER);
+  trigger.id().site("a");
+  trigger.id().station("st1");
+  trigger.id().frame(42);
+  trigger.trigger().kind(msg::TRIGGER_POLICY);
+  trigger.trigger().score(0.31);
+  trigger.trigger().threshold(0.2);
+  trigger.message("policy disagrees: record a correction");
+  ASSERT_TRUE((*events)->Publish(trigger).ok());
+  auto admin = [&](const std::string& verb, const std::string& extra = "") {
+    auto out = coordinator_->Admin(verb, "{\"token\": \"s3cret\"" + extra + "}", "test");
+    EXPECT_TRUE(out.ok()) << verb << ": " << out.status().ToString();
+    return out.ok() ? nlohmann::json::parse(*out) : nlohmann::json();
+  };
+  nlohmann::json list, status;
+  const bool heard = WaitUntil([&] {
+    // Announced again and again, as servers and stations do.
+    EXPECT_TRUE((*servers)->Publish(server).ok());
+    EXPECT_TRUE((*stations)->Publish(status_of("a", "st1", 30)).ok());
+    EXPECT_TRUE((*stations)->Publish(status_of("z", "ghost", 5)).ok());
+    list = admin("station.list");
+    status = admin("round.status", ", \"round\": " + std::to_string(round));
+    const auto servers_now = admin("server.list")["servers"];
+    return list["stations"].size() == 3 && !servers_now.empty() &&
+           servers_now[0]["alive"] == true &&
+           status["progress"][0]["live"]["policy"]["recorded"] == 30;
+  });
+  ASSERT_TRUE(heard) << list.dump() << "\n" << status.dump();
+  const auto s = admin("server.list")["servers"][0];
+  EXPECT_EQ(s["server"], "gpu-1");
+  EXPECT_EQ(s["state"], "serving");
+  EXPECT_EQ(s["policy_versions"], nlohmann::json::array({"stack/r0/policy"}));
+  EXPECT_EQ(s["queue_depth"], 2);
+  EXPECT_TRUE(s["mean_latency_ms"].is_null());  // NaN has no JSON form
+  // Enrolled a/st1 online and recording, b/st1 enrolled but never heard, z/ghost heard only.
+  std::map<std::string, nlohmann::json> by_id;
+  for (const auto& st : list["stations"]) by_id[st["station"]] = st;
+  EXPECT_EQ(by_id["a/st1"]["enrolled"], true);
+  EXPECT_EQ(by_id["a/st1"]["online"], true);
+  EXPECT_EQ(by_id["a/st1"]["state"], "recording");
+  EXPECT_EQ(by_id["a/st1"]["frames_recorded"], 30);
+  EXPECT_DOUBLE_EQ(by_id["a/st1"]["last_energy_score"].get<double>(), 0.31);
+  EXPECT_EQ(by_id["b/st1"]["enrolled"], true);
+  EXPECT_EQ(by_id["b/st1"]["online"], false);
+  EXPECT_EQ(by_id["z/ghost"]["enrolled"], false);
+  EXPECT_EQ(by_id["z/ghost"]["site"], "z");
+  const auto live = status["progress"][0];
+  ASSERT_EQ(live["site"], "a");
+  EXPECT_EQ(live["live"]["policy"]["stations_online"], 1);
+  EXPECT_EQ(live["live"]["policy"]["triggers_per_min"], 1);
+  EXPECT_EQ(live["live"]["advantage"]["recorded"], 0);
+  EXPECT_TRUE(live["live"]["advantage"]["ms_per_frame"].is_null());
+  const auto triggers = admin("trigger.list")["triggers"];
+  ASSERT_EQ(triggers.size(), 1u);
+  EXPECT_EQ(triggers[0]["station"], "st1");
+  EXPECT_EQ(triggers[0]["kind"], "policy");
+  EXPECT_EQ(triggers[0]["frame"], 42);
+  EXPECT_DOUBLE_EQ(triggers[0]["threshold"].get<double>(), 0.2);
 }
 
 TEST_F(CoordinatorTest, ASegmentUploadedAgainIsAcknowledgedWithoutBeingCountedTwice) {

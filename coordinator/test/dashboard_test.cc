@@ -4,6 +4,8 @@
 // DOM Chromium rendered (not the HTML the server sent) and a screenshot.
 #include <gtest/gtest.h>
 
+#include <atomic>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -11,10 +13,12 @@
 #include <opencv2/imgcodecs.hpp>
 #include <sstream>
 #include <string>
+#include <thread>
 
 #include "hilumi/coordinator/coordinator.h"
 #include "hilumi/testing/temp_dir.h"
 #include "hilumi/transport/inproc.h"
+#include "hilumi/transport/topics.h"
 #include "stand_in_station.h"
 
 namespace hilumi::coordinator {
@@ -38,12 +42,13 @@ int Chromium(const std::string& url, const std::string& what, const std::string&
              const std::string& log) {
   const std::string command =
       "timeout -k 5 90 chromium --headless --no-sandbox --disable-gpu --no-first-run "
-      "--disable-extensions --window-size=1200,1000 --virtual-time-budget=8000 " +
+      "--disable-extensions --window-size=1200,1400 --virtual-time-budget=8000 " +
       what + " '" + url + "' > '" + out + "' 2>> '" + log + "'";
   return std::system(command.c_str());
 }
 
-TEST(DashboardTest, HeadlessChromiumRendersTheRoundItsSitesProgressStationsAndQueue) {
+TEST(DashboardTest,
+     HeadlessChromiumRendersTheRoundItsSitesProgressStationsServersTriggersAndQueue) {
   const std::string dir = hilumi::testing::FreshTempDir("dashboard");
   auto bus = std::make_shared<transport::InProcessBus>();
   transport::ParticipantOptions po;
@@ -78,6 +83,58 @@ TEST(DashboardTest, HeadlessChromiumRendersTheRoundItsSitesProgressStationsAndQu
   ASSERT_TRUE(a.Upload(*la, 4, "s1").ok());
   ASSERT_TRUE(b.Upload(*lb, 6, "s1").ok());
 
+  // The fleet as the dashboard hears it: a server, lab-a/st1's status (announced every
+  // 300 ms while the browser runs, as stations do) and one trigger.
+  auto servers = (*p)->CreatePublisher<msg::ServerStatus>(transport::topics::kServerStatus);
+  auto statuses = (*p)->CreatePublisher<msg::StationStatus>(transport::topics::kStationStatus);
+  auto events = (*p)->CreatePublisher<msg::OperatorEvent>(transport::topics::kOperatorEvent);
+  ASSERT_TRUE(servers.ok() && statuses.ok() && events.ok());
+  msg::ServerStatus server;
+  server.server_id("gpu-1");
+  server.backend("reference");
+  server.state(msg::SERVER_SERVING);
+  server.policy_versions().push_back("stack/r0/policy");
+  server.capacity(64);
+  server.heartbeat_ms(60000);  // alive for the whole test
+  server.mean_latency_ms(12.5);
+  ASSERT_TRUE((*servers)->Publish(server).ok());
+  msg::OperatorEvent trigger;
+  trigger.kind(msg::EVENT_TRIGGER);
+  trigger.id().site("lab-a");
+  trigger.id().station("st1");
+  trigger.id().frame(42);
+  trigger.trigger().kind(msg::TRIGGER_POLICY);
+  trigger.trigger().score(0.31);
+  trigger.trigger().threshold(0.2);
+  trigger.message("record a correction");
+  ASSERT_TRUE((*events)->Publish(trigger).ok());
+  std::atomic<bool> stop{false};
+  std::thread announcer([&] {
+    msg::StationStatus st;
+    st.station_key("lab-a/st1");
+    st.site("lab-a");
+    st.station("st1");
+    st.state(msg::STATION_RECORDING);
+    st.round(*round);
+    st.stream(msg::STREAM_ADVANTAGE);
+    st.frames_recorded(4);
+    st.last_energy_score(0.2345);
+    st.last_advantage(std::nan(""));
+    while (!stop) {
+      (void)(*statuses)->Publish(st);
+      std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    }
+  });
+  struct Join {
+    std::atomic<bool>& stop;
+    std::thread& t;
+    ~Join() {
+      stop = true;
+      t.join();
+    }
+  } join{stop, announcer};
+  std::this_thread::sleep_for(std::chrono::milliseconds(400));
+
   const std::string url = (*c)->http_url() + "/#token=dash-token";
   const std::string log = dir + "/chromium.log";
   const std::string dom_path = dir + "/dom.html";
@@ -90,7 +147,15 @@ TEST(DashboardTest, HeadlessChromiumRendersTheRoundItsSitesProgressStationsAndQu
         "4 / 10 stored, 6 leased",  // lab-a advantage: 4 stored of its 10, 6 more leased
         "6 / 10 stored, 4 leased",  // lab-b advantage
         "0 / 10 stored, 0 leased",  // the policy streams
-        "<td>lab-a/st1</td><td>lab-a</td>", "<td>lab-b/st1</td><td>lab-b</td>",
+        "<td>lab-a/st1</td><td>lab-a</td><td>yes</td><td>online</td><td>recording</td>"
+        "<td>1 / advantage</td><td>4</td><td>0</td><td>0</td><td>0.2345</td><td>-</td>",
+        "<td>lab-b/st1</td><td>lab-b</td><td>yes</td><td class=\"muted\">offline</td>"
+        "<td>never heard</td>",
+        "1 online, 4 recorded, ",  // lab-a advantage, from its status
+        "<td>gpu-1</td><td>yes</td><td>serving</td><td>reference</td><td>0 / 64</td>"
+        "<td>12.5 ms</td><td>stack/r0/policy</td>",
+        "<td>lab-a/st1</td><td>42</td><td>policy</td><td>0.3100 / 0.2000</td>"
+        "<td>record a correction</td>",
         "<td>pour</td><td class=\"phase\">planned</td>", ">pause</button>",
         "planned -&gt; collecting"}) {
     EXPECT_NE(dom.find(words), std::string::npos) << "'" << words << "' not rendered in:\n" << dom;

@@ -18,9 +18,12 @@
 //    else the latest), on every change and at least every state_every_ms.
 //  - hilumi/admin_command -> hilumi/admin_reply: the admin verbs (round.plan,
 //    round.start, round.pause, round.resume, round.abort, round.status,
-//    round.list, site.list, station.list) with JSON arguments and results
-//    (docs/coordinator.md). Every command must carry the admin token in its
-//    arguments ("token"); a wrong or missing one is refused and counted.
+//    round.list, site.list, station.list, server.list, trigger.list) with JSON
+//    arguments and results (docs/coordinator.md).
+//  - hilumi/server_status, hilumi/station_status, hilumi/operator_event:
+//    heard and kept (bounded, in memory) for station.list, server.list,
+//    trigger.list, round.status's live columns and the dashboard. Every command must carry the
+//    admin token in its arguments ("token"); a wrong or missing one is refused and counted.
 //
 // A tick every tick_ms expires leases, starts scheduled and queued rounds,
 // and moves a round on: COLLECTING -> SEALING once every frame of both
