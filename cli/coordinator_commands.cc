@@ -58,12 +58,16 @@ Status ReadCoordinatorConfig(const std::string& path, co::CoordinatorOptions& o,
   const YAML::Node c = root["coordinator"];
   HILUMI_RETURN_IF_ERROR(
       config::OnlyKeys(c, "coordinator",
-                       {"id", "tick_ms", "state_every_ms", "check_episodes", "admin_token_file",
-                        "max_segment_bytes", "http_port", "http_address"}));
+                       {"id", "tick_ms", "state_every_ms", "check_episodes", "check_threads",
+                        "admin_token_file", "max_segment_bytes", "http_port", "http_address"}));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "id", &o.coordinator_id, "coordinator"));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "tick_ms", &o.tick_ms, "coordinator"));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "state_every_ms", &o.state_every_ms, "coordinator"));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "check_episodes", &o.check_episodes, "coordinator"));
+  HILUMI_RETURN_IF_ERROR(config::Get(c, "check_threads", &o.check_threads, "coordinator"));
+  if (o.check_threads > 8) {
+    return InvalidArgumentError("coordinator: check_threads must be 0..8");
+  }
   HILUMI_RETURN_IF_ERROR(config::Get(c, "max_segment_bytes", &o.max_segment_bytes, "coordinator"));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "admin_token_file", &token_file, "coordinator"));
   HILUMI_RETURN_IF_ERROR(config::Get(c, "http_port", &o.http_port, "coordinator"));
@@ -486,6 +490,7 @@ void AddCoordinatorCommands(CLI::App& root, Commands& out) {
       "leases, segment ingest into DATA/rounds/<r>/<stream>/<site>/, round phases, admin\n"
       "commands (hilumi admin). Stops on SIGINT/SIGTERM; a restart continues from the ledger.\n"
       "Config (YAML, optional): coordinator: {id, tick_ms, state_every_ms, check_episodes,\n"
+      "check_threads, "
       "max_segment_bytes, admin_token_file, http_port, http_address}, sites: [{name,\n"
       "utc_offset_min, window: \"08:00-18:00\"}], stations: [{id, site}]. HTTP: GET /metrics,\n"
       "/healthz. See docs/coordinator.md.");

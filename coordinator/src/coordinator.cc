@@ -154,6 +154,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
     so.dir = options_.data_dir + "/incoming";
     so.epoch = ledger_->epoch();
     so.max_segment_bytes = options_.max_segment_bytes;
+    so.handler_threads = options_.check_threads;
     HILUMI_ASSIGN_OR_RETURN(receiver_, transport::SegmentReceiver::Create(
                                            participant_, so,
                                            [weak](const msg::SegmentManifest& m,

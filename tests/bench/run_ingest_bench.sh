@@ -10,6 +10,8 @@
 #                  the meta-vs-manifest checks, the hard link into rounds/ and
 #                  the ledger record
 #   coordinator, check_episodes: false   the same with the header read only
+#   check_threads 0: the checks run on the segment receiver's one thread (nothing
+#   is received meanwhile); 2 (the default): on two threads of their own
 # Leases are granted before the clock starts. Each cell runs RUNS times on a
 # fresh ledger; the table shows the median, every run and the ratio to the
 # transfer-only median.
@@ -57,14 +59,14 @@ for r in $(seq 1 "$runs"); do
 done
 transfer_med=$(printf '%s\n' "${transfer[@]}" | median)
 
-coordinator_cell() {  # $1 = check_episodes value; prints the MB/s of each run
-  local check=$1 r line
+coordinator_cell() {  # $1 = check_episodes, $2 = check_threads; prints the MB/s of each run
+  local check=$1 threads=$2 r line
   for r in $(seq 1 "$runs"); do
     rm -rf "$work/c"
     mkdir -p "$work/c"
     echo "ingest-bench-token" > "$work/c/token"
     cat > "$work/c/coordinator.yaml" <<YAML
-coordinator: {tick_ms: 100, admin_token_file: $work/c/token, check_episodes: $check}
+coordinator: {tick_ms: 100, admin_token_file: $work/c/token, check_episodes: $check, check_threads: $threads}
 sites: [{name: a, utc_offset_min: 0}]
 stations: [{id: a/st1, site: a}]
 YAML
@@ -95,9 +97,12 @@ YAML
 
 printf '\n| receiver | MB/s (median) | runs | x transfer only |\n|---|---|---|---|\n'
 printf '| transfer only (hilumi_segment_peer) | %s | %s | 1.00 |\n' "$transfer_med" "${transfer[*]}"
-for check in true false; do
-  rates=($(coordinator_cell $check))
+for cell in true:0 true:2 false:2; do
+  check=${cell%:*}
+  threads=${cell#*:}
+  rates=($(coordinator_cell "$check" "$threads"))
   med=$(printf '%s\n' "${rates[@]}" | median)
-  printf '| coordinator, check_episodes: %s | %s | %s | %.2f |\n' "$check" "$med" "${rates[*]}" \
+  printf '| coordinator, check_episodes: %s, check_threads: %s | %s | %s | %.2f |\n' "$check" \
+    "$threads" "$med" "${rates[*]}" \
     "$(awk -v m="$med" -v d="$transfer_med" 'BEGIN {print m / d}')"
 done

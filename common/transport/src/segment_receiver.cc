@@ -60,6 +60,7 @@ struct Partial {
   Clock::time_point deferred_until;
   std::chrono::milliseconds defer_backoff{0};
   std::string deferred_why;
+  bool handling = false;  // its handler runs now on a handler thread
   ~Partial() {
     if (data_fd >= 0) ::close(data_fd);
     if (journal_fd >= 0) ::close(journal_fd);
@@ -93,6 +94,21 @@ struct SegmentReceiver::State {
   std::deque<msg::SegmentChunk> chunks;
   Stats stats;
   std::thread worker;
+  // Handler threads (options.handler_threads): complete segments to handle, and their
+  // answers for the worker. Bounded: a segment is queued only while its partial is kept,
+  // and partials being handled are not evicted, so at most one entry per partial.
+  struct Job {
+    msg::SegmentManifest manifest;
+    std::string path;
+  };
+  struct Answer {
+    std::string segment_id;
+    Result<uint32_t> frames;
+  };
+  std::deque<Job> jobs;
+  std::deque<Answer> answers;
+  std::condition_variable jobs_cv;
+  std::vector<std::thread> handlers;
 
   // Worker-only state.
   std::map<std::string, StoredEntry> stored;
@@ -105,6 +121,8 @@ struct SegmentReceiver::State {
   Partial* OpenPartial(const msg::SegmentManifest& m, bool create);
   void Commit();
   void Complete(Partial& p);
+  void Finish(Partial& p, Result<uint32_t> frames);
+  void HandlerLoop();
   void Discard(const std::string& id);
   void Ack(const msg::SegmentManifest& m, msg::AckCode code, const std::string& error,
            uint32_t frames, const Partial* p);
@@ -181,11 +199,16 @@ Partial* SegmentReceiver::State::OpenPartial(const msg::SegmentManifest& m, bool
   }
   if (!resume && !create) return nullptr;
   if (partial.size() >= options.max_partial) {
-    // Evict the least recently active from memory; its files stay and resume.
-    auto oldest = std::min_element(partial.begin(), partial.end(), [](auto& a, auto& b) {
-      return a.second->last_activity < b.second->last_activity;
-    });
-    partial.erase(oldest);
+    // Evict the least recently active from memory; its files stay and resume. One being
+    // handled stays (its handler holds its file); if all are, none is evicted.
+    auto oldest = partial.end();
+    for (auto at = partial.begin(); at != partial.end(); ++at) {
+      if (!at->second->handling &&
+          (oldest == partial.end() || at->second->last_activity < oldest->second->last_activity)) {
+        oldest = at;
+      }
+    }
+    if (oldest != partial.end()) partial.erase(oldest);
   }
   auto p = std::make_unique<Partial>();
   p->manifest = m;
@@ -272,6 +295,14 @@ void SegmentReceiver::State::HandleManifest(const msg::SegmentManifest& m) {
               ", this upload has " + m.sha256() + "; a segment id must never be reused",
           0, nullptr);
     }
+    return;
+  }
+  if (auto it = partial.find(m.segment_id()); it != partial.end() && it->second->handling) {
+    // Its handler runs now: the answer comes when it returns (a re-sealed upload is taken
+    // after that, as the sender keeps announcing).
+    it->second->manifest.reply_to(m.reply_to());
+    it->second->last_activity = Clock::now();
+    Ack(it->second->manifest, msg::ACK_INCOMPLETE, "", 0, it->second.get());
     return;
   }
   if (auto it = partial.find(m.segment_id());
@@ -392,7 +423,41 @@ void SegmentReceiver::State::Complete(Partial& p) {
     Discard(m.segment_id());
     return;
   }
-  Result<uint32_t> frames = on_segment(m, p.base + ".data");
+  if (!handlers.empty()) {
+    p.handling = true;
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      jobs.push_back(Job{m, p.base + ".data"});
+    }
+    jobs_cv.notify_one();
+    return;  // Finish() runs on the worker once the answer is back
+  }
+  Finish(p, on_segment(m, p.base + ".data"));
+}
+
+void SegmentReceiver::State::HandlerLoop() {
+  while (true) {
+    Job job;
+    {
+      std::unique_lock<std::mutex> lock(mutex);
+      jobs_cv.wait(lock, [&] { return stopping || !jobs.empty(); });
+      if (stopping) return;  // what is queued is handled again after a restart
+      job = std::move(jobs.front());
+      jobs.pop_front();
+    }
+    Result<uint32_t> frames = on_segment(job.manifest, job.path);
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      answers.push_back(Answer{job.manifest.segment_id(), std::move(frames)});
+    }
+    cv.notify_one();
+  }
+}
+
+// What follows the handler's answer for a complete, verified segment (worker thread).
+void SegmentReceiver::State::Finish(Partial& p, Result<uint32_t> frames) {
+  p.handling = false;
+  const msg::SegmentManifest m = p.manifest;
   if (!frames.ok() && frames.status().code() == StatusCode::kUnavailable) {
     // Not now: the complete partial stays, and a later announcement of the
     // manifest runs the handler again, after the back-off.
@@ -438,20 +503,29 @@ void SegmentReceiver::State::Loop() {
   while (true) {
     std::deque<msg::SegmentManifest> ms;
     std::deque<msg::SegmentChunk> cs;
+    std::deque<Answer> as;
     bool pending = false;
     for (const auto& [id, p] : partial) pending |= !p->unsynced.empty();
     {
       std::unique_lock<std::mutex> lock(mutex);
+      auto ready = [&] {
+        return stopping || !manifests.empty() || !chunks.empty() || !answers.empty();
+      };
       if (pending) {
-        cv.wait_until(lock, next_commit,
-                      [&] { return stopping || !manifests.empty() || !chunks.empty(); });
+        cv.wait_until(lock, next_commit, ready);
       } else {
-        cv.wait(lock, [&] { return stopping || !manifests.empty() || !chunks.empty(); });
+        cv.wait(lock, ready);
         next_commit = Clock::now() + options.sync_every;
       }
       if (stopping) break;
       ms.swap(manifests);
       cs.swap(chunks);
+      as.swap(answers);
+    }
+    for (auto& a : as) {
+      // A partial being handled is never evicted or discarded, so it is still here.
+      auto it = partial.find(a.segment_id);
+      if (it != partial.end()) Finish(*it->second, std::move(a.frames));
     }
     for (const auto& m : ms) HandleManifest(m);
     size_t unsynced = 0;
@@ -540,6 +614,10 @@ Result<std::unique_ptr<SegmentReceiver>> SegmentReceiver::Create(Participant& pa
       state->chunk_reader,
       ReaderCore::Create(core, SpecFor<msg::SegmentChunk>(topics::kSegmentChunk, partition),
                          std::move(on_chunk)));
+  // The handler threads first: the worker reads `handlers` without a lock.
+  for (size_t i = 0; i < state->options.handler_threads; ++i) {
+    state->handlers.emplace_back([raw = state.get()] { raw->HandlerLoop(); });
+  }
   state->worker = std::thread([raw = state.get()] { raw->Loop(); });
   return std::unique_ptr<SegmentReceiver>(new SegmentReceiver(std::move(state)));
 }
@@ -552,7 +630,11 @@ SegmentReceiver::~SegmentReceiver() {
     state_->stopping = true;
   }
   state_->cv.notify_all();
+  state_->jobs_cv.notify_all();
   state_->worker.join();
+  // A handler running now finishes its call (its answer is not recorded: after a restart
+  // the segment is handled again, which the handler answers idempotently).
+  for (std::thread& t : state_->handlers) t.join();
 }
 
 SegmentReceiver::Stats SegmentReceiver::stats() const {

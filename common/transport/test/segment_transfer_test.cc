@@ -10,10 +10,13 @@
 #include <filesystem>
 #include <fstream>
 #include <future>
+#include <map>
 #include <mutex>
 #include <random>
 #include <set>
 #include <sstream>
+#include <thread>
+#include <utility>
 
 #include "hilumi/transport/crc32c.h"
 #include "hilumi/transport/inproc.h"
@@ -533,6 +536,99 @@ TEST_P(SegmentPublishFaultTest, AHandlerThatSaysUnavailableIsAskedAgainAndTheSeg
   EXPECT_EQ(stats.segments_deferred, 1u);
   EXPECT_EQ(stats.segments_rejected, 0u);
   EXPECT_EQ(stats.segments_stored, 1u);
+}
+
+// With handler threads, the worker goes on receiving while a handler runs: a
+// segment whose handler blocks does not hold up another one, which is stored
+// first; the blocked one is handled once (its announcements meanwhile are
+// answered, not handled again) and stored when its handler returns. The same
+// "not now" answer as above keeps a segment here too.
+TEST_P(SegmentPublishFaultTest, WithHandlerThreadsOneSegmentsSlowHandlerDoesNotHoldUpAnother) {
+  auto a = Join(GetParam().a, 0, "station"), b = Join(GetParam().b, 0, "coordinator");
+  std::promise<void> release;
+  std::shared_future<void> released = release.get_future().share();
+  std::mutex mu;
+  std::map<std::string, int> calls;
+  SegmentReceiver::Options ro;
+  ro.dir = (root_ / "receiver").string();
+  ro.handler_threads = 2;
+  auto receiver = SegmentReceiver::Create(
+      *b, ro, [&](const msg::SegmentManifest& m, const std::string& path) -> Result<uint32_t> {
+        int n = 0;
+        {
+          std::lock_guard<std::mutex> lock(mu);
+          n = ++calls[m.segment_id()];
+        }
+        if (m.segment_id() == "lab-a/st-1/slow/0") {
+          if (released.wait_for(20s) != std::future_status::ready) {
+            return InternalError("never released");
+          }
+        }
+        if (m.segment_id() == "lab-a/st-1/later/0" && n == 1) {
+          return UnavailableError("the checker would not start");
+        }
+        std::error_code ec;
+        fs::create_hard_link(path, root_ / "store" / SanitizedName(m.segment_id()), ec);
+        if (ec) return InternalError("link: " + ec.message());
+        return 5u;
+      });
+  ASSERT_TRUE(receiver.ok()) << receiver.status().ToString();
+  auto sender = Sender(*a);  // announces every 300 ms
+  const std::string slow = (root_ / "out" / "slow.hdf5").string();
+  const std::string fast = (root_ / "out" / "fast.hdf5").string();
+  const std::string later = (root_ / "out" / "later.hdf5").string();
+  WriteRandom(slow, 300 * 1000, 11);
+  WriteRandom(fast, 300 * 1000, 12);
+  WriteRandom(later, 100 * 1000, 13);
+  auto slow_done = std::make_shared<std::promise<Result<msg::SegmentAck>>>();
+  auto slow_ack = slow_done->get_future();
+  ASSERT_TRUE(sender
+                  ->Send(Manifest("lab-a/st-1/slow/0"), slow,
+                         [slow_done](Result<msg::SegmentAck> r) { slow_done->set_value(r); })
+                  .ok());
+  // Its handler runs (and blocks) before the other segment is sent.
+  const auto until = std::chrono::steady_clock::now() + 10s;
+  while (std::chrono::steady_clock::now() < until) {
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      if (calls["lab-a/st-1/slow/0"] == 1) break;
+    }
+    std::this_thread::sleep_for(5ms);
+  }
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    ASSERT_EQ(calls["lab-a/st-1/slow/0"], 1);
+  }
+  auto fast_ack = SendAndWait(*sender, "lab-a/st-1/fast/0", fast, 10s);
+  ASSERT_TRUE(fast_ack.ok()) << fast_ack.status().ToString();
+  EXPECT_EQ(fast_ack->code(), msg::ACK_STORED);
+  // Announced at least 3 more times while its handler is blocked.
+  std::this_thread::sleep_for(1200ms);
+  EXPECT_EQ(slow_ack.wait_for(0s), std::future_status::timeout) << "answered while blocked";
+  release.set_value();
+  ASSERT_EQ(slow_ack.wait_for(15s), std::future_status::ready);
+  auto slow_result = slow_ack.get();
+  ASSERT_TRUE(slow_result.ok()) << slow_result.status().ToString();
+  EXPECT_EQ(slow_result->code(), msg::ACK_STORED);
+  EXPECT_EQ(slow_result->frames_counted(), 5u);
+  auto later_ack = SendAndWait(*sender, "lab-a/st-1/later/0", later, 15s);
+  ASSERT_TRUE(later_ack.ok()) << later_ack.status().ToString();
+  EXPECT_EQ(later_ack->code(), msg::ACK_STORED);
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    EXPECT_EQ(calls["lab-a/st-1/slow/0"], 1);
+    EXPECT_EQ(calls["lab-a/st-1/fast/0"], 1);
+    EXPECT_EQ(calls["lab-a/st-1/later/0"], 2);  // "not now", then stored
+  }
+  for (const auto& [id, file] :
+       {std::pair{"lab-a_st-1_slow_0", slow}, std::pair{"lab-a_st-1_fast_0", fast},
+        std::pair{"lab-a_st-1_later_0", later}}) {
+    EXPECT_EQ(ReadAll((root_ / "store" / id).string()), ReadAll(file)) << id;
+  }
+  const SegmentReceiver::Stats stats = (*receiver)->stats();
+  EXPECT_EQ(stats.segments_stored, 3u);
+  EXPECT_EQ(stats.segments_deferred, 1u);
+  EXPECT_EQ(stats.segments_rejected, 0u);
 }
 
 INSTANTIATE_TEST_SUITE_P(InProcess, SegmentPublishFaultTest,

@@ -56,6 +56,9 @@ struct CoordinatorOptions {
   uint32_t state_every_ms = 1000;              // RoundState at least this often
   uint64_t max_segment_bytes = uint64_t{1} << 30;
   bool check_episodes = true;  // run each segment's episode checks (decodes every image)
+  // Threads that check and store complete segments while the receiver goes on receiving
+  // (0: on the receiver's own thread, which then receives nothing meanwhile).
+  uint32_t check_threads = 2;
   std::string admin_token;     // required by every admin command; "" = admin commands refused
   // GET /metrics (Prometheus text) and /healthz on this address and port; port 0 picks a
   // free one (http_url() says which), -1 serves no HTTP.

@@ -115,6 +115,11 @@ class SegmentReceiver {
     size_t queue = 256;                        // chunks taken from DDS waiting for the disk
     std::chrono::milliseconds sync_every{20};  // durability group commit period, at most
     size_t commit_chunks = 16;  // commit sooner once this many chunks wait (half the window)
+    // 0: the handler runs on the worker thread, so no chunk is written while it runs. N > 0:
+    // on N handler threads of the receiver's own, while the worker goes on receiving; a
+    // segment being handled is answered ACK_INCOMPLETE (all chunks held, no reason) until its
+    // handler returns, and is neither handled twice nor evicted meanwhile.
+    size_t handler_threads = 0;
   };
 
   struct Stats {
@@ -132,7 +137,8 @@ class SegmentReceiver {
     size_t partial = 0;  // segments being assembled now
   };
 
-  // Called on the worker thread with a complete file whose SHA-256 matched:
+  // Called on the worker thread (or a handler thread, see handler_threads) with a
+  // complete file whose SHA-256 matched:
   // keep it (hard-link or copy it; do not move or change it, the receiver
   // removes it once it has recorded the segment) and return the frames it
   // counts, or return an error to reject the segment (the sender hears
