@@ -295,6 +295,16 @@ std::string StatusText(const nlohmann::json& r) {
   return out;
 }
 
+// Text another process announced, fit for a terminal table: at most `max` characters,
+// control characters (escape sequences) as '?'.
+std::string Plain(const std::string& text, size_t max) {
+  std::string out = text.substr(0, max);
+  for (char& c : out) {
+    if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) c = '?';
+  }
+  return out;
+}
+
 // A number of a JSON answer for a table: null (none yet) is "-".
 std::string Num(const nlohmann::json& v, const char* fmt) {
   if (!v.is_number()) return "-";
@@ -373,9 +383,11 @@ int WatchRound(const AdminFlags& f, uint32_t round, int interval_ms, int give_up
       std::fprintf(stderr, "hilumi admin round status --watch: %s (no answer for %lld ms)\n",
                    r.status().message().c_str(), static_cast<long long>(quiet));
       if (quiet >= give_up_ms) {
-        return Fail("admin round status --watch",
-                    UnavailableError("the coordinator has not answered for " +
-                                     std::to_string(quiet) + " ms; giving up"));
+        std::fprintf(stderr,
+                     "hilumi admin round status --watch: the coordinator has not answered for "
+                     "%lld ms; giving up\n",
+                     static_cast<long long>(quiet));
+        return kExitProblem;
       }
     }
     const timespec wait{interval_ms / 1000, (interval_ms % 1000) * 1000000L};
@@ -516,6 +528,9 @@ void AddCoordinatorCommands(CLI::App& root, Commands& out) {
       "The lab admin's commands to the coordinator over DDS (token: --token or\n"
       "HILUMI_ADMIN_TOKEN). --json prints the coordinator's JSON answer.");
   admin->require_subcommand(1);
+  // The admin's own flags (--json, --token, --domain, ...) also after the subcommand words:
+  // subcommands made from here on inherit this.
+  admin->fallthrough();
   admin->add_option("--token", af->token, "the shared admin token");
   admin->add_option("--coordinator", af->coordinator, "the coordinator's id")
       ->capture_default_str();
@@ -631,22 +646,23 @@ void AddCoordinatorCommands(CLI::App& root, Commands& out) {
              *af, "station list", Send(*af, "station.list", nlohmann::json::object()),
              [](const nlohmann::json& j) {
                std::string t =
-                   "station                        site         enrolled online state      "
+                   "station                        site         enrolled online state       "
                    "round stream     recorded spooled acked\n";
                for (const auto& s : j["stations"]) {
                  char line[256];
                  const bool heard = !s["state"].is_null();
-                 std::snprintf(
-                     line, sizeof(line), "%-30s %-12s %-8s %-6s %-10s %-5s %-10s %-8s %-7s %s\n",
-                     s.value("station", "").c_str(), s.value("site", "").substr(0, 12).c_str(),
-                     s.value("enrolled", false) ? "yes" : "NO",
-                     s.value("online", false) ? "yes" : "no",
-                     heard ? s.value("state", "").c_str() : "never heard",
-                     heard ? std::to_string(s.value("round", 0u)).c_str() : "-",
-                     heard ? s.value("stream", "").c_str() : "-",
-                     Num(s.value("frames_recorded", nlohmann::json()), "%.0f").c_str(),
-                     Num(s.value("frames_spooled", nlohmann::json()), "%.0f").c_str(),
-                     Num(s.value("frames_acked", nlohmann::json()), "%.0f").c_str());
+                 std::snprintf(line, sizeof(line),
+                               "%-30s %-12s %-8s %-6s %-11s %-5s %-10s %-8s %-7s %s\n",
+                               Plain(s.value("station", ""), 30).c_str(),
+                               Plain(s.value("site", ""), 12).c_str(),
+                               s.value("enrolled", false) ? "yes" : "NO",
+                               s.value("online", false) ? "yes" : "no",
+                               heard ? s.value("state", "").c_str() : "never heard",
+                               heard ? std::to_string(s.value("round", 0u)).c_str() : "-",
+                               heard ? s.value("stream", "").c_str() : "-",
+                               Num(s.value("frames_recorded", nlohmann::json()), "%.0f").c_str(),
+                               Num(s.value("frames_spooled", nlohmann::json()), "%.0f").c_str(),
+                               Num(s.value("frames_acked", nlohmann::json()), "%.0f").c_str());
                  t += line;
                }
                return t;
@@ -674,14 +690,14 @@ void AddCoordinatorCommands(CLI::App& root, Commands& out) {
                             versions += " " + v.get<std::string>();
                           char line[512];
                           std::snprintf(line, sizeof(line), "%-20s %-5s %-9s %-9s %-11s %s\n",
-                                        s.value("server", "").substr(0, 20).c_str(),
+                                        Plain(s.value("server", ""), 20).c_str(),
                                         s.value("alive", false) ? "yes" : "LOST",
                                         s.value("state", "").c_str(),
                                         (std::to_string(s.value("queue_depth", 0u)) + "/" +
                                          std::to_string(s.value("capacity", 0u)))
                                             .c_str(),
                                         Num(s["mean_latency_ms"], "%.1f").c_str(),
-                                        versions.c_str());
+                                        Plain(versions, 200).c_str());
                           t += line;
                         }
                         return t;
@@ -697,15 +713,21 @@ void AddCoordinatorCommands(CLI::App& root, Commands& out) {
              [](const nlohmann::json& j) {
                if (j["triggers"].empty()) return std::string("no trigger heard\n");
                std::string t =
-                   "site/station                   frame    kind       score     threshold\n";
+                   "heard (UTC)  site/station                   frame    kind       score     "
+                   "threshold  message\n";
                for (const auto& e : j["triggers"]) {
+                 const std::time_t heard =
+                     static_cast<std::time_t>(e.value("heard_ns", int64_t{0}) / 1000000000);
+                 char when[16];
+                 std::strftime(when, sizeof(when), "%H:%M:%S", std::gmtime(&heard));
                  char line[256];
-                 std::snprintf(line, sizeof(line), "%-30s %-8s %-10s %-9s %s\n",
-                               (e.value("site", "") + "/" + e.value("station", "")).c_str(),
-                               std::to_string(e.value("frame", 0ull)).c_str(),
-                               e.value("kind", "").c_str(), Num(e["score"], "%.4f").c_str(),
-                               Num(e["threshold"], "%.4f").c_str());
+                 std::snprintf(
+                     line, sizeof(line), "%-12s %-30s %-8s %-10s %-9s %-10s ", when,
+                     Plain(e.value("site", "") + "/" + e.value("station", ""), 30).c_str(),
+                     std::to_string(e.value("frame", 0ull)).c_str(), e.value("kind", "").c_str(),
+                     Num(e["score"], "%.4f").c_str(), Num(e["threshold"], "%.4f").c_str());
                  t += line;
+                 t += Plain(e.value("message", ""), 80) + "\n";
                }
                return t;
              });

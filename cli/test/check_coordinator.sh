@@ -105,7 +105,12 @@ tmux -S "$sock" new-session -d -x 110 -y 24 \
   fail "tmux would not start"
 sleep 2
 tmux -S "$sock" capture-pane -p > "$work/screen.txt"
+sleep 1.2
+tmux -S "$sock" capture-pane -p > "$work/screen2.txt"
 tmux -S "$sock" kill-server
+# Still refreshing: the time on the round line moved on.
+[ "$(head -1 "$work/screen.txt")" != "$(head -1 "$work/screen2.txt")" ] ||
+  fail "round status --watch on a terminal did not refresh: $(cat "$work/screen2.txt")"
 [ "$(grep -c '^site  *stream  *share' "$work/screen.txt")" -eq 1 ] &&
   grep -q '^round 1  stack  paused  B=10  D^A 0/10  D^P 0/10  [0-9:]* UTC$' "$work/screen.txt" &&
   [ "$(grep -c '^[a-z]*  *\(advantage\|policy\)  ' "$work/screen.txt")" -eq 4 ] ||
@@ -124,6 +129,12 @@ rc=$?
 grep -q '^round 1  stack  paused  B=10' "$work/watch.txt" && grep -q '^round 1  stack  aborted  B=10' "$work/watch.txt" &&
   grep -q '^zurich  *policy  *5  *0  *0  *0  *-  *0  *0$' "$work/watch.txt" ||
   fail "round status --watch: $(cat "$work/watch.txt")"
+"$bin" admin "${d[@]}" --coordinator nobody --timeout-ms 300 round status 1 --watch \
+  --give-up-ms 1000 > /dev/null 2> "$work/err.txt"
+[ $? -eq 1 ] && grep -q "has not answered for [0-9]* ms; giving up" "$work/err.txt" ||
+  fail "round status --watch with no coordinator: $(cat "$work/err.txt")"
+"$bin" admin "${d[@]}" round list --json | grep -q '"rounds":\[' ||
+  fail "--json after the subcommand"
 "$bin" admin "${d[@]}" round status 9 --watch > /dev/null 2> "$work/err.txt"
 [ $? -eq 2 ] && grep -q "there is no round 9" "$work/err.txt" ||
   fail "round status --watch of an unknown round: $(cat "$work/err.txt")"

@@ -74,6 +74,7 @@ Result<bool> Place(const std::string& from, const std::string& to, const std::st
     return UnavailableError("cannot create " + fs::path(to).parent_path().string() + ": " +
                             ec.message());
   if (fs::exists(to)) {
+    if (fs::equivalent(from, to, ec) && !ec) return false;  // a link to it already: the same bytes
     HILUMI_ASSIGN_OR_RETURN(const std::string have, Sha256File(to));
     if (have != sha256) {
       return AlreadyExistsError(to + " already holds another file (SHA-256 " + have + ")");
@@ -414,8 +415,9 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
 
   void Shutdown() {
     // The endpoints first, while everything still works: an upload being checked now finishes
-    // and is acknowledged (stopping first would reject a good segment, for good), and no
-    // callback runs once they are destroyed.
+    // and is recorded (stopping first would reject a good segment, for good; with check
+    // threads its ack is not sent, and the station's next announcement after the restart is
+    // answered from the ledger), and no callback runs once they are destroyed.
     http_.reset();
     receiver_.reset();
     admin_.reset();
@@ -569,6 +571,10 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
     }
     const std::string dir = SiteDir(m.round(), stream, m.site());
     const std::string file = dir + "/" + dataset::EpisodeFileName(e.episode_id);
+    // Placing and recording one segment at a time (the checks above run on several
+    // threads): otherwise a segment could find the file another one just linked, and keep
+    // a record of it after the other one's failed record unlinked it.
+    std::lock_guard<std::mutex> placing(place_mutex_);
     // The coordinator's own disk (full, read-only, EIO) is never the segment's fault; only
     // another file already in its place is.
     Result<bool> placed = Place(path, file, m.sha256());
@@ -872,64 +878,104 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
   // rounds/<r>/union/<stream>/: the cumulative union of that stream over every round of r's
   // task that reached READY (or went on to TRAINING or DONE) up to and including r, as one
   // flat dataset of hard links (copies across file systems) with its own manifest.json,
-  // built from the rounds' site manifests (nothing is hashed again). Segment ids are unique
-  // in the ledger, so the file names cannot clash. Safe to run again after a crash: files
+  // built from the rounds' site manifests (nothing is hashed again). The ledger keeps
+  // episode file names unique per task and stream, so the names cannot clash. An earlier
+  // round whose files cannot be read or linked (moved away, pruned) is left out and named
+  // in "left_out" with the reason, so one lost directory never stops later rounds from
+  // sealing; round r's own files must all be there. Safe to run again after a crash: files
   // already in place are kept, stray ones removed. Returns its entry for round.json
   // (mutex_ held; r's site manifests are written).
   Result<nlohmann::json> WriteUnion(const RoundInfo& r, EpisodeStream s) {
     const std::string stream(dataset::EpisodeStreamName(s));
     HILUMI_ASSIGN_OR_RETURN(const std::vector<RoundInfo> rounds, ledger_->Rounds());
-    dataset::Manifest u;
-    u.name = "r" + std::to_string(r.round) + "-" + stream + "-union";
-    std::vector<uint32_t> members;
-    std::map<std::string, std::string> sources;  // union file name -> where it is
-    for (const RoundInfo& j : rounds) {
-      const bool finished =
-          j.phase == Phase::kReady || j.phase == Phase::kTraining || j.phase == Phase::kDone;
-      if (j.round > r.round || j.plan.task != r.plan.task || (j.round != r.round && !finished)) {
-        continue;
-      }
-      members.push_back(j.round);
-      for (const std::string& site : j.plan.sites) {
-        const std::string dir = SiteDir(j.round, s, site);
-        auto m = dataset::ReadManifest(dir);
-        if (!m.ok()) {
-          return InternalError("round " + std::to_string(r.round) + ": the " + stream +
-                               " union needs round " + std::to_string(j.round) +
-                               "'s manifest: " + m.status().message());
-        }
-        for (dataset::ManifestEntry& e : m->episodes) {
-          if (!sources.emplace(e.file, dir + "/" + e.file).second) {
-            return InternalError("round " + std::to_string(r.round) + ": " + e.file +
-                                 " is in two rounds' " + stream + " datasets");
-          }
-          u.total_frames += e.frames;
-          u.episodes.push_back(std::move(e));
-        }
-      }
-    }
-    std::sort(u.episodes.begin(), u.episodes.end(),
-              [](const auto& a, const auto& b) { return a.file < b.file; });
     const fs::path dir =
         fs::path(options_.data_dir) / "rounds" / std::to_string(r.round) / "union" / stream;
     std::error_code ec;
     fs::create_directories(dir, ec);
     if (ec) return UnavailableError("cannot create " + dir.string() + ": " + ec.message());
+    dataset::Manifest u;
+    u.name = "r" + std::to_string(r.round) + "-" + stream + "-union";
+    std::vector<uint32_t> members;
+    nlohmann::json left_out = nlohmann::json::array();
+    std::set<std::string> names;
+    // Round r last, so an earlier round's clash (files from before names were kept unique)
+    // leaves out the earlier round, never r.
+    std::vector<const RoundInfo*> order;
+    for (const RoundInfo& j : rounds) {
+      const bool finished =
+          j.phase == Phase::kReady || j.phase == Phase::kTraining || j.phase == Phase::kDone;
+      if (j.round < r.round && j.plan.task == r.plan.task && finished) order.push_back(&j);
+    }
+    order.push_back(&r);
+    std::vector<std::vector<dataset::ManifestEntry>> taken(order.size());
+    std::vector<std::string> why(order.size());
+    std::set<std::string> r_names;
+    // Round r's names first, for the clash check of the earlier rounds.
+    for (const std::string& site : r.plan.sites) {
+      auto m = dataset::ReadManifest(SiteDir(r.round, s, site));
+      if (!m.ok())
+        return InternalError("round " + std::to_string(r.round) + ": " + m.status().message());
+      for (const auto& e : m->episodes) r_names.insert(e.file);
+    }
+    for (size_t k = 0; k < order.size(); ++k) {
+      const RoundInfo& j = *order[k];
+      for (const std::string& site : j.plan.sites) {
+        const std::string from = SiteDir(j.round, s, site);
+        auto m = dataset::ReadManifest(from);
+        if (!m.ok()) {
+          why[k] = m.status().message();
+          break;
+        }
+        for (dataset::ManifestEntry& e : m->episodes) {
+          const bool clash = names.count(e.file) || (j.round != r.round && r_names.count(e.file));
+          if (clash) {
+            why[k] = e.file + " is also in another round of the union";
+            break;
+          }
+          Result<bool> placed = Place(from + "/" + e.file, (dir / e.file).string(), e.sha256);
+          if (!placed.ok()) {
+            why[k] = placed.status().message();
+            break;
+          }
+          names.insert(e.file);
+          taken[k].push_back(std::move(e));
+        }
+        if (!why[k].empty()) break;
+      }
+      if (!why[k].empty() && j.round == r.round) {
+        return InternalError("round " + std::to_string(r.round) + ": its " + stream +
+                             " union cannot take its own files: " + why[k]);
+      }
+      if (!why[k].empty()) {
+        for (const auto& e : taken[k]) names.erase(e.file);  // unlinked below, as strays
+        taken[k].clear();
+        left_out.push_back({{"round", j.round}, {"reason", why[k]}});
+        std::fprintf(stderr, "[%s] round %u: round %u is left out of the %s union: %s\n",
+                     options_.coordinator_id.c_str(), r.round, j.round, stream.c_str(),
+                     why[k].c_str());
+        continue;
+      }
+      members.push_back(j.round);
+      for (auto& e : taken[k]) {
+        u.total_frames += e.frames;
+        u.episodes.push_back(std::move(e));
+      }
+    }
     std::vector<fs::path> stray;
     for (const auto& f : fs::directory_iterator(dir, ec)) {
       const std::string name = f.path().filename().string();
-      if (name != dataset::kManifestFileName && !sources.count(name)) stray.push_back(f.path());
+      if (name != dataset::kManifestFileName && !names.count(name)) stray.push_back(f.path());
     }
     if (ec) return UnavailableError("cannot list " + dir.string() + ": " + ec.message());
     for (const fs::path& f : stray) fs::remove_all(f, ec);
-    for (const dataset::ManifestEntry& e : u.episodes) {
-      HILUMI_RETURN_IF_ERROR(Place(sources[e.file], (dir / e.file).string(), e.sha256).status());
-    }
+    std::sort(u.episodes.begin(), u.episodes.end(),
+              [](const auto& a, const auto& b) { return a.file < b.file; });
     HILUMI_RETURN_IF_ERROR(dataset::WriteManifest(dir.string(), u));
     return nlohmann::json{{"dir", fs::relative(dir, options_.data_dir).string()},
                           {"rounds", members},
                           {"frames", u.total_frames},
-                          {"episodes", u.episodes.size()}};
+                          {"episodes", u.episodes.size()},
+                          {"left_out", left_out}};
   }
 
   void PublishState() {
@@ -999,6 +1045,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
 
   transport::Participant& participant_;
   CoordinatorOptions options_;
+  std::mutex place_mutex_;               // ingest: place + record, one segment at a time
   mutable std::mutex mutex_;             // guards ledger_, stats_ and the tick state
   std::optional<FileLock> ledger_lock_;  // held from Start() until destruction
   // When each site last sent a valid lease request or an upload (steady clock).

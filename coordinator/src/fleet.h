@@ -8,12 +8,20 @@
 // `max_window_events` triggers of the last minute are counted (beyond it the
 // oldest is forgotten and counted in dropped_events()).
 //
-// Collection time per recorded frame (the paper's ms/frame) of a site and
-// stream: the time its stations spent collecting for that round and stream
-// (between consecutive statuses that both say OBSERVING or RECORDING for it,
-// each gap counted up to `max_gap`), summed over the stations, over the
-// frames they recorded for it. With one operator per station this is the
-// operator time per frame. NaN before any frame is recorded.
+// Per station, round and stream the coordinator keeps a tally, so a stream's
+// or a finished round's figures stay when the station moves on:
+//  - recorded: what frames_recorded (a count for the whole round, both
+//    streams) grew by while the station said it collected that stream; a
+//    count that goes down (a restarted station) adds nothing;
+//  - collecting time: the time between consecutive statuses that both say
+//    OBSERVING or RECORDING for that round and stream, each gap counted up
+//    to `max_gap`.
+// A site's collection time per recorded frame (the paper's ms/frame) is the
+// sum of its stations' collecting time over the sum of their recorded
+// frames; NaN before any frame. With one operator per station this is the
+// operator time per frame. Each station keeps its latest `max_tallies`
+// tallies (the oldest round goes first). Triggers count for the round and
+// stream their station last announced.
 //
 // Times are passed in (steady clock), so the logic is tested without waiting.
 // Threading: all methods thread-safe.
@@ -27,6 +35,7 @@
 #include <map>
 #include <mutex>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "hilumi/status.h"
@@ -41,17 +50,24 @@ class FleetView {
     size_t max_stations = 4096;
     size_t max_recent = 50;
     size_t max_window_events = 4096;
+    size_t max_tallies = 8;  // per station
     // Heard within this (and its instance not gone): online.
     std::chrono::milliseconds online_within{3000};
     // A longer silence between two statuses does not count as collecting time.
     std::chrono::milliseconds max_gap{3000};
   };
 
+  struct Tally {
+    uint64_t recorded = 0;
+    double collecting_ms = 0;
+  };
+  using TallyKey = std::pair<uint32_t, msg::Stream>;  // round, stream
+
   struct StationSeen {
     msg::StationStatus status;
     Clock::time_point heard;
-    bool gone = false;         // its instance was disposed or lost its writer
-    double collecting_ms = 0;  // for status.round / status.stream, see above
+    bool gone = false;  // its instance was disposed or lost its writer
+    std::map<TallyKey, Tally> tallies;
   };
 
   struct SiteLive {
@@ -74,7 +90,7 @@ class FleetView {
   void OnGone(const std::string& station_key);
   // Only EVENT_TRIGGER events are kept; the rest are ignored. A policy trigger counts for the
   // policy stream, an advantage trigger for the advantage stream, a manual one for the stream
-  // its station's latest status names.
+  // its station's latest status names; each for the round that status names (0 if none).
   void OnEvent(const msg::OperatorEvent& event, Clock::time_point now, int64_t now_ns);
 
   bool Online(const StationSeen& s, Clock::time_point now) const;
@@ -88,8 +104,13 @@ class FleetView {
   uint64_t dropped_events() const;
 
  private:
+  struct Event {
+    Clock::time_point when;
+    uint32_t round = 0;
+    msg::Stream stream = msg::STREAM_BASE;
+  };
   struct Window {
-    std::deque<std::pair<Clock::time_point, msg::Stream>> events;
+    std::deque<Event> events;
   };
   void Trim(Window& w, Clock::time_point now);
 

@@ -895,6 +895,33 @@ Result<SegmentOutcome> Ledger::RecordSegment(const SegmentRecord& seg, int64_t n
                                 " is already stored as segment " + same_file.Text(0));
     }
   }
+  {
+    // One file name per task and stream: the cumulative union of a stream (one flat
+    // directory) holds every round's files of the task side by side.
+    const std::string name = seg.file.substr(seg.file.rfind('/') + 1);
+    HILUMI_ASSIGN_OR_RETURN(
+        auto same_name,
+        impl_->Stmt(
+            "SELECT s.segment_id, s.file FROM segments s JOIN rounds r ON r.round = s.round "
+            "WHERE s.stream = ? AND r.task = (SELECT task FROM rounds WHERE round = ?) "
+            "AND (s.file = ? OR s.file LIKE ? ESCAPE '\\')"));
+    std::string pattern = "%/";
+    for (char c : name) {
+      if (c == '%' || c == '_' || c == '\\') pattern += '\\';
+      pattern += c;
+    }
+    same_name.Bind(1, StreamKey(seg.stream));
+    same_name.Bind(2, static_cast<int64_t>(seg.round));
+    same_name.Bind(3, name);
+    same_name.Bind(4, pattern);
+    HILUMI_ASSIGN_OR_RETURN(const bool clash, same_name.Step());
+    if (clash) {
+      return AlreadyExistsError("segment " + seg.segment_id + ": an episode named " + name +
+                                " of this task and stream is already stored (" + same_name.Text(1) +
+                                ", segment " + same_name.Text(0) +
+                                "); episode ids must be unique within a task");
+    }
+  }
   HILUMI_ASSIGN_OR_RETURN(RoundInfo info, impl_->ReadRound(seg.round));
   if (info.phase != Phase::kCollecting && info.phase != Phase::kPaused &&
       info.phase != Phase::kSealing) {

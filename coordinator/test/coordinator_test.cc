@@ -170,11 +170,12 @@ TEST_F(CoordinatorTest, TwoSitesFillARoundExactlyAndItBecomesReadyWithManifests)
   EXPECT_EQ((*json)["advantage"]["sites"]["a"]["frames"], 12);
 }
 
-// Rounds 1 (stack), 2 (stack, aborted), 3 (wipe) and 4 (stack) in turn: each
-// ready round's union directory per stream holds every ready round of its task
-// so far, as a dataset that passes the checks; a segment of another task than
-// its round's is refused.
-TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne) {
+// Rounds 1 (stack), 2 (stack, aborted), 3 (wipe), 4 (stack, aborted), 5 and 6
+// (stack) in turn: each ready round's union directory per stream holds every
+// ready round of its task so far, as a dataset that passes the checks; a
+// segment of another task than its round's, or reusing an episode id of the
+// task, is refused; an earlier round whose files are gone is left out, named.
+TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOneOrSaysWhyNot) {
   auto sp = Join();
   StandInStation a(*sp, "a", "a/st1", dir_ + "/station");
   StandInStation b(*sp, "b", "b/st1", dir_ + "/station");
@@ -232,6 +233,17 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
   EXPECT_NE(wrong.status().message().find("its task is wipe; round 4 collects task stack"),
             std::string::npos)
       << wrong.status().message();
+  // An episode id round 1 already stored for this task and stream (the
+  // union, one flat directory, could not hold both) is refused, naming it.
+  a.set_task("stack");
+  a.set_segment_prefix("new-");
+  auto again = a.Upload(*lease, 1, "u1");
+  a.set_segment_prefix("");
+  ASSERT_FALSE(again.ok());
+  EXPECT_NE(again.status().message().find("an episode named episode_a-st1-u1.hdf5 of this task "
+                                          "and stream is already stored"),
+            std::string::npos)
+      << again.status().message();
   a.Return(*lease, 0);
   ASSERT_TRUE(coordinator_->Abort(*r4, kAdmin, "replanned").ok());
   const uint32_t r5 = run_round("stack", 6);
@@ -264,6 +276,27 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
     EXPECT_EQ((*json)["union"][w.stream]["frames"], w.frames);
     EXPECT_EQ((*json)["union"][w.stream]["rounds"].get<std::vector<uint32_t>>(), w.rounds);
   }
+  // Round 1's advantage files moved away (pruned by hand): round 6 still seals, its
+  // advantage union leaves round 1 out and says why; its policy union keeps it.
+  fs::rename(dir_ + "/data/rounds/1/advantage", dir_ + "/pruned");
+  const uint32_t r6 = run_round("stack", 2);
+  auto summary =
+      ReadFileBytes(dir_ + "/data/rounds/" + std::to_string(r6) + "/round.json", 1 << 20);
+  ASSERT_TRUE(summary.ok());
+  auto json = ParseJson(*summary, "round.json");
+  ASSERT_TRUE(json.ok());
+  EXPECT_EQ((*json)["union"]["advantage"]["rounds"].get<std::vector<uint32_t>>(),
+            (std::vector<uint32_t>{r5, r6}));
+  EXPECT_EQ((*json)["union"]["advantage"]["frames"], 8);
+  ASSERT_EQ((*json)["union"]["advantage"]["left_out"].size(), 1u);
+  EXPECT_EQ((*json)["union"]["advantage"]["left_out"][0]["round"], r1);
+  EXPECT_EQ((*json)["union"]["policy"]["rounds"].get<std::vector<uint32_t>>(),
+            (std::vector<uint32_t>{r1, r5, r6}));
+  EXPECT_TRUE((*json)["union"]["policy"]["left_out"].empty());
+  const dataset::DatasetReport report =
+      dataset::CheckDataset(dir_ + "/data/rounds/" + std::to_string(r6) + "/union/advantage");
+  EXPECT_TRUE(report.defects.empty()) << report.defects.front();
+  EXPECT_EQ(report.frames, 8u);
 }
 
 // A server's, two stations' and a trigger's announcements on their topics show up in

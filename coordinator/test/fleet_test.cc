@@ -36,7 +36,7 @@ msg::OperatorEvent Trigger(const std::string& site, const std::string& station,
   return e;
 }
 
-TEST(FleetView, CollectingTimeCountsOnlyShortGapsBetweenCollectingStatusesOfTheSameRound) {
+TEST(FleetView, CollectingTimeCountsOnlyShortGapsBetweenCollectingStatusesAndEachRoundKeepsItsOwn) {
   FleetView f;
   const Clock::time_point t0 = Clock::now();
   f.OnStatus(Status("a", "s1", msg::STATION_OBSERVING, 1, msg::STREAM_POLICY, 0), t0);
@@ -59,9 +59,40 @@ TEST(FleetView, CollectingTimeCountsOnlyShortGapsBetweenCollectingStatusesOfTheS
   EXPECT_EQ(other.recorded, 0u);
   EXPECT_TRUE(std::isnan(other.ms_per_frame));
   EXPECT_EQ(f.Site("a", 2, msg::STREAM_POLICY, t0 + 14s).online, 0u);
-  // A new round starts the station's clock again.
+  // The stations move on to round 2: round 1's figures stay, round 2 starts from nothing.
   f.OnStatus(Status("a", "s1", msg::STATION_OBSERVING, 2, msg::STREAM_POLICY, 0), t0 + 15s);
-  EXPECT_DOUBLE_EQ(f.Stations().at("a/s1").collecting_ms, 0);
+  f.OnStatus(Status("a", "s2", msg::STATION_OBSERVING, 2, msg::STREAM_POLICY, 0), t0 + 15s);
+  l = f.Site("a", 1, msg::STREAM_POLICY, t0 + 15s);
+  EXPECT_EQ(l.recorded, 100u);
+  EXPECT_DOUBLE_EQ(l.collecting_ms, 4000);
+  EXPECT_EQ(l.online, 0u);  // nobody collects for round 1 any more
+  FleetView::SiteLive r2 = f.Site("a", 2, msg::STREAM_POLICY, t0 + 15s);
+  EXPECT_EQ(r2.recorded, 0u);
+  EXPECT_DOUBLE_EQ(r2.collecting_ms, 0);
+  EXPECT_EQ(r2.online, 2u);
+}
+
+// frames_recorded counts the whole round; a station that goes from the
+// advantage stream to the policy stream (a sequential round) keeps what it
+// recorded for each apart, and a count that goes down (a restart) adds nothing.
+TEST(FleetView, EachStreamOfARoundKeepsWhatWasRecordedForIt) {
+  FleetView f;
+  const Clock::time_point t0 = Clock::now();
+  f.OnStatus(Status("a", "s1", msg::STATION_RECORDING, 1, msg::STREAM_ADVANTAGE, 0), t0);
+  f.OnStatus(Status("a", "s1", msg::STATION_RECORDING, 1, msg::STREAM_ADVANTAGE, 50), t0 + 2s);
+  f.OnStatus(Status("a", "s1", msg::STATION_RECORDING, 1, msg::STREAM_POLICY, 50), t0 + 3s);
+  f.OnStatus(Status("a", "s1", msg::STATION_RECORDING, 1, msg::STREAM_POLICY, 80), t0 + 4s);
+  f.OnStatus(Status("a", "s1", msg::STATION_RECORDING, 1, msg::STREAM_POLICY, 10), t0 + 5s);
+  f.OnStatus(Status("a", "s1", msg::STATION_RECORDING, 1, msg::STREAM_POLICY, 20), t0 + 6s);
+  const FleetView::SiteLive adv = f.Site("a", 1, msg::STREAM_ADVANTAGE, t0 + 6s);
+  const FleetView::SiteLive pol = f.Site("a", 1, msg::STREAM_POLICY, t0 + 6s);
+  EXPECT_EQ(adv.recorded, 50u);
+  EXPECT_DOUBLE_EQ(adv.collecting_ms, 2000);
+  EXPECT_DOUBLE_EQ(adv.ms_per_frame, 40);
+  EXPECT_EQ(adv.online, 0u);
+  EXPECT_EQ(pol.recorded, 30u + 10u);  // 50 -> 80, then 10 (down: nothing) -> 20
+  EXPECT_DOUBLE_EQ(pol.collecting_ms, 3000);
+  EXPECT_EQ(pol.online, 1u);
 }
 
 TEST(FleetView, AStationIsOnlineUntilSilentForThreeSecondsOrItsInstanceIsGone) {
@@ -80,7 +111,8 @@ TEST(FleetView, AStationIsOnlineUntilSilentForThreeSecondsOrItsInstanceIsGone) {
   EXPECT_TRUE(f.Online(f.Stations().at("a/s2"), t0 + 2s));
 }
 
-TEST(FleetView, TriggersPerMinuteCountTheLastMinutePerStreamAndManualOnesGoToTheStationsStream) {
+TEST(FleetView,
+     TriggersPerMinuteCountTheLastMinutePerRoundAndStreamAndManualOnesGoToTheStationsStream) {
   FleetView f;
   const Clock::time_point t0 = Clock::now();
   f.OnStatus(Status("a", "s1", msg::STATION_OBSERVING, 1, msg::STREAM_ADVANTAGE, 0), t0);
@@ -94,6 +126,7 @@ TEST(FleetView, TriggersPerMinuteCountTheLastMinutePerStreamAndManualOnesGoToThe
   f.OnEvent(not_a_trigger, t0 + 40s, 6);
   EXPECT_EQ(f.Site("a", 1, msg::STREAM_POLICY, t0 + 50s).triggers_per_min, 2);
   EXPECT_EQ(f.Site("a", 1, msg::STREAM_ADVANTAGE, t0 + 50s).triggers_per_min, 2);
+  EXPECT_EQ(f.Site("a", 2, msg::STREAM_POLICY, t0 + 50s).triggers_per_min, 0);  // round 1's
   // A minute after the first, it has left the window.
   EXPECT_EQ(f.Site("a", 1, msg::STREAM_POLICY, t0 + 61s).triggers_per_min, 1);
   const auto recent = f.RecentTriggers();

@@ -86,7 +86,7 @@ class StandInStation {
     const std::string path = dir_ + "/" + dataset::EpisodeFileName(e.meta.episode_id);
     HILUMI_RETURN_IF_ERROR(dataset::WriteEpisodeFile(path, e));
     msg::SegmentManifest m;
-    m.segment_id(site_ + "/" + station_ + "/" + tag);
+    m.segment_id(site_ + "/" + station_ + "/" + segment_prefix_ + tag);
     m.lease_id(lease.lease_id());
     m.site(site_);
     m.station(station_);
@@ -109,6 +109,8 @@ class StandInStation {
 
   // The task its segments are of ("stack" unless set).
   void set_task(std::string task) { task_ = std::move(task); }
+  // Put before the tag in segment ids (not in episode ids): a new segment of an old episode.
+  void set_segment_prefix(std::string prefix) { segment_prefix_ = std::move(prefix); }
 
   void Return(const msg::LeaseGrant& lease, uint32_t used) {
     msg::LeaseReturn r;
@@ -124,6 +126,7 @@ class StandInStation {
  private:
   std::string site_, station_, dir_;
   std::string task_ = "stack";
+  std::string segment_prefix_;
   std::unique_ptr<transport::Requester<msg::LeaseRequest, msg::LeaseGrant>> leases_;
   std::unique_ptr<transport::SegmentSender> sender_;
   std::unique_ptr<transport::Publisher<msg::LeaseReturn>> returns_;

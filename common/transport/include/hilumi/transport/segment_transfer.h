@@ -137,8 +137,9 @@ class SegmentReceiver {
     size_t partial = 0;  // segments being assembled now
   };
 
-  // Called on the worker thread (or a handler thread, see handler_threads) with a
-  // complete file whose SHA-256 matched:
+  // Called on the worker thread (or on one of the handler threads, see handler_threads:
+  // then for different segments at once, never twice at once for one) with a complete file
+  // whose SHA-256 matched:
   // keep it (hard-link or copy it; do not move or change it, the receiver
   // removes it once it has recorded the segment) and return the frames it
   // counts, or return an error to reject the segment (the sender hears
