@@ -21,7 +21,8 @@
 // frames; NaN before any frame. With one operator per station this is the
 // operator time per frame. Each station keeps its latest `max_tallies`
 // tallies (the oldest round goes first). Triggers count for the round and
-// stream their station last announced.
+// stream their station last announced (a station not heard yet: no round;
+// such a trigger is listed but counted for no round).
 //
 // Times are passed in (steady clock), so the logic is tested without waiting.
 // Threading: all methods thread-safe.

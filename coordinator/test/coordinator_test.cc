@@ -341,13 +341,13 @@ TEST_F(CoordinatorTest, ServersStationsAndTriggersHeardOnTheirTopicsAreInTheAdmi
   trigger.trigger().score(0.31);
   trigger.trigger().threshold(0.2);
   trigger.message("policy disagrees: record a correction");
-  ASSERT_TRUE((*events)->Publish(trigger).ok());
   auto admin = [&](const std::string& verb, const std::string& extra = "") {
     auto out = coordinator_->Admin(verb, "{\"token\": \"s3cret\"" + extra + "}", "test");
     EXPECT_TRUE(out.ok()) << verb << ": " << out.status().ToString();
     return out.ok() ? nlohmann::json::parse(*out) : nlohmann::json();
   };
   nlohmann::json list, status;
+  bool trigger_sent = false;
   const bool heard = WaitUntil([&] {
     // Announced again and again, as servers and stations do.
     EXPECT_TRUE((*servers)->Publish(server).ok());
@@ -356,9 +356,16 @@ TEST_F(CoordinatorTest, ServersStationsAndTriggersHeardOnTheirTopicsAreInTheAdmi
     list = admin("station.list");
     status = admin("round.status", ", \"round\": " + std::to_string(round));
     const auto servers_now = admin("server.list")["servers"];
+    // The trigger once a/st1's status is heard (as a station cues only after announcing
+    // itself): a trigger counts for the round its station last announced.
+    if (!trigger_sent && status["progress"][0]["live"]["policy"]["recorded"] == 30) {
+      EXPECT_TRUE((*events)->Publish(trigger).ok());
+      trigger_sent = true;
+    }
     return list["stations"].size() == 3 && !servers_now.empty() &&
            servers_now[0]["alive"] == true &&
-           status["progress"][0]["live"]["policy"]["recorded"] == 30;
+           status["progress"][0]["live"]["policy"]["recorded"] == 30 &&
+           status["progress"][0]["live"]["policy"]["triggers_per_min"] == 1;
   });
   ASSERT_TRUE(heard) << list.dump() << "\n" << status.dump();
   const auto s = admin("server.list")["servers"][0];
