@@ -59,7 +59,7 @@ struct CoordinatorOptions {
   // Threads that check and store complete segments while the receiver goes on receiving
   // (0: on the receiver's own thread, which then receives nothing meanwhile).
   uint32_t check_threads = 2;
-  std::string admin_token;     // required by every admin command; "" = admin commands refused
+  std::string admin_token;  // required by every admin command; "" = admin commands refused
   // GET /metrics (Prometheus text) and /healthz on this address and port; port 0 picks a
   // free one (http_url() says which), -1 serves no HTTP.
   std::string http_address = "127.0.0.1";
