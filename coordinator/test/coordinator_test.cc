@@ -400,6 +400,35 @@ TEST_F(CoordinatorTest, ServersStationsAndTriggersHeardOnTheirTopicsAreInTheAdmi
   EXPECT_DOUBLE_EQ(triggers[0]["threshold"].get<double>(), 0.2);
 }
 
+// A round planned to start at a set time stays planned until then and then
+// starts by itself, recorded as the coordinator's "scheduled start".
+TEST_F(CoordinatorTest, AScheduledRoundStartsByItselfAtItsTime) {
+  ASSERT_TRUE(AddSitesWithStations(*coordinator_, {"a", "b"}));
+  RoundPlan p;
+  p.task = "stack";
+  p.budget = 10;
+  p.sites = {"a", "b"};
+  const int64_t at = transport::UnixNanos() + 1500 * 1000000LL;  // 1.5 s from now
+  p.start_at_ns = at;
+  auto r = coordinator_->Plan(p, kAdmin);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  std::this_thread::sleep_for(500ms);  // ten ticks of 50 ms before its time
+  EXPECT_EQ(coordinator_->Round(*r)->phase, Phase::kPlanned);
+  ASSERT_TRUE(WaitUntil([&] { return coordinator_->Round(*r)->phase == Phase::kCollecting; }))
+      << PhaseName(coordinator_->Round(*r)->phase);
+  const RoundInfo info = *coordinator_->Round(*r);
+  EXPECT_GE(info.started_ns, at);
+  EXPECT_LT(info.started_ns, at + 2000 * 1000000LL);  // within 2 s of its time (ticks of 50 ms)
+  auto status = coordinator_->Admin(
+      "round.status", "{\"token\": \"s3cret\", \"round\": " + std::to_string(*r) + "}", "test");
+  ASSERT_TRUE(status.ok()) << status.status().ToString();
+  const auto t = nlohmann::json::parse(*status)["transitions"].back();
+  EXPECT_EQ(t["to"], "collecting");
+  EXPECT_EQ(t["cause"], "scheduled start");
+  EXPECT_EQ(t["actor"], "coordinator");
+  EXPECT_GE(t["stamp_ns"].get<int64_t>(), at);
+}
+
 TEST_F(CoordinatorTest, ASegmentUploadedAgainIsAcknowledgedWithoutBeingCountedTwice) {
   const uint32_t round = PlanAndStart(40);
   auto sp = Join();
