@@ -65,6 +65,13 @@ msg::ReplyCode CodeFor(const Status& s) {
   }
 }
 
+// Whether `s` says a file is gone or is not what it should be (for good), rather than that
+// the coordinator's own disk failed now.
+bool Gone(const Status& s) {
+  return s.code() == StatusCode::kNotFound || s.code() == StatusCode::kInvalidArgument ||
+         s.code() == StatusCode::kAlreadyExists;
+}
+
 // Links `from` to `to` (same file system), or copies it; a `to` that exists
 // must have `sha256`. Returns whether this call created `to`.
 Result<bool> Place(const std::string& from, const std::string& to, const std::string& sha256) {
@@ -882,7 +889,10 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
   // episode file names unique per task and stream, so the names cannot clash. An earlier
   // round whose files cannot be read or linked (moved away, pruned) is left out and named
   // in "left_out" with the reason, so one lost directory never stops later rounds from
-  // sealing; round r's own files must all be there. Safe to run again after a crash: files
+  // sealing; round r's own files must all be there. Only a file or manifest that is gone,
+  // damaged or in another's place leaves a round out; any other error (a full disk, EIO,
+  // too many open files) fails the seal, which the next tick tries again. Safe to run again
+  // after a crash: files
   // already in place are kept, stray ones removed. Returns its entry for round.json
   // (mutex_ held; r's site manifests are written).
   Result<nlohmann::json> WriteUnion(const RoundInfo& r, EpisodeStream s) {
@@ -923,6 +933,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
         const std::string from = SiteDir(j.round, s, site);
         auto m = dataset::ReadManifest(from);
         if (!m.ok()) {
+          if (!Gone(m.status())) return m.status();  // the coordinator's disk: seal again later
           why[k] = m.status().message();
           break;
         }
@@ -934,6 +945,7 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
           }
           Result<bool> placed = Place(from + "/" + e.file, (dir / e.file).string(), e.sha256);
           if (!placed.ok()) {
+            if (!Gone(placed.status())) return placed.status();
             why[k] = placed.status().message();
             break;
           }
@@ -947,7 +959,10 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
                              " union cannot take its own files: " + why[k]);
       }
       if (!why[k].empty()) {
-        for (const auto& e : taken[k]) names.erase(e.file);  // unlinked below, as strays
+        for (const auto& e : taken[k]) {  // its links go now, before later rounds are placed
+          names.erase(e.file);
+          fs::remove(dir / e.file, ec);
+        }
         taken[k].clear();
         left_out.push_back({{"round", j.round}, {"reason", why[k]}});
         std::fprintf(stderr, "[%s] round %u: round %u is left out of the %s union: %s\n",

@@ -11,16 +11,18 @@
 // Per station, round and stream the coordinator keeps a tally, so a stream's
 // or a finished round's figures stay when the station moves on:
 //  - recorded: what frames_recorded (a count for the whole round, both
-//    streams) grew by while the station said it collected that stream; a
-//    count that goes down (a restarted station) adds nothing;
+//    streams) grew by while the station said it collected that stream (the
+//    first status heard of a station in a round credits its whole count to
+//    the stream it names: the split is not announced); a count that goes
+//    down (a restarted station) adds nothing;
 //  - collecting time: the time between consecutive statuses that both say
 //    OBSERVING or RECORDING for that round and stream, each gap counted up
 //    to `max_gap`.
 // A site's collection time per recorded frame (the paper's ms/frame) is the
 // sum of its stations' collecting time over the sum of their recorded
 // frames; NaN before any frame. With one operator per station this is the
-// operator time per frame. Each station keeps its latest `max_tallies`
-// tallies (the oldest round goes first). Triggers count for the round and
+// operator time per frame. Each station keeps at most `max_tallies` tallies
+// (beyond, the lowest round goes). Triggers count for the round and
 // stream their station last announced (a station not heard yet: no round;
 // such a trigger is listed but counted for no round).
 //

@@ -897,23 +897,22 @@ Result<SegmentOutcome> Ledger::RecordSegment(const SegmentRecord& seg, int64_t n
   }
   {
     // One file name per task and stream: the cumulative union of a stream (one flat
-    // directory) holds every round's files of the task side by side.
-    const std::string name = seg.file.substr(seg.file.rfind('/') + 1);
+    // directory) holds every round's files of the task side by side. Compared exactly
+    // (case matters; LIKE would not), as the end of the stored path.
+    const size_t slash = seg.file.rfind('/');
+    const std::string name = slash == std::string::npos ? seg.file : seg.file.substr(slash + 1);
+    const std::string tail = "/" + name;
     HILUMI_ASSIGN_OR_RETURN(
         auto same_name,
         impl_->Stmt(
             "SELECT s.segment_id, s.file FROM segments s JOIN rounds r ON r.round = s.round "
             "WHERE s.stream = ? AND r.task = (SELECT task FROM rounds WHERE round = ?) "
-            "AND (s.file = ? OR s.file LIKE ? ESCAPE '\\')"));
-    std::string pattern = "%/";
-    for (char c : name) {
-      if (c == '%' || c == '_' || c == '\\') pattern += '\\';
-      pattern += c;
-    }
+            "AND (s.file = ? OR substr(s.file, -length(?)) = ?)"));
     same_name.Bind(1, StreamKey(seg.stream));
     same_name.Bind(2, static_cast<int64_t>(seg.round));
     same_name.Bind(3, name);
-    same_name.Bind(4, pattern);
+    same_name.Bind(4, tail);
+    same_name.Bind(5, tail);
     HILUMI_ASSIGN_OR_RETURN(const bool clash, same_name.Step());
     if (clash) {
       return AlreadyExistsError("segment " + seg.segment_id + ": an episode named " + name +

@@ -238,13 +238,19 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
   a.set_task("stack");
   a.set_segment_prefix("new-");
   auto again = a.Upload(*lease, 1, "u1");
-  a.set_segment_prefix("");
   ASSERT_FALSE(again.ok());
-  EXPECT_NE(again.status().message().find("an episode named episode_a-st1-u1.hdf5 of this task "
-                                          "and stream is already stored"),
+  EXPECT_NE(again.status().message().find(
+                "an episode named episode_a-st1-u1.hdf5 of this task and stream is already stored "
+                "(rounds/1/advantage/a/episode_a-st1-u1.hdf5, segment a/a/st1/u1)"),
             std::string::npos)
       << again.status().message();
-  a.Return(*lease, 0);
+  EXPECT_FALSE(fs::exists(coordinator_->SiteDir(*r4, EpisodeStream::kAdvantage, "a") +
+                          "/episode_a-st1-u1.hdf5"));  // placed, then taken back
+  // A name that differs only in case is another file (the check compares exactly).
+  auto other_case = a.Upload(*lease, 1, "U1");
+  ASSERT_TRUE(other_case.ok()) << other_case.status().ToString();
+  EXPECT_EQ(other_case->code(), msg::ACK_STORED);
+  a.set_segment_prefix("");
   ASSERT_TRUE(coordinator_->Abort(*r4, kAdmin, "replanned").ok());
   const uint32_t r5 = run_round("stack", 6);
   ASSERT_EQ(r5, 5u);
