@@ -1,0 +1,14 @@
+# Operator stations: sources, detectors, the crash-safe spool, and the host that runs
+# one or many stations on one DDS participant (`hilumi station`).
+add_library(hilumi_stations src/spool.cc src/detectors.cc src/sources.cc)
+target_include_directories(hilumi_stations PUBLIC include)
+target_link_libraries(hilumi_stations PUBLIC hilumi_base hilumi_dataset hilumi_math hilumi_sim
+                      hilumi_transport hilumi_msg hilumi_inference
+                      PRIVATE nlohmann_json::nlohmann_json)
+hilumi_strict_warnings(hilumi_stations)
+
+if(HILUMI_BUILD_TESTS)
+  hilumi_add_gtest(hilumi_stations_test
+    SOURCES test/spool_test.cc test/detectors_test.cc
+    LIBS hilumi_stations)
+endif()

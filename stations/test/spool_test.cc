@@ -1,0 +1,241 @@
+#include "hilumi/stations/spool.h"
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include "hilumi/base/sha256.h"
+#include "hilumi/dataset/hdf5_episode.h"
+
+namespace hilumi::stations {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string TempDir(const std::string& name) {
+  const std::string dir = ::testing::TempDir() + "/spool_" + name + "_" + std::to_string(::getpid());
+  fs::remove_all(dir);
+  return dir;
+}
+
+SegmentHeader Header(const std::string& id) {
+  SegmentHeader h;
+  h.segment_id = "a/st1/" + id + "/0";
+  h.episode_id = "a-st1-" + id;
+  h.lease_id = "lease-1";
+  h.site = "a";
+  h.station = "a/st1";
+  h.task = "stack";
+  h.prompt = "stack the red cube on the blue cube";
+  h.round = 1;
+  h.stream = dataset::EpisodeStream::kPolicy;
+  h.trigger.kind = "policy_ood";
+  h.trigger.score = 0.3;
+  h.trigger.threshold = 0.1;
+  h.trigger.frame = 4;
+  return h;
+}
+
+SpoolFrame Frame(int t) {
+  SpoolFrame f;
+  f.frame_id = t;
+  f.timestamp = 1.8e9 + t / 30.0;
+  f.qpos = {0.01f * t, 0.1f, 0.2f, 1, 0, 0, 0, 0.5f};
+  f.action = {0.01f * (t + 1), 0.1f, 0.2f, 1, 0, 0, 0, 0.5f};
+  // Not real JPEGs: the spool stores image bytes as given.
+  f.wrist.assign(100 + t, static_cast<uint8_t>(t));
+  f.third.assign(200 + t, static_cast<uint8_t>(t + 1));
+  return f;
+}
+
+SpoolOptions Options(const std::string& dir) {
+  SpoolOptions o;
+  o.dir = dir;
+  o.min_free_bytes = 1 << 20;
+  return o;
+}
+
+TEST(Spool, SealedFileHoldsExactlyTheAppendedFramesAndItsRecordedSha) {
+  const std::string dir = TempDir("seal");
+  auto spool = Spool::Open(Options(dir));
+  ASSERT_TRUE(spool.ok()) << spool.status().ToString();
+  auto w = (*spool)->Begin(Header("x"));
+  ASSERT_TRUE(w.ok()) << w.status().ToString();
+  for (int t = 0; t < 5; ++t) ASSERT_TRUE((*w)->Append(Frame(t)).ok());
+  // Real JPEGs are needed only by the episode checks; the writer stores bytes as given.
+  auto sealed = (*w)->Seal(false);
+  ASSERT_TRUE(sealed.ok()) << sealed.status().ToString();
+  EXPECT_EQ(sealed->frames, 5u);
+  EXPECT_FALSE(sealed->truncated);
+  auto sha = Sha256File(sealed->file);
+  ASSERT_TRUE(sha.ok());
+  EXPECT_EQ(*sha, sealed->sha256);
+  auto e = dataset::ReadEpisodeFile(sealed->file);
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  ASSERT_EQ(e->size(), 5u);
+  for (int t = 0; t < 5; ++t) {
+    const SpoolFrame f = Frame(t);
+    EXPECT_EQ(e->wrist[t], f.wrist);
+    EXPECT_EQ(e->third[t], f.third);
+    EXPECT_EQ(e->qpos[t], f.qpos);
+    EXPECT_EQ(e->action[t], f.action);
+    EXPECT_EQ(e->frame_id[t], t);
+    EXPECT_DOUBLE_EQ(e->timestamp[t], f.timestamp);
+  }
+  EXPECT_EQ(e->meta.episode_id, "a-st1-x");
+  EXPECT_EQ(e->meta.station, "a/st1");
+  EXPECT_EQ(e->meta.trigger.kind, "policy_ood");
+  EXPECT_DOUBLE_EQ(e->meta.trigger.score, 0.3);
+  // Listed again by a later start (uploads are idempotent).
+  spool->reset();
+  auto again = Spool::Open(Options(dir));
+  ASSERT_TRUE(again.ok());
+  auto rec = (*again)->Recover();
+  ASSERT_TRUE(rec.ok());
+  ASSERT_EQ(rec->ready.size(), 1u);
+  EXPECT_EQ(rec->ready[0].sha256, sealed->sha256);
+  EXPECT_FALSE(rec->ready[0].recovered);
+}
+
+TEST(Spool, ACrashCutLogIsSealedTruncatedAtItsLastWholeFrameAndTheTornTailCut) {
+  const std::string dir = TempDir("torn");
+  {
+    auto spool = Spool::Open(Options(dir));
+    ASSERT_TRUE(spool.ok());
+    auto w = (*spool)->Begin(Header("y"));
+    ASSERT_TRUE(w.ok());
+    for (int t = 0; t < 3; ++t) ASSERT_TRUE((*w)->Append(Frame(t)).ok());
+    // The writer is dropped without Seal, as a SIGKILL would leave it.
+  }
+  // Half a fourth record: its prefix and some payload, as a write cut mid-way leaves it.
+  {
+    std::ofstream log(dir + "/a-st1-y/frames.log", std::ios::binary | std::ios::app);
+    const char torn[] = {0x48, 0x53, 0x50, 0x31, 0x10, 0x27, 0, 0, 1, 2, 3, 4, 2, 9, 9, 9};
+    log.write(torn, sizeof torn);
+  }
+  auto spool = Spool::Open(Options(dir));
+  ASSERT_TRUE(spool.ok());
+  auto rec = (*spool)->Recover();
+  ASSERT_TRUE(rec.ok()) << rec.status().ToString();
+  ASSERT_EQ(rec->ready.size(), 1u);
+  EXPECT_EQ(rec->torn_bytes, 16u);
+  const SealedSegment& s = rec->ready[0];
+  EXPECT_TRUE(s.recovered);
+  EXPECT_TRUE(s.truncated);
+  EXPECT_EQ(s.frames, 3u);
+  auto e = dataset::ReadEpisodeFile(s.file);
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  EXPECT_TRUE(e->meta.truncated);
+  EXPECT_EQ(e->wrist[2], Frame(2).wrist);
+}
+
+TEST(Spool, AFlippedByteEndsTheLogAtTheFrameBeforeIt) {
+  const std::string dir = TempDir("crc");
+  uint64_t size_after_two = 0;
+  {
+    auto spool = Spool::Open(Options(dir));
+    ASSERT_TRUE(spool.ok());
+    auto w = (*spool)->Begin(Header("z"));
+    ASSERT_TRUE(w.ok());
+    for (int t = 0; t < 2; ++t) ASSERT_TRUE((*w)->Append(Frame(t)).ok());
+    size_after_two = (*w)->bytes();
+    for (int t = 2; t < 4; ++t) ASSERT_TRUE((*w)->Append(Frame(t)).ok());
+  }
+  {
+    std::fstream log(dir + "/a-st1-z/frames.log", std::ios::binary | std::ios::in | std::ios::out);
+    log.seekp(static_cast<std::streamoff>(size_after_two + 40));
+    log.put(static_cast<char>(0x5a));
+  }
+  auto spool = Spool::Open(Options(dir));
+  ASSERT_TRUE(spool.ok());
+  auto rec = (*spool)->Recover();
+  ASSERT_TRUE(rec.ok());
+  ASSERT_EQ(rec->ready.size(), 1u);
+  EXPECT_EQ(rec->ready[0].frames, 2u);
+}
+
+TEST(Spool, ACutSegmentWithoutAWholeFrameIsRemovedAndItsLeaseListed) {
+  const std::string dir = TempDir("empty");
+  {
+    auto spool = Spool::Open(Options(dir));
+    ASSERT_TRUE(spool.ok());
+    auto w = (*spool)->Begin(Header("e"));
+    ASSERT_TRUE(w.ok());
+  }
+  auto spool = Spool::Open(Options(dir));
+  ASSERT_TRUE(spool.ok());
+  auto rec = (*spool)->Recover();
+  ASSERT_TRUE(rec.ok());
+  EXPECT_TRUE(rec->ready.empty());
+  ASSERT_EQ(rec->discarded.size(), 1u);
+  EXPECT_EQ(rec->discarded[0].lease_id, "lease-1");
+  EXPECT_FALSE(fs::exists(dir + "/a-st1-e"));
+}
+
+TEST(Spool, RemovedAfterTheAckAndACutRemovalIsFinishedAtTheNextStart) {
+  const std::string dir = TempDir("ack");
+  auto spool = Spool::Open(Options(dir));
+  ASSERT_TRUE(spool.ok());
+  for (const char* id : {"p", "q"}) {
+    auto w = (*spool)->Begin(Header(id));
+    ASSERT_TRUE(w.ok());
+    ASSERT_TRUE((*w)->Append(Frame(0)).ok());
+    ASSERT_TRUE((*w)->Seal(false).ok());
+  }
+  auto rec = (*spool)->Recover();
+  ASSERT_TRUE(rec.ok());
+  ASSERT_EQ(rec->ready.size(), 2u);
+  ASSERT_TRUE((*spool)->Remove(rec->ready[0], "{}").ok());
+  EXPECT_FALSE(fs::exists(rec->ready[0].dir));
+  // A removal cut after acked.json was written: the next start finishes it.
+  std::ofstream(rec->ready[1].dir + "/acked.json") << "{}";
+  auto again = (*spool)->Recover();
+  ASSERT_TRUE(again.ok());
+  EXPECT_TRUE(again->ready.empty());
+  EXPECT_FALSE(fs::exists(rec->ready[1].dir));
+}
+
+TEST(Spool, UnsoundFramesAreRefusedAndNothingOfThemIsWritten) {
+  const std::string dir = TempDir("bad");
+  auto spool = Spool::Open(Options(dir));
+  ASSERT_TRUE(spool.ok());
+  auto w = (*spool)->Begin(Header("b"));
+  ASSERT_TRUE(w.ok());
+  const uint64_t before = (*w)->bytes();
+  SpoolFrame nan = Frame(0);
+  nan.qpos[0] = std::nanf("");
+  EXPECT_EQ((*w)->Append(nan).code(), StatusCode::kInvalidArgument);
+  SpoolFrame jump = Frame(0);
+  jump.action[3] = 2.0f;  // not a unit quaternion
+  EXPECT_EQ((*w)->Append(jump).code(), StatusCode::kInvalidArgument);
+  SpoolFrame blind = Frame(0);
+  blind.wrist.clear();
+  EXPECT_EQ((*w)->Append(blind).code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ((*w)->bytes(), before);
+  EXPECT_EQ((*w)->frames(), 0u);
+}
+
+TEST(Spool, ASecondStationOnTheSameSpoolIsRefused) {
+  const std::string dir = TempDir("lock");
+  auto first = Spool::Open(Options(dir));
+  ASSERT_TRUE(first.ok());
+  auto second = Spool::Open(Options(dir));
+  EXPECT_EQ(second.status().code(), StatusCode::kFailedPrecondition);
+}
+
+TEST(Spool, NoSegmentStartsBelowTheFreeSpaceFloor) {
+  const std::string dir = TempDir("full");
+  SpoolOptions o = Options(dir);
+  o.min_free_bytes = uint64_t{1} << 62;
+  auto spool = Spool::Open(o);
+  ASSERT_TRUE(spool.ok());
+  auto w = (*spool)->Begin(Header("f"));
+  EXPECT_EQ(w.status().code(), StatusCode::kResourceExhausted);
+  EXPECT_NE(w.status().message().find("spool disk full"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace hilumi::stations
