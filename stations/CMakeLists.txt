@@ -1,6 +1,6 @@
 # Operator stations: sources, detectors, the crash-safe spool, and the host that runs
 # one or many stations on one DDS participant (`hilumi station`).
-add_library(hilumi_stations src/spool.cc src/detectors.cc src/sources.cc)
+add_library(hilumi_stations src/spool.cc src/detectors.cc src/sources.cc src/station.cc)
 target_include_directories(hilumi_stations PUBLIC include)
 target_link_libraries(hilumi_stations PUBLIC hilumi_base hilumi_dataset hilumi_math hilumi_sim
                       hilumi_transport hilumi_msg hilumi_inference
@@ -11,4 +11,13 @@ if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_stations_test
     SOURCES test/spool_test.cc test/detectors_test.cc
     LIBS hilumi_stations)
+endif()
+
+if(HILUMI_BUILD_TESTS)
+  # Simulated stations against a reference server and the coordinator over real DDS.
+  hilumi_add_gtest(hilumi_station_e2e_test
+    SOURCES test/station_test.cc
+    LIBS hilumi_stations hilumi_coordinator)
+  target_compile_definitions(hilumi_station_e2e_test PRIVATE HILUMI_BIN="$<TARGET_FILE:hilumi>")
+  add_dependencies(hilumi_station_e2e_test hilumi)
 endif()

@@ -442,14 +442,22 @@ Result<Recovery> Spool::Recover() {
   std::error_code ec;
   std::vector<std::string> dirs;
   for (const auto& entry : fs::directory_iterator(options_.dir, ec)) {
-    if (entry.is_directory()) dirs.push_back(entry.path().string());
+    const std::string name = entry.path().filename().string();
+    if (entry.is_directory() && name != "acked" && name != "rejected") {
+      dirs.push_back(entry.path().string());
+    }
   }
   if (ec) return UnavailableError("spool: cannot list " + options_.dir + ": " + ec.message());
   std::sort(dirs.begin(), dirs.end());
   for (const std::string& dir : dirs) {
     if (fs::exists(dir + "/" + kAcked)) {
       // Acknowledged, removal cut short: finish it.
-      fs::remove_all(dir, ec);
+      if (options_.keep_acked) {
+        fs::create_directories(options_.dir + "/acked", ec);
+        fs::rename(dir, options_.dir + "/acked/" + fs::path(dir).filename().string(), ec);
+      } else {
+        fs::remove_all(dir, ec);
+      }
       continue;
     }
     if (fs::exists(dir + "/" + kSealed)) {
@@ -519,10 +527,30 @@ Result<std::unique_ptr<SpoolWriter>> Spool::Begin(const SegmentHeader& header) {
 Status Spool::Remove(const SealedSegment& segment, const std::string& ack_json) {
   HILUMI_RETURN_IF_ERROR(WriteFileAtomically(segment.dir + "/" + kAcked, ack_json));
   std::error_code ec;
+  if (options_.keep_acked) {
+    fs::create_directories(options_.dir + "/acked", ec);
+    const std::string dest =
+        options_.dir + "/acked/" + fs::path(segment.dir).filename().string();
+    fs::rename(segment.dir, dest, ec);
+    if (ec) return UnavailableError("spool: cannot move " + segment.dir + ": " + ec.message());
+    return SyncDir(options_.dir);
+  }
   for (const char* name : {kLog, kFile, kSealed}) fs::remove(segment.dir + "/" + name, ec);
   fs::remove_all(segment.dir, ec);
   if (ec) return UnavailableError("spool: cannot remove " + segment.dir + ": " + ec.message());
   return SyncDir(options_.dir);
+}
+
+Result<std::string> Spool::Reject(const SealedSegment& segment, const std::string& reason) {
+  std::error_code ec;
+  fs::create_directories(options_.dir + "/rejected", ec);
+  if (ec) return UnavailableError("spool: cannot create rejected/: " + ec.message());
+  HILUMI_RETURN_IF_ERROR(WriteFileAtomically(segment.dir + "/rejected.txt", reason + "\n"));
+  const std::string dest = options_.dir + "/rejected/" + fs::path(segment.dir).filename().string();
+  fs::rename(segment.dir, dest, ec);
+  if (ec) return UnavailableError("spool: cannot move " + segment.dir + ": " + ec.message());
+  HILUMI_RETURN_IF_ERROR(SyncDir(options_.dir));
+  return dest;
 }
 
 }  // namespace hilumi::stations

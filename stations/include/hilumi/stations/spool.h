@@ -8,6 +8,8 @@
 //   <episode id>/sealed.json     written last, atomically: the header, frame count,
 //                                truncated flag, byte size and SHA-256 of segment.hdf5
 //   <episode id>/acked.json      the coordinator's acknowledgement, just before removal
+//   rejected/<episode id>/       segments the coordinator refused: kept, never uploaded again
+//   acked/<episode id>/          acknowledged segments, only with keep_acked
 //
 // frames.log record: u32 magic "HSP1" (0x31505348 little-endian), u32 payload length,
 // u32 CRC-32C of the type byte and the payload, u8 type, payload. Type 1 (first and only
@@ -55,6 +57,9 @@ struct SpoolOptions {
   // and a frame is refused (RESOURCE_EXHAUSTED) once it would go below half of it.
   uint64_t min_free_bytes = uint64_t{64} << 20;
   uint64_t max_frame_bytes = uint64_t{16} << 20;  // one frame record, both images included
+  // Acknowledged segments are moved to <dir>/acked/ instead of deleted (audits; the
+  // operator prunes them). Off by default.
+  bool keep_acked = false;
 };
 
 // What a segment is, known when its recording starts.
@@ -155,11 +160,14 @@ class Spool {
   Result<std::unique_ptr<SpoolWriter>> Begin(const SegmentHeader& header);
 
   // After the coordinator acknowledged the segment: writes acked.json first, then removes
-  // the segment's directory; a crash in between leaves acked.json, and Recover() finishes
-  // the removal without uploading again.
+  // the segment's directory (or moves it to acked/ with keep_acked); a crash in between
+  // leaves acked.json, and Recover() finishes the job without uploading again.
   Status Remove(const SealedSegment& segment, const std::string& ack_json);
 
   // Every whole frame in a segment's log, in order (audits, tests, Seal).
+  // Moves a segment the coordinator refused to rejected/ (kept for the operator).
+  Result<std::string> Reject(const SealedSegment& segment, const std::string& reason);
+
   static Result<std::vector<SpoolFrame>> ReadFrames(const std::string& segment_dir,
                                                     SegmentHeader* header = nullptr,
                                                     uint64_t* whole_bytes = nullptr);
