@@ -8,8 +8,10 @@ target_link_libraries(hilumi_cli_lib
   PRIVATE opencv_core opencv_imgproc opencv_imgcodecs)
 hilumi_strict_warnings(hilumi_cli_lib)
 if(HILUMI_BUILD_TRANSPORT)
-  target_sources(hilumi_cli_lib PRIVATE pool_commands.cc coordinator_commands.cc)
-  target_link_libraries(hilumi_cli_lib PUBLIC hilumi_inference hilumi_config hilumi_coordinator)
+  target_sources(hilumi_cli_lib PRIVATE pool_commands.cc coordinator_commands.cc
+                                        station_commands.cc)
+  target_link_libraries(hilumi_cli_lib PUBLIC hilumi_inference hilumi_config hilumi_coordinator
+                                              hilumi_stations)
   target_compile_definitions(hilumi_cli_lib PUBLIC HILUMI_WITH_TRANSPORT)
 endif()
 

@@ -43,6 +43,8 @@ void AddScoreEpisodeCommand(CLI::App& score, Commands& out);
 void AddPoolCommands(CLI::App& root, Commands& out);
 // coordinator, admin (built with the transport layer).
 void AddCoordinatorCommands(CLI::App& root, Commands& out);
+// station (built with the transport layer).
+void AddStationCommands(CLI::App& root, Commands& out);
 
 }  // namespace hilumi::cli
 

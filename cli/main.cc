@@ -26,8 +26,6 @@ struct Planned {
 const std::vector<Planned> kPlanned = {
     {"demo", "run the local multi-site demo (stations, servers, coordinator, trainer bridge)",
      "the demo issue"},
-    {"station", "run an operator station: camera + pose sources, detectors, spool, upload",
-     "the station issue"},
     {"trainer-bridge", "turn a ready round into models: Mix, tau_A, kappa_r labels, ACBC",
      "the trainer bridge issue"},
     {"loadtest", "many simulated stations against the server pool, with a results table",
@@ -104,6 +102,7 @@ int main(int argc, char** argv) {
 #ifdef HILUMI_WITH_TRANSPORT
   hilumi::cli::AddPoolCommands(app, commands);
   hilumi::cli::AddCoordinatorCommands(app, commands);
+  hilumi::cli::AddStationCommands(app, commands);
 #endif
 
   std::vector<CLI::App*> planned;

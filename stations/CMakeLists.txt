@@ -1,9 +1,10 @@
 # Operator stations: sources, detectors, the crash-safe spool, and the host that runs
 # one or many stations on one DDS participant (`hilumi station`).
-add_library(hilumi_stations src/spool.cc src/detectors.cc src/sources.cc src/station.cc)
+add_library(hilumi_stations src/spool.cc src/detectors.cc src/sources.cc src/station.cc
+            src/config.cc)
 target_include_directories(hilumi_stations PUBLIC include)
 target_link_libraries(hilumi_stations PUBLIC hilumi_base hilumi_dataset hilumi_math hilumi_sim
-                      hilumi_transport hilumi_msg hilumi_inference
+                      hilumi_transport hilumi_msg hilumi_inference hilumi_config
                       PRIVATE nlohmann_json::nlohmann_json)
 hilumi_strict_warnings(hilumi_stations)
 
@@ -20,4 +21,13 @@ if(HILUMI_BUILD_TESTS)
     LIBS hilumi_stations hilumi_coordinator)
   target_compile_definitions(hilumi_station_e2e_test PRIVATE HILUMI_BIN="$<TARGET_FILE:hilumi>")
   add_dependencies(hilumi_station_e2e_test hilumi)
+endif()
+
+if(HILUMI_BUILD_TESTS)
+  # `hilumi station` killed with SIGKILL mid-segment and started again on its spool.
+  hilumi_add_gtest(hilumi_station_kill_test
+    SOURCES test/kill_test.cc
+    LIBS hilumi_stations hilumi_coordinator)
+  target_compile_definitions(hilumi_station_kill_test PRIVATE HILUMI_BIN="$<TARGET_FILE:hilumi>")
+  add_dependencies(hilumi_station_kill_test hilumi)
 endif()

@@ -202,7 +202,8 @@ class StationHost::Impl : public std::enable_shared_from_this<StationHost::Impl>
   void OnAck(Run& r, const std::string& segment_id, Result<msg::SegmentAck> ack);
   void Event(Run& r, msg::OperatorEventKind kind, const std::string& message,
              const dataset::TriggerRecord* trigger = nullptr);
-  void Cue(Run& r, const std::string& line, const dataset::TriggerRecord& t);
+  // Starts the station's cue command (if any) for trigger `t`.
+  void Cue(Run& r, const dataset::TriggerRecord& t);
   void PublishStatus(Run& r, int64_t now_ns);
   void SetState(Run& r, msg::StationState s, std::string detail);
   void Post(size_t index, std::function<void(Run&)> fn);
@@ -773,9 +774,9 @@ void StationHost::Impl::StartRecording(Run& r, const dataset::TriggerRecord& tri
                                      std::to_string(trigger.threshold)
                                : "A_t " + std::to_string(trigger.score) + " < tau_A " +
                                      std::to_string(trigger.threshold);
-  Event(r, msg::EVENT_TRIGGER, "record a corrective segment now: " + what, &trigger);
-  Cue(r, r.key + ": TRIGGER (" + what + "): demonstrate from here until the subtask is done",
-      trigger);
+  Event(r, msg::EVENT_TRIGGER,
+        "TRIGGER (" + what + "): demonstrate from here until the subtask is done", &trigger);
+  Cue(r, trigger);
   auto w = r.spool->Begin(h);
   if (!w.ok()) {
     Event(r, msg::EVENT_WARNING, "cannot record: " + w.status().message());
@@ -1032,13 +1033,10 @@ void StationHost::Impl::Event(Run& r, msg::OperatorEventKind kind, const std::st
   e.message(message);
   e.stamp_ns(transport::UnixNanos());
   (void)events_->Publish(e);
-  if (options_.terminal_cues && kind == msg::EVENT_WARNING) {
-    std::fprintf(stderr, "%s: %s\n", r.key.c_str(), message.c_str());
-  }
+  if (options_.on_event) options_.on_event(r.key, kind, message);
 }
 
-void StationHost::Impl::Cue(Run& r, const std::string& line, const dataset::TriggerRecord& t) {
-  if (options_.terminal_cues) std::fprintf(stderr, "\a%s\n", line.c_str());
+void StationHost::Impl::Cue(Run& r, const dataset::TriggerRecord& t) {
   if (r.cfg.cue_command.empty()) return;
   if (cue_children_.size() >= kMaxCueProcesses) {
     std::fprintf(stderr, "%s: cue command skipped: %zu still running\n", r.key.c_str(),

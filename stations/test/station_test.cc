@@ -8,7 +8,6 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
-#include <cstdlib>
 #include <filesystem>
 #include <iostream>
 #include <map>
@@ -22,6 +21,7 @@
 #include "hilumi/inference/backend.h"
 #include "hilumi/inference/server.h"
 #include "hilumi/testing/temp_dir.h"
+#include "services.h"
 
 #ifndef HILUMI_BIN
 #error "HILUMI_BIN (the hilumi executable) comes from stations/CMakeLists.txt"
@@ -35,91 +35,43 @@ namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
 constexpr uint32_t kDomain = 142;
+using testing::Services;
 
-std::string Shell(const std::string& cmd) {
-  const int rc = std::system((cmd + " > /dev/null 2>&1").c_str());
-  return rc == 0 ? "" : cmd + " exited " + std::to_string(rc);
-}
-
-// Base demos and the two reference models trained on them (about 7 s).
 class StationEndToEnd : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     dir_ = new std::string(hilumi::testing::FreshTempDir("station_e2e_models"));
-    const std::string bin = HILUMI_BIN;
-    for (const std::string& cmd :
-         {bin + " sim demos --count 12 --seed 3 --out " + *dir_ + "/d0",
-          bin + " train-reference advantage --data " + *dir_ + "/d0 --out " + *dir_ +
-              "/adv.hlm --steps 300",
-          bin + " train-reference policy --data " + *dir_ + "/d0 --advantage " + *dir_ +
-              "/adv.hlm --out " + *dir_ + "/pol.hlm"}) {
-      *error_ += Shell(cmd);
-    }
+    error_ = new std::string(testing::MakeReferenceModels(*dir_));
   }
   static void TearDownTestSuite() {
-    fs::remove_all(*dir_);
+    std::filesystem::remove_all(*dir_);
     delete dir_;
+    delete error_;
   }
   static std::string* dir_;
   static std::string* error_;
 };
 std::string* StationEndToEnd::dir_ = nullptr;
-std::string* StationEndToEnd::error_ = new std::string;
-
-transport::ParticipantOptions Dds(const std::string& name) {
-  transport::ParticipantOptions o;
-  o.vendor = transport::Vendor::kFastDds;
-  o.domain_id = kDomain;
-  o.name = name;
-  return o;
-}
+std::string* StationEndToEnd::error_ = nullptr;
 
 TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPassTheDatasetCheck) {
   ASSERT_TRUE(error_->empty()) << *error_;
   const std::string work = hilumi::testing::FreshTempDir("station_e2e");
-  auto services = transport::Participant::Create(Dds("services"));
-  ASSERT_TRUE(services.ok()) << services.status().ToString();
-
-  auto backend = inference::CreateBackend("reference", YAML::Node());
-  ASSERT_TRUE(backend.ok()) << backend.status().ToString();
-  inference::ServerOptions so;
-  so.server_id = "ref-1";
-  so.id_check_ms = 0;
-  so.models = {{"pol0", msg::MODEL_POLICY, *dir_ + "/pol.hlm", ""},
-               {"adv0", msg::MODEL_ADVANTAGE, *dir_ + "/adv.hlm", ""}};
-  auto server = inference::Server::Create(**services, std::move(*backend), so);
-  ASSERT_TRUE(server.ok()) << server.status().ToString();
-
-  coordinator::CoordinatorOptions co;
-  co.ledger_path = work + "/ledger.db";
-  co.data_dir = work + "/data";
-  co.tick_ms = 50;
-  auto coord = coordinator::Coordinator::Create(**services, co);
-  ASSERT_TRUE(coord.ok()) << coord.status().ToString();
-  const coordinator::Actor admin{"test"};
-  for (const char* site : {"a", "b"}) {
-    coordinator::SiteSpec spec;
-    spec.name = site;
-    ASSERT_TRUE((*coord)->AddSite(spec).ok());
-    for (const char* st : {"/adv", "/pol"}) {
-      ASSERT_TRUE((*coord)->EnrollStation(std::string(site) + st, site).ok());
-    }
-  }
+  Services services;
+  ASSERT_TRUE(services.Start(kDomain, *dir_, work));
+  auto& coord = services.coordinator;
+  const auto& co = services.options;
   coordinator::RoundPlan plan;
   plan.task = "stack";
   plan.budget = 40;  // 20 frames per site and stream
-  plan.sites = {"a", "b"};
   plan.order = coordinator::StreamOrder::kParallel;
   plan.tau_p = 0.05;   // low on purpose: the simulator's out-of-distribution scenes trigger
   plan.tau_a = 0.35;  // above kappa_0 / 2 = 0.227 of these base demos: more triggers
-  plan.policy_version = "pol0";
-  plan.advantage_version = "adv0";
   plan.lease_frames = 15;
-  auto round = (*coord)->Plan(plan, admin);
-  ASSERT_TRUE(round.ok()) << round.status().ToString();
-  ASSERT_TRUE((*coord)->Start(*round, admin).ok());
+  const uint32_t round = services.StartRound({{"a", {"adv", "pol"}}, {"b", {"adv", "pol"}}}, plan);
+  ASSERT_GT(round, 0u);
 
-  auto stations_dds = transport::Participant::Create(Dds("stations"));
+  auto stations_dds = transport::Participant::Create(testing::Dds(kDomain, "stations"));
   ASSERT_TRUE(stations_dds.ok());
   std::vector<StationConfig> configs;
   for (const char* site : {"a", "b"}) {
@@ -147,7 +99,7 @@ TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPass
   const auto deadline = Clock::now() + 90s;
   coordinator::Phase phase = coordinator::Phase::kCollecting;
   while (Clock::now() < deadline) {
-    auto info = (*coord)->Round(*round);
+    auto info = coord->Round(round);
     ASSERT_TRUE(info.ok());
     phase = info->phase;
     if (phase == coordinator::Phase::kReady) break;
@@ -175,7 +127,7 @@ TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPass
   for (const char* site : {"a", "b"}) {
     for (const char* stream : {"advantage", "policy"}) {
       const std::string stored_dir =
-          co.data_dir + "/rounds/" + std::to_string(*round) + "/" + stream + "/" + site;
+          co.data_dir + "/rounds/" + std::to_string(round) + "/" + stream + "/" + site;
       const std::string acked = work + "/spool-" + site + "-" + stream + "/acked";
       ASSERT_TRUE(fs::is_directory(acked)) << acked << "\n" << views;
       for (const auto& entry : fs::directory_iterator(acked)) {
@@ -214,14 +166,14 @@ TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPass
         frames_per_dir[stored_dir] += e->size();
         ++files;
       }
-      const std::string check = Shell(std::string(HILUMI_BIN) + " dataset check " + stored_dir);
+      const std::string check = testing::Shell(std::string(HILUMI_BIN) + " dataset check " + stored_dir);
       EXPECT_TRUE(check.empty()) << check;
     }
   }
   EXPECT_GT(files, 0u);
   // What the ledger counts is B per stream with equal site shares; the files hold at least
   // that (a segment's frames beyond its lease are stored but not counted).
-  auto progress = (*coord)->Progress(*round);
+  auto progress = coord->Progress(round);
   ASSERT_TRUE(progress.ok());
   EXPECT_EQ(progress->stored_advantage, plan.budget);
   EXPECT_EQ(progress->stored_policy, plan.budget);

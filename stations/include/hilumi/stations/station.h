@@ -34,6 +34,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -41,6 +42,7 @@
 #include "hilumi/base/status.h"
 #include "hilumi/stations/sources.h"
 #include "hilumi/stations/spool.h"
+#include "hilumi/status.h"
 #include "hilumi/transport/participant.h"
 
 namespace hilumi::stations {
@@ -77,7 +79,9 @@ struct HostOptions {
   uint32_t status_every_ms = 1000;
   // On Stop(): how long to keep uploading sealed segments before leaving them in the spool.
   uint32_t drain_ms = 10000;
-  bool terminal_cues = false;  // print each cue as a line with a bell on stderr
+  // Called with (station key, event kind, message) for every cue and operator event, on the
+  // tick thread (must not block): how `hilumi station` shows them. null = not shown.
+  std::function<void(const std::string&, msg::OperatorEventKind, const std::string&)> on_event;
 };
 
 // What one station is doing (for the terminal line, tests, and StationStatus).
