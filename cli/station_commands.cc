@@ -221,6 +221,12 @@ int RunStation(const StationFlags& f) {
               hc.host.drain_ms);
   std::fflush(stdout);
   (*host)->Stop();
+  {
+    // Events of the stop itself (segments sealed, leases given back).
+    std::lock_guard<std::mutex> lock(*mu);
+    for (const std::string& l : *queue) std::printf("%s%s\n", tty ? "" : "event ", l.c_str());
+    queue->clear();
+  }
   uint64_t sealed = 0, acked = 0, rejected = 0, left = 0, left_frames = 0;
   for (const StationView& v : (*host)->Views()) {
     sealed += v.segments_sealed;

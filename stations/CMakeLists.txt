@@ -31,3 +31,12 @@ if(HILUMI_BUILD_TESTS)
   target_compile_definitions(hilumi_station_kill_test PRIVATE HILUMI_BIN="$<TARGET_FILE:hilumi>")
   add_dependencies(hilumi_station_kill_test hilumi)
 endif()
+
+if(HILUMI_BUILD_TESTS)
+  # The station in a network namespace whose veth is set down for 10 s mid-upload (root).
+  add_test(NAME stations.link_cut_mid_upload_loses_nothing
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/test/check_link_cut.sh $<TARGET_FILE:hilumi>
+                   ${CMAKE_CURRENT_BINARY_DIR}/link_cut)
+  set_tests_properties(stations.link_cut_mid_upload_loses_nothing PROPERTIES
+                       TIMEOUT 240 SKIP_RETURN_CODE 77 LABELS integration)
+endif()
