@@ -101,7 +101,8 @@ std::string Totals(const std::vector<StationView>& views, const stations::HostSt
   std::snprintf(buf, sizeof buf,
                 ")  %.1f fps  tick %.2f ms  dropped %llu  bad frames %llu  backlog %llu seg/%llu "
                 "fr  acked %llu  triggers %llu",
-                st.measured_fps, st.mean_tick_ms, static_cast<unsigned long long>(st.frames_dropped),
+                st.measured_fps, st.mean_tick_ms,
+                static_cast<unsigned long long>(st.frames_dropped),
                 static_cast<unsigned long long>(bad), static_cast<unsigned long long>(backlog),
                 static_cast<unsigned long long>(spooled), static_cast<unsigned long long>(acked),
                 static_cast<unsigned long long>(triggers));
@@ -147,7 +148,7 @@ int RunStation(const StationFlags& f) {
   auto queue = std::make_shared<std::deque<std::string>>();
   auto dropped = std::make_shared<uint64_t>(0);
   hc.host.on_event = [mu, queue, dropped, tty](const std::string& key, msg::OperatorEventKind kind,
-                                                const std::string& message) {
+                                               const std::string& message) {
     std::lock_guard<std::mutex> lock(*mu);
     if (queue->size() >= 1000) {
       ++*dropped;
@@ -181,7 +182,8 @@ int RunStation(const StationFlags& f) {
     const int sig = sigtimedwait(&stop, nullptr, &every);
     if (sig == SIGINT || sig == SIGTERM) break;
     const auto now = std::chrono::steady_clock::now();
-    const bool done = f.duration_s > 0 && now - started >= std::chrono::duration<double>(f.duration_s);
+    const bool done =
+        f.duration_s > 0 && now - started >= std::chrono::duration<double>(f.duration_s);
     std::deque<std::string> lines;
     {
       std::lock_guard<std::mutex> lock(*mu);

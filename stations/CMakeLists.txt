@@ -40,3 +40,11 @@ if(HILUMI_BUILD_TESTS)
   set_tests_properties(stations.link_cut_mid_upload_loses_nothing PROPERTIES
                        TIMEOUT 240 SKIP_RETURN_CODE 77 LABELS integration)
 endif()
+
+if(HILUMI_BUILD_TESTS)
+  # The live table in tmux (capture-pane), and plain lines into a pipe.
+  add_test(NAME stations.terminal_table_in_tmux
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/test/check_station_tui.sh $<TARGET_FILE:hilumi>
+                   ${CMAKE_CURRENT_BINARY_DIR}/station_tui)
+  set_tests_properties(stations.terminal_table_in_tmux PROPERTIES TIMEOUT 120 LABELS integration)
+endif()

@@ -9,12 +9,12 @@ namespace {
 
 Status ReadStation(const YAML::Node& n, const std::string& where, StationConfig* c) {
   if (!n || n.IsNull()) return Status::Ok();
-  HILUMI_RETURN_IF_ERROR(config::OnlyKeys(
-      n, where,
-      {"site", "station", "operator", "prompt", "stream", "policy_stride", "advantage_stride",
-       "horizon_k", "num_samples", "chunk_length", "lease_frames", "max_segment_frames",
-       "request_budget_ms", "cue_command", "publish_observations", "source", "sim", "replay",
-       "spool"}));
+  HILUMI_RETURN_IF_ERROR(
+      config::OnlyKeys(n, where,
+                       {"site", "station", "operator", "prompt", "stream", "policy_stride",
+                        "advantage_stride", "horizon_k", "num_samples", "chunk_length",
+                        "lease_frames", "max_segment_frames", "request_budget_ms", "cue_command",
+                        "publish_observations", "source", "sim", "replay", "spool"}));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "site", &c->site, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "station", &c->station, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "operator", &c->operator_id, where));
@@ -28,6 +28,7 @@ Status ReadStation(const YAML::Node& n, const std::string& where, StationConfig*
   HILUMI_RETURN_IF_ERROR(config::Get(n, "lease_frames", &c->lease_frames, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "max_segment_frames", &c->max_segment_frames, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "request_budget_ms", &c->request_budget_ms, where));
+  HILUMI_RETURN_IF_ERROR(config::Get(n, "max_pose_jump_m", &c->max_pose_jump_m, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "cue_command", &c->cue_command, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "publish_observations", &c->publish_observations, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "source", &c->source, where));
@@ -53,8 +54,7 @@ Status ReadStation(const YAML::Node& n, const std::string& where, StationConfig*
   auto policy = ParseFsyncPolicy(fsync);
   if (!policy.ok()) return policy.status().WithContext(pw);
   c->spool.fsync = *policy;
-  HILUMI_RETURN_IF_ERROR(
-      config::Get(spool, "fsync_interval_ms", &c->spool.fsync_interval_ms, pw));
+  HILUMI_RETURN_IF_ERROR(config::Get(spool, "fsync_interval_ms", &c->spool.fsync_interval_ms, pw));
   uint64_t free_mb = c->spool.min_free_bytes >> 20;
   HILUMI_RETURN_IF_ERROR(config::Get(spool, "min_free_mb", &free_mb, pw));
   if (free_mb > (uint64_t{1} << 40)) return InvalidArgumentError(pw + ".min_free_mb is too large");

@@ -109,7 +109,8 @@ Status ValidateSimSourceOptions(const SimSourceOptions& o) {
   if (o.jpeg_quality < 1 || o.jpeg_quality > 100) {
     return InvalidArgumentError("sim jpeg_quality must be 1..100");
   }
-  if (o.max_episode_frames < 30) return InvalidArgumentError("sim max_episode_frames must be >= 30");
+  if (o.max_episode_frames < 30)
+    return InvalidArgumentError("sim max_episode_frames must be >= 30");
   return Status::Ok();
 }
 

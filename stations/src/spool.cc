@@ -103,13 +103,20 @@ json TriggerJson(const dataset::TriggerRecord& t) {
 }
 
 json HeaderJson(const SegmentHeader& h) {
-  return {{"segment_id", h.segment_id},   {"episode_id", h.episode_id},
-          {"lease_id", h.lease_id},       {"site", h.site},
-          {"station", h.station},         {"operator_id", h.operator_id},
-          {"task", h.task},               {"prompt", h.prompt},
-          {"round", h.round},             {"stream", std::string(dataset::EpisodeStreamName(h.stream))},
-          {"trigger", TriggerJson(h.trigger)}, {"start_frame", h.start_frame},
-          {"start_ns", h.start_ns},       {"simulated", h.simulated}};
+  return {{"segment_id", h.segment_id},
+          {"episode_id", h.episode_id},
+          {"lease_id", h.lease_id},
+          {"site", h.site},
+          {"station", h.station},
+          {"operator_id", h.operator_id},
+          {"task", h.task},
+          {"prompt", h.prompt},
+          {"round", h.round},
+          {"stream", std::string(dataset::EpisodeStreamName(h.stream))},
+          {"trigger", TriggerJson(h.trigger)},
+          {"start_frame", h.start_frame},
+          {"start_ns", h.start_ns},
+          {"simulated", h.simulated}};
 }
 
 double NumberOrNan(const json& j) {
@@ -154,7 +161,7 @@ Status SyncDir(const std::string& dir) {
 }
 
 Result<uint64_t> FreeBytesOf(const std::string& dir) {
-  struct statvfs s{};
+  struct statvfs s {};
   if (::statvfs(dir.c_str(), &s) != 0) return ErrnoStatus(errno, "statvfs " + dir);
   return static_cast<uint64_t>(s.f_bavail) * s.f_frsize;
 }
@@ -209,9 +216,12 @@ dataset::Episode EpisodeOf(const SegmentHeader& h, std::vector<SpoolFrame>& fram
 }
 
 json SealedJson(const SealedSegment& s) {
-  return {{"header", HeaderJson(s.header)}, {"frames", s.frames},
-          {"truncated", s.truncated},       {"recovered", s.recovered},
-          {"bytes", s.bytes},               {"sha256", s.sha256},
+  return {{"header", HeaderJson(s.header)},
+          {"frames", s.frames},
+          {"truncated", s.truncated},
+          {"recovered", s.recovered},
+          {"bytes", s.bytes},
+          {"sha256", s.sha256},
           {"end_ns", s.end_ns}};
 }
 
@@ -266,7 +276,8 @@ Result<FsyncPolicy> ParseFsyncPolicy(const std::string& name) {
   if (name == "every-frame") return FsyncPolicy::kEveryFrame;
   if (name == "interval") return FsyncPolicy::kInterval;
   if (name == "never") return FsyncPolicy::kNever;
-  return InvalidArgumentError("fsync policy '" + name + "': expected every-frame, interval or never");
+  return InvalidArgumentError("fsync policy '" + name +
+                              "': expected every-frame, interval or never");
 }
 
 std::string FsyncPolicyName(FsyncPolicy policy) {
@@ -395,7 +406,7 @@ Result<std::unique_ptr<Spool>> Spool::Open(SpoolOptions options) {
 Result<uint64_t> Spool::FreeBytes() const { return FreeBytesOf(options_.dir); }
 
 Result<std::vector<SpoolFrame>> Spool::ReadFrames(const std::string& segment_dir,
-                                                 SegmentHeader* header, uint64_t* whole_bytes) {
+                                                  SegmentHeader* header, uint64_t* whole_bytes) {
   const std::string path = segment_dir + "/" + kLog;
   std::error_code ec;
   const uint64_t size = fs::file_size(path, ec);
@@ -414,8 +425,8 @@ Result<std::vector<SpoolFrame>> Spool::ReadFrames(const std::string& segment_dir
     if (magic != kMagic || bytes.size() - c.pos < length) break;
     const std::string_view payload(bytes.data() + c.pos, length);
     uint32_t want = transport::Crc32c({&type, 1});
-    want = transport::Crc32c({reinterpret_cast<const uint8_t*>(payload.data()), payload.size()},
-                             want);
+    want =
+        transport::Crc32c({reinterpret_cast<const uint8_t*>(payload.data()), payload.size()}, want);
     if (want != crc) break;
     if (type == kHeaderRecord && !have_header && pos == 0) {
       if (length > kMaxHeaderBytes) break;
@@ -504,10 +515,9 @@ Result<std::unique_ptr<SpoolWriter>> Spool::Begin(const SegmentHeader& header) {
   HILUMI_RETURN_IF_ERROR(dataset::ValidateEpisodeId(header.episode_id));
   HILUMI_ASSIGN_OR_RETURN(uint64_t free, FreeBytes());
   if (free < options_.min_free_bytes) {
-    return ResourceExhaustedError("spool disk full: " + std::to_string(free >> 20) +
-                                  " MiB free at " + options_.dir + ", " +
-                                  std::to_string(options_.min_free_bytes >> 20) +
-                                  " MiB needed to start a segment");
+    return ResourceExhaustedError(
+        "spool disk full: " + std::to_string(free >> 20) + " MiB free at " + options_.dir + ", " +
+        std::to_string(options_.min_free_bytes >> 20) + " MiB needed to start a segment");
   }
   const std::string dir = options_.dir + "/" + header.episode_id;
   std::error_code ec;
@@ -529,8 +539,7 @@ Status Spool::Remove(const SealedSegment& segment, const std::string& ack_json) 
   std::error_code ec;
   if (options_.keep_acked) {
     fs::create_directories(options_.dir + "/acked", ec);
-    const std::string dest =
-        options_.dir + "/acked/" + fs::path(segment.dir).filename().string();
+    const std::string dest = options_.dir + "/acked/" + fs::path(segment.dir).filename().string();
     fs::rename(segment.dir, dest, ec);
     if (ec) return UnavailableError("spool: cannot move " + segment.dir + ": " + ec.message());
     return SyncDir(options_.dir);

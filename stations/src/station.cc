@@ -78,7 +78,8 @@ Result<math::Chunk> ChunkFromMsg(const msg::ActionChunk& c, size_t n) {
         math::MakeAction(Eigen::Vector3d(p.position().x(), p.position().y(), p.position().z()),
                          Eigen::Quaterniond(p.orientation().w(), p.orientation().x(),
                                             p.orientation().y(), p.orientation().z()),
-                         p.gripper(), "samples[" + std::to_string(n) + "][" + std::to_string(k) + "]"));
+                         p.gripper(),
+                         "samples[" + std::to_string(n) + "][" + std::to_string(k) + "]"));
     out.push_back(a);
   }
   return out;
@@ -97,8 +98,8 @@ std::shared_ptr<const msg::Observation> MakeObservation(const StationConfig& cfg
   o->task(task);
   o->capture_ns(now_ns);
   o->pose_ns(now_ns);
-  for (auto [img, bytes, name] : {std::tuple{&o->wrist(), &f.wrist, "wrist"},
-                                  std::tuple{&o->third(), &f.third, "third"}}) {
+  for (auto [img, bytes, name] :
+       {std::tuple{&o->wrist(), &f.wrist, "wrist"}, std::tuple{&o->third(), &f.third, "third"}}) {
     img->camera(name);
     img->encoding("jpeg");
     img->width(static_cast<uint32_t>(f.width));
@@ -138,7 +139,8 @@ struct Upload {
 }  // namespace
 
 Status ValidateStationConfig(const StationConfig& c) {
-  if (!ValidId(c.site)) return InvalidArgumentError("site '" + c.site + "': 1..64 of [A-Za-z0-9_.-]");
+  if (!ValidId(c.site))
+    return InvalidArgumentError("site '" + c.site + "': 1..64 of [A-Za-z0-9_.-]");
   if (!ValidId(c.station)) {
     return InvalidArgumentError("station '" + c.station + "': 1..64 of [A-Za-z0-9_.-]");
   }
@@ -153,6 +155,7 @@ Status ValidateStationConfig(const StationConfig& c) {
   HILUMI_RETURN_IF_ERROR(AdvantageDetector::Validate({c.advantage_stride, c.horizon_k, 0.0}));
   if (c.lease_frames == 0) return InvalidArgumentError("lease_frames must be >= 1");
   if (c.max_segment_frames < 2) return InvalidArgumentError("max_segment_frames must be >= 2");
+  if (!(c.max_pose_jump_m > 0)) return InvalidArgumentError("max_pose_jump_m must be > 0");
   if (c.request_budget_ms < 10 || c.request_budget_ms > 60000) {
     return InvalidArgumentError("request_budget_ms must be 10..60000");
   }
@@ -161,6 +164,7 @@ Status ValidateStationConfig(const StationConfig& c) {
     if (c.replay_path.empty()) return InvalidArgumentError("source replay needs replay_path");
     return Status::Ok();
   }
+  if (c.make_source) return Status::Ok();
   return InvalidArgumentError("source '" + c.source + "': expected sim or replay");
 }
 
@@ -246,11 +250,13 @@ struct StationHost::Impl::Run {
   std::unique_ptr<AdvantageDetector> advantage;
   std::string boot;  // 8 hex digits, new per process start: episode ids never repeat
   uint64_t episode_n = 0;
-  uint64_t t = 0;  // frame index in the episode
+  uint64_t t = 0;                                // frame index in the episode
+  std::optional<dataset::PoseVector> last_pose;  // of the last usable frame of the episode
   double last_ts = 0;
 
   std::optional<Lease> lease;
   bool lease_asking = false;
+  std::string lease_error;  // why the last lease request was refused ("" = it was not)
   Clock::time_point lease_retry_at{};
   uint32_t closed_round = 0;
   bool closed_advantage = false, closed_policy = false;
@@ -277,7 +283,8 @@ struct StationHost::Impl::Run {
 Status StationHost::Impl::Init(std::vector<StationConfig> configs) {
   if (configs.empty()) return InvalidArgumentError("no stations to run");
   HILUMI_RETURN_IF_ERROR(transport::ValidateEndpointId(options_.host_id, "host id"));
-  if (!(options_.fps > 0 && options_.fps <= 120)) return InvalidArgumentError("fps must be in (0, 120]");
+  if (!(options_.fps > 0 && options_.fps <= 120))
+    return InvalidArgumentError("fps must be in (0, 120]");
   std::random_device rd;
   std::map<std::string, int> keys, spools;
   for (size_t i = 0; i < configs.size(); ++i) {
@@ -292,7 +299,9 @@ Status StationHost::Impl::Init(std::vector<StationConfig> configs) {
     }
     r->prompt = r->cfg.prompt.empty() ? sim::kTaskPrompt : r->cfg.prompt;
     HILUMI_ASSIGN_OR_RETURN(r->spool, Spool::Open(r->cfg.spool));
-    if (r->cfg.source == "sim") {
+    if (r->cfg.make_source) {
+      HILUMI_ASSIGN_OR_RETURN(r->source, r->cfg.make_source());
+    } else if (r->cfg.source == "sim") {
       SimSourceOptions so = r->cfg.sim;
       HILUMI_ASSIGN_OR_RETURN(r->source, MakeSimSource(so));
     } else {
@@ -337,10 +346,9 @@ Status StationHost::Impl::Init(std::vector<StationConfig> configs) {
   po.client_id = options_.host_id;
   po.max_in_flight = std::max<size_t>(256, runs_.size() * 8);
   HILUMI_ASSIGN_OR_RETURN(pool_, inference::PoolClient::Create(participant_, po, directory_));
-  HILUMI_ASSIGN_OR_RETURN(leases_,
-                          (transport::Requester<msg::LeaseRequest, msg::LeaseGrant>::Create(
-                              participant_, {options_.host_id, topics::kLeaseRequest,
-                                             topics::kLeaseGrant})));
+  HILUMI_ASSIGN_OR_RETURN(
+      leases_, (transport::Requester<msg::LeaseRequest, msg::LeaseGrant>::Create(
+                   participant_, {options_.host_id, topics::kLeaseRequest, topics::kLeaseGrant})));
   transport::SegmentSender::Options so;
   so.receiver_id = options_.coordinator_id;
   HILUMI_ASSIGN_OR_RETURN(sender_, transport::SegmentSender::Create(participant_, so));
@@ -355,8 +363,8 @@ Status StationHost::Impl::Init(std::vector<StationConfig> configs) {
   std::weak_ptr<Impl> weak = weak_from_this();
   HILUMI_ASSIGN_OR_RETURN(
       round_sub_, participant_.CreateSubscriber<msg::RoundState>(
-                      topics::kRoundState, {.on_sample = [weak](const msg::RoundState& s,
-                                                                const transport::SampleInfo&) {
+                      topics::kRoundState,
+                      {.on_sample = [weak](const msg::RoundState& s, const transport::SampleInfo&) {
                         if (auto self = weak.lock()) self->OnRoundState(s);
                       }}));
   return Status::Ok();
@@ -487,6 +495,7 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
     if (r.rec) FinishRecording(r, true, "the scene ended");
     ++r.episode_n;
     r.t = 0;
+    r.last_pose.reset();
     r.policy->Reset();
     r.advantage->Reset();
   } else {
@@ -495,14 +504,31 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
   const uint64_t t = r.t;
   const std::string pose_defect = dataset::PoseDefect(f.pose);
   if (f.problem.empty() && !pose_defect.empty()) f.problem = "pose " + pose_defect;
-  if (f.problem.empty() && (f.wrist.empty() || f.third.empty())) f.problem = "a camera gave no image";
+  if (f.problem.empty() && (f.wrist.empty() || f.third.empty())) {
+    f.problem = "a camera gave no image";
+  }
+  if (f.problem.empty() && r.last_pose) {
+    const double jump = std::hypot(f.pose[0] - (*r.last_pose)[0], f.pose[1] - (*r.last_pose)[1],
+                                   f.pose[2] - (*r.last_pose)[2]);
+    if (jump > r.cfg.max_pose_jump_m) {
+      char buf[128];
+      std::snprintf(buf, sizeof buf, "pose jumped %.3f m in one frame (more than %.3f)", jump,
+                    r.cfg.max_pose_jump_m);
+      f.problem = buf;
+    }
+  }
+  // Only the frame of a jump is refused: the next one is measured from where the pose is now.
+  if (pose_defect.empty()) r.last_pose = f.pose;
   if (!f.problem.empty()) {
     {
       std::lock_guard<std::mutex> lock(r.view_mu);
       ++r.view.frames_bad;
     }
     if (r.rec) FinishRecording(r, true, "bad frame: " + f.problem);
-    if (r.state != msg::STATION_FAULT) Event(r, msg::EVENT_WARNING, "frame not usable: " + f.problem);
+    // Once per problem, not once per frame of a lasting one (a camera gone at 30 Hz).
+    if (r.state != msg::STATION_FAULT || r.detail != f.problem) {
+      Event(r, msg::EVENT_WARNING, "frame not usable: " + f.problem);
+    }
     SetState(r, msg::STATION_FAULT, f.problem);
     r.policy->Reset();
     r.advantage->Reset();
@@ -608,10 +634,15 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
   if (r.lease && (r.lease->stream != want || r.lease->left() == 0)) ReturnLease(r);
   if (!r.lease) {
     AskLease(r, *round, want);
-    SetState(r, msg::STATION_OBSERVING, "waiting for a lease");
+    if (r.lease_error.empty()) {
+      SetState(r, msg::STATION_OBSERVING, "waiting for a lease");
+    } else {
+      SetState(r, msg::STATION_FAULT, "lease refused: " + r.lease_error);
+    }
     return;
   }
-  SetState(r, msg::STATION_OBSERVING, "observing for the " + std::string(StreamName(want)) + " stream");
+  SetState(r, msg::STATION_OBSERVING,
+           "observing for the " + std::string(StreamName(want)) + " stream");
   RunDetectors(r, f, obs, *round, now_ns);
   if (r.rec && !r.pending && r.rec->frames() == 0) {
     // A policy trigger fired at this frame: it is the segment's first and waits for the
@@ -645,32 +676,34 @@ void StationHost::Impl::RunDetectors(Run& r, const CapturedFrame& f,
       req.model_version(round.policy_version());
       req.num_samples(r.cfg.num_samples);
       req.chunk_length(r.cfg.chunk_length);
-      pool_->SamplePolicy(
-          std::move(req), std::chrono::milliseconds(r.cfg.request_budget_ms),
-          [weak, index, t, episode](inference::PolicyOutcome out) {
-            auto self = weak.lock();
-            if (!self) return;
-            Result<std::vector<math::Chunk>> chunks = out.result.status();
-            if (out.result.ok()) {
-              std::vector<math::Chunk> cs;
-              Status bad;
-              for (size_t n = 0; n < out.result->chunks().size() && bad.ok(); ++n) {
-                auto c = ChunkFromMsg(out.result->chunks()[n], n);
-                if (c.ok()) cs.push_back(std::move(*c));
-                else bad = c.status();
-              }
-              chunks = bad.ok() ? Result<std::vector<math::Chunk>>(std::move(cs))
-                                : Result<std::vector<math::Chunk>>(bad);
-            }
-            self->Post(index, [t, episode, chunks = std::move(chunks)](Run& run) mutable {
-              if (run.episode_n != episode) return;
-              if (!chunks.ok()) {
-                std::lock_guard<std::mutex> lock(run.view_mu);
-                ++run.view.requests_failed;
-              }
-              run.policy->OnSamples(t, std::move(chunks));
-            });
-          });
+      pool_->SamplePolicy(std::move(req), std::chrono::milliseconds(r.cfg.request_budget_ms),
+                          [weak, index, t, episode](inference::PolicyOutcome out) {
+                            auto self = weak.lock();
+                            if (!self) return;
+                            Result<std::vector<math::Chunk>> chunks = out.result.status();
+                            if (out.result.ok()) {
+                              std::vector<math::Chunk> cs;
+                              Status bad;
+                              for (size_t n = 0; n < out.result->chunks().size() && bad.ok(); ++n) {
+                                auto c = ChunkFromMsg(out.result->chunks()[n], n);
+                                if (c.ok())
+                                  cs.push_back(std::move(*c));
+                                else
+                                  bad = c.status();
+                              }
+                              chunks = bad.ok() ? Result<std::vector<math::Chunk>>(std::move(cs))
+                                                : Result<std::vector<math::Chunk>>(bad);
+                            }
+                            self->Post(index,
+                                       [t, episode, chunks = std::move(chunks)](Run& run) mutable {
+                                         if (run.episode_n != episode) return;
+                                         if (!chunks.ok()) {
+                                           std::lock_guard<std::mutex> lock(run.view_mu);
+                                           ++run.view.requests_failed;
+                                         }
+                                         run.policy->OnSamples(t, std::move(chunks));
+                                       });
+                          });
     }
     auto pose = inference::PoseToMsg(f.pose);
     auto action = math::MakeAction(
@@ -769,11 +802,11 @@ void StationHost::Impl::StartRecording(Run& r, const dataset::TriggerRecord& tri
     std::lock_guard<std::mutex> lock(r.view_mu);
     ++r.view.triggers;
   }
-  const std::string what = trigger.kind == "policy_ood"
-                               ? "ES " + std::to_string(trigger.score) + " > tau_P " +
-                                     std::to_string(trigger.threshold)
-                               : "A_t " + std::to_string(trigger.score) + " < tau_A " +
-                                     std::to_string(trigger.threshold);
+  const std::string what =
+      trigger.kind == "policy_ood"
+          ? "ES " + std::to_string(trigger.score) + " > tau_P " + std::to_string(trigger.threshold)
+          : "A_t " + std::to_string(trigger.score) + " < tau_A " +
+                std::to_string(trigger.threshold);
   Event(r, msg::EVENT_TRIGGER,
         "TRIGGER (" + what + "): demonstrate from here until the subtask is done", &trigger);
   Cue(r, trigger);
@@ -787,8 +820,8 @@ void StationHost::Impl::StartRecording(Run& r, const dataset::TriggerRecord& tri
   r.ending = false;
   r.pending.reset();
   Event(r, msg::EVENT_SEGMENT_STARTED, "recording " + h.segment_id);
-  SetState(r, msg::STATION_RECORDING, "recording " + std::string(StreamName(r.lease->stream)) +
-                                          " segment");
+  SetState(r, msg::STATION_RECORDING,
+           "recording " + std::string(StreamName(r.lease->stream)) + " segment");
   r.status_dirty = true;
 }
 
@@ -850,60 +883,61 @@ void StationHost::Impl::AskLease(Run& r, const msg::RoundState& round, msg::Stre
   std::weak_ptr<Impl> weak = weak_from_this();
   const size_t index = r.index;
   const uint32_t round_n = round.round();
-  leases_->Send(req, options_.coordinator_id, 5000ms,
-                [weak, index, stream, round_n](Result<msg::LeaseGrant> g) {
-                  auto self = weak.lock();
-                  if (!self) return;
-                  const bool fresh = !g.ok() || self->FreshEpoch(g->epoch());
-                  self->Post(index, [self = self.get(), g = std::move(g), fresh, stream,
-                                     round_n](Run& run) {
-                    run.lease_asking = false;
-                    if (!g.ok()) {
-                      run.lease_retry_at = Clock::now() + 1s;
-                      if (g.status().code() == StatusCode::kInvalidArgument) {
-                        self->SetState(run, msg::STATION_FAULT,
-                                       "lease refused: " + g.status().message());
-                        run.lease_retry_at = Clock::now() + 5s;
-                      }
-                      return;
-                    }
-                    if (!fresh || g->round() != round_n || run.seen_round != round_n) {
-                      run.lease_retry_at = Clock::now() + 200ms;
-                      if (!g->lease_id().empty()) {
-                        // A grant we will not use goes straight back (not for stale epochs).
-                        if (fresh) {
-                          msg::LeaseReturn ret;
-                          ret.lease_id(g->lease_id());
-                          ret.site(run.cfg.site);
-                          ret.station(run.key);
-                          ret.round(g->round());
-                          ret.frames_used(0);
-                          ret.frames_returned(g->frames_granted());
-                          ret.stamp_ns(transport::UnixNanos());
-                          (void)self->returns_->Publish(ret);
-                        }
-                      }
-                      return;
-                    }
-                    if (g->frames_granted() == 0 || g->lease_id().empty()) {
-                      (stream == msg::STREAM_ADVANTAGE ? run.closed_advantage
-                                                       : run.closed_policy) = true;
-                      self->Event(run, msg::EVENT_BUDGET_EXHAUSTED,
-                                  std::string("the site's ") + StreamName(stream) +
-                                      " share of round " + std::to_string(round_n) +
-                                      " is used up");
-                      return;
-                    }
-                    Lease l;
-                    l.id = g->lease_id();
-                    l.round = g->round();
-                    l.stream = stream;
-                    l.granted = g->frames_granted();
-                    l.expires_ns = g->expires_ns();
-                    run.lease = l;
-                    run.status_dirty = true;
-                  });
-                });
+  leases_->Send(
+      req, options_.coordinator_id, 5000ms,
+      [weak, index, stream, round_n](Result<msg::LeaseGrant> g) {
+        auto self = weak.lock();
+        if (!self) return;
+        const bool fresh = !g.ok() || self->FreshEpoch(g->epoch());
+        self->Post(index, [self = self.get(), g = std::move(g), fresh, stream, round_n](Run& run) {
+          run.lease_asking = false;
+          if (g.ok()) run.lease_error.clear();
+          if (!g.ok()) {
+            run.lease_retry_at = Clock::now() + 1s;
+            if (g.status().code() == StatusCode::kInvalidArgument) {
+              if (run.lease_error.empty()) {
+                self->Event(run, msg::EVENT_WARNING, "lease refused: " + g.status().message());
+              }
+              run.lease_error = g.status().message();
+              run.lease_retry_at = Clock::now() + 5s;
+            }
+            return;
+          }
+          if (!fresh || g->round() != round_n || run.seen_round != round_n) {
+            run.lease_retry_at = Clock::now() + 200ms;
+            if (!g->lease_id().empty()) {
+              // A grant we will not use goes straight back (not for stale epochs).
+              if (fresh) {
+                msg::LeaseReturn ret;
+                ret.lease_id(g->lease_id());
+                ret.site(run.cfg.site);
+                ret.station(run.key);
+                ret.round(g->round());
+                ret.frames_used(0);
+                ret.frames_returned(g->frames_granted());
+                ret.stamp_ns(transport::UnixNanos());
+                (void)self->returns_->Publish(ret);
+              }
+            }
+            return;
+          }
+          if (g->frames_granted() == 0 || g->lease_id().empty()) {
+            (stream == msg::STREAM_ADVANTAGE ? run.closed_advantage : run.closed_policy) = true;
+            self->Event(run, msg::EVENT_BUDGET_EXHAUSTED,
+                        std::string("the site's ") + StreamName(stream) + " share of round " +
+                            std::to_string(round_n) + " is used up");
+            return;
+          }
+          Lease l;
+          l.id = g->lease_id();
+          l.round = g->round();
+          l.stream = stream;
+          l.granted = g->frames_granted();
+          l.expires_ns = g->expires_ns();
+          run.lease = l;
+          run.status_dirty = true;
+        });
+      });
 }
 
 void StationHost::Impl::ReturnLease(Run& r) {
@@ -963,8 +997,7 @@ void StationHost::Impl::SendUploads(Run& r) {
   r.view.uploads_pending = r.uploads.size();
 }
 
-void StationHost::Impl::OnAck(Run& r, const std::string& segment_id,
-                              Result<msg::SegmentAck> ack) {
+void StationHost::Impl::OnAck(Run& r, const std::string& segment_id, Result<msg::SegmentAck> ack) {
   auto it = r.uploads.find(segment_id);
   if (it == r.uploads.end()) return;
   Upload& u = it->second;
@@ -975,8 +1008,8 @@ void StationHost::Impl::OnAck(Run& r, const std::string& segment_id,
   }
   if (ack.ok() && ack->code() == msg::ACK_STORED) {
     const std::string ack_json = "{\"segment_id\": \"" + segment_id + "\", \"frames_counted\": " +
-                                 std::to_string(ack->frames_counted()) + ", \"epoch\": " +
-                                 std::to_string(ack->epoch()) + "}\n";
+                                 std::to_string(ack->frames_counted()) +
+                                 ", \"epoch\": " + std::to_string(ack->epoch()) + "}\n";
     Status removed = r.spool->Remove(u.segment, ack_json);
     if (!removed.ok()) {
       Event(r, msg::EVENT_WARNING, "spool: " + removed.message());
@@ -1002,7 +1035,8 @@ void StationHost::Impl::OnAck(Run& r, const std::string& segment_id,
     auto kept = r.spool->Reject(u.segment, ack.status().message());
     Event(r, msg::EVENT_WARNING,
           "segment " + segment_id + " rejected by the coordinator (" + ack.status().message() +
-              "); " + (kept.ok() ? "kept in " + *kept : "left in place: " + kept.status().message()));
+              "); " +
+              (kept.ok() ? "kept in " + *kept : "left in place: " + kept.status().message()));
     {
       std::lock_guard<std::mutex> lock(r.view_mu);
       ++r.view.segments_rejected;
@@ -1082,7 +1116,8 @@ void StationHost::Impl::PublishStatus(Run& r, int64_t now_ns) {
     v.lease_left = r.lease ? r.lease->left() : 0;
     v.frames_spooled = spooled;
   }
-  if (!r.status_dirty && now - r.last_status < std::chrono::milliseconds(options_.status_every_ms)) {
+  if (!r.status_dirty &&
+      now - r.last_status < std::chrono::milliseconds(options_.status_every_ms)) {
     return;
   }
   r.status_dirty = false;

@@ -98,8 +98,8 @@ TEST(AdvantageDetector, AsksAtStrideMultiplesFromKWithTheObservationKFramesBack)
     if (earlier) asked.emplace_back(t, earlier->id().frame());
     most_kept = std::max(most_kept, d.kept());
   }
-  const std::vector<std::pair<uint64_t, uint64_t>> want = {
-      {30, 5}, {40, 15}, {50, 25}, {60, 35}, {70, 45}, {80, 55}, {90, 65}};
+  const std::vector<std::pair<uint64_t, uint64_t>> want = {{30, 5},  {40, 15}, {50, 25}, {60, 35},
+                                                           {70, 45}, {80, 55}, {90, 65}};
   EXPECT_EQ(asked, want);
   EXPECT_LE(most_kept, 25u / 10u + 1u);
   EXPECT_TRUE(d.Triggered(0.05));

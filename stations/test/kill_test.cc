@@ -35,14 +35,30 @@ constexpr uint32_t kDomain = 144;
 
 class StationProcess {
  public:
-  StationProcess(std::string work, std::string log) : work_(std::move(work)), log_(std::move(log)) {}
+  StationProcess(std::string work, std::string log)
+      : work_(std::move(work)), log_(std::move(log)) {}
   ~StationProcess() { Signal(SIGKILL); }
 
   void Start() {
-    std::vector<std::string> args = {HILUMI_BIN, "station", "--sim", "--count", "1", "--sites",
-                                     "a", "--stream", "policy", "--ood-share", "1", "--spool",
-                                     work_ + "/spool", "--fps", "60", "--log-every-s", "1",
-                                     "--domain", std::to_string(kDomain)};
+    std::vector<std::string> args = {HILUMI_BIN,
+                                     "station",
+                                     "--sim",
+                                     "--count",
+                                     "1",
+                                     "--sites",
+                                     "a",
+                                     "--stream",
+                                     "policy",
+                                     "--ood-share",
+                                     "1",
+                                     "--spool",
+                                     work_ + "/spool",
+                                     "--fps",
+                                     "60",
+                                     "--log-every-s",
+                                     "1",
+                                     "--domain",
+                                     std::to_string(kDomain)};
     std::vector<char*> argv;
     for (auto& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
@@ -77,7 +93,8 @@ std::vector<std::string> Recording(const std::string& spool) {
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(spool, ec)) {
     if (e.is_directory() && fs::exists(e.path() / "frames.log") &&
-        !fs::exists(e.path() / "sealed.json") && fs::file_size(e.path() / "frames.log", ec) > 100000) {
+        !fs::exists(e.path() / "sealed.json") &&
+        fs::file_size(e.path() / "frames.log", ec) > 100000) {
       out.push_back(e.path().string());
     }
   }
@@ -134,8 +151,8 @@ TEST(StationKill, SigkillMidSegmentLosesNoRecordedFrameAndCountsNoneTwice) {
   ASSERT_GT(held[fs::path(cut[0]).filename().string()].size(), 0u);
   auto before = services.coordinator->Progress(round);
   ASSERT_TRUE(before.ok());
-  const std::string stored_dir = services.options.data_dir + "/rounds/" + std::to_string(round) +
-                                 "/policy/a";
+  const std::string stored_dir =
+      services.options.data_dir + "/rounds/" + std::to_string(round) + "/policy/a";
   // Held segments the coordinator had not stored yet when the station died.
   uint64_t held_new = 0;
   for (const auto& [id, frames] : held) {

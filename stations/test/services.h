@@ -46,8 +46,8 @@ inline std::string MakeReferenceModels(const std::string& dir) {
        {bin + " sim demos --count 12 --seed 3 --out " + dir + "/d0",
         bin + " train-reference advantage --data " + dir + "/d0 --out " + dir +
             "/adv.hlm --steps 300",
-        bin + " train-reference policy --data " + dir + "/d0 --advantage " + dir + "/adv.hlm --out " +
-            dir + "/pol.hlm"}) {
+        bin + " train-reference policy --data " + dir + "/d0 --advantage " + dir +
+            "/adv.hlm --out " + dir + "/pol.hlm"}) {
     error += Shell(cmd);
   }
   return error;

@@ -7,10 +7,12 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <chrono>
 #include <filesystem>
 #include <iostream>
 #include <map>
+#include <mutex>
 #include <thread>
 
 #include "hilumi/base/file_util.h"
@@ -34,7 +36,7 @@ using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-constexpr uint32_t kDomain = 142;
+constexpr uint32_t kDomain = 142;  // and 147 for the bad-input test
 using testing::Services;
 
 class StationEndToEnd : public ::testing::Test {
@@ -65,7 +67,7 @@ TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPass
   plan.task = "stack";
   plan.budget = 40;  // 20 frames per site and stream
   plan.order = coordinator::StreamOrder::kParallel;
-  plan.tau_p = 0.05;   // low on purpose: the simulator's out-of-distribution scenes trigger
+  plan.tau_p = 0.05;  // low on purpose: the simulator's out-of-distribution scenes trigger
   plan.tau_a = 0.35;  // above kappa_0 / 2 = 0.227 of these base demos: more triggers
   plan.lease_frames = 15;
   const uint32_t round = services.StartRound({{"a", {"adv", "pol"}}, {"b", {"adv", "pol"}}}, plan);
@@ -110,11 +112,12 @@ TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPass
   {
     for (const StationView& v : (*host)->Views()) {
       views += v.key + " " + v.state + " (" + v.detail + ") stream=" + v.stream +
-               " triggers=" + std::to_string(v.triggers) + " recorded=" +
-               std::to_string(v.frames_recorded) + " acked=" + std::to_string(v.frames_acked) +
-               " failed=" + std::to_string(v.requests_failed) +
-               " es=" + std::to_string(v.last_es) + " a=" + std::to_string(v.last_advantage) +
-               " frames=" + std::to_string(v.frames) + "\n";
+               " triggers=" + std::to_string(v.triggers) +
+               " recorded=" + std::to_string(v.frames_recorded) +
+               " acked=" + std::to_string(v.frames_acked) +
+               " failed=" + std::to_string(v.requests_failed) + " es=" + std::to_string(v.last_es) +
+               " a=" + std::to_string(v.last_advantage) + " frames=" + std::to_string(v.frames) +
+               "\n";
     }
   }
   std::cout << views;
@@ -166,7 +169,8 @@ TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPass
         frames_per_dir[stored_dir] += e->size();
         ++files;
       }
-      const std::string check = testing::Shell(std::string(HILUMI_BIN) + " dataset check " + stored_dir);
+      const std::string check =
+          testing::Shell(std::string(HILUMI_BIN) + " dataset check " + stored_dir);
       EXPECT_TRUE(check.empty()) << check;
     }
   }
@@ -183,6 +187,123 @@ TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPass
   }
   for (const auto& [dir, frames] : frames_per_dir) EXPECT_GE(frames, 20u) << dir;
   EXPECT_TRUE((*host)->Drained());
+}
+
+// The simulator's frames, with a bad one put in when the test asks: 1 = a NaN pose, 2 = a
+// pose 1 m above the last one (for one frame: the next is back where it was), 3 = a frame
+// without a wrist image.
+class FaultySource final : public FrameSource {
+ public:
+  FaultySource(std::unique_ptr<FrameSource> inner, std::shared_ptr<std::atomic<int>> ask)
+      : inner_(std::move(inner)), ask_(std::move(ask)) {}
+  Result<CapturedFrame> Next() override {
+    auto f = inner_->Next();
+    if (!f.ok()) return f;
+    switch (ask_->exchange(0)) {
+      case 1:
+        f->pose[0] = std::nanf("");
+        break;
+      case 2:
+        f->pose[2] += 1.0f;
+        break;
+      case 3:
+        f->wrist.clear();
+        break;
+      default:
+        break;
+    }
+    return f;
+  }
+  std::string Describe() const override { return "faulty simulator"; }
+
+ private:
+  std::unique_ptr<FrameSource> inner_;
+  std::shared_ptr<std::atomic<int>> ask_;
+};
+
+TEST_F(StationEndToEnd, BadFramesAreReportedCutTheSegmentAndNeverReachAFile) {
+  ASSERT_TRUE(error_->empty()) << *error_;
+  const std::string work = hilumi::testing::FreshTempDir("station_bad_input");
+  Services services;
+  ASSERT_TRUE(services.Start(kDomain + 5, *dir_, work));
+  coordinator::RoundPlan plan;
+  plan.task = "stack";
+  plan.budget = 2000;
+  plan.order = coordinator::StreamOrder::kParallel;
+  plan.tau_p = -1.0;  // every Energy Score is above it: each verdict triggers
+  plan.tau_a = 0.227;
+  const uint32_t round = services.StartRound({{"a", {"pol"}}}, plan);
+  ASSERT_GT(round, 0u);
+  auto dds = transport::Participant::Create(testing::Dds(kDomain + 5, "stations"));
+  ASSERT_TRUE(dds.ok());
+  StationConfig c;
+  c.site = "a";
+  c.station = "pol";
+  c.stream = "policy";
+  c.lease_frames = 500;
+  c.spool.dir = work + "/spool";
+  c.spool.min_free_bytes = 1 << 20;
+  auto ask = std::make_shared<std::atomic<int>>(0);
+  c.make_source = [ask]() -> Result<std::unique_ptr<FrameSource>> {
+    SimSourceOptions so;
+    so.seed = 5;
+    HILUMI_ASSIGN_OR_RETURN(auto inner, MakeSimSource(so));
+    return std::unique_ptr<FrameSource>(new FaultySource(std::move(inner), ask));
+  };
+  std::mutex mu;
+  std::vector<std::string> warnings;
+  HostOptions ho;
+  ho.fps = 60;
+  ho.on_event = [&](const std::string&, msg::OperatorEventKind kind, const std::string& m) {
+    std::lock_guard<std::mutex> lock(mu);
+    if (kind == msg::EVENT_WARNING || kind == msg::EVENT_SEGMENT_SEALED) warnings.push_back(m);
+  };
+  auto host = StationHost::Create(**dds, ho, {c});
+  ASSERT_TRUE(host.ok()) << host.status().ToString();
+  (*host)->Start();
+  // Each bad frame once the station records (the third whatever it does), waiting for it
+  // to be counted.
+  const auto deadline = Clock::now() + 60s;
+  auto wait_for = [&](auto done) {
+    while (Clock::now() < deadline && !done((*host)->Views()[0])) {
+      std::this_thread::sleep_for(5ms);
+    }
+  };
+  uint64_t bad = 0;
+  for (int kind : {1, 2, 3}) {
+    const uint64_t sealed = (*host)->Views()[0].segments_sealed;
+    if (kind != 3) wait_for([](const StationView& sv) { return sv.state == "recording"; });
+    ask->store(kind);
+    bad += kind == 2 ? 2 : 1;  // the jump up, and the jump back down the frame after
+    wait_for([bad](const StationView& sv) { return sv.frames_bad >= bad; });
+    // The segment the bad frame cut is sealed before the next one may start.
+    if (kind != 3) {
+      wait_for([sealed](const StationView& sv) { return sv.segments_sealed > sealed; });
+    }
+  }
+  (*host)->Stop();
+  const StationView v = (*host)->Views()[0];
+  EXPECT_EQ(v.frames_bad, 4u);
+  EXPECT_EQ(v.uploads_pending, 0u);
+  std::string all;
+  for (const std::string& w : warnings) all += w + "\n";
+  EXPECT_NE(all.find("frame not usable: pose"), std::string::npos) << all;
+  EXPECT_NE(all.find("pose jumped"), std::string::npos) << all;
+  EXPECT_NE(all.find("a camera gave no image"), std::string::npos) << all;
+  EXPECT_NE(all.find("truncated: bad frame"), std::string::npos) << all;
+  // Every stored frame is sound and none is the raised one.
+  const std::string stored_dir =
+      services.options.data_dir + "/rounds/" + std::to_string(round) + "/policy/a";
+  size_t files = 0;
+  for (const auto& entry : fs::directory_iterator(stored_dir)) {
+    if (entry.path().extension() != ".hdf5") continue;
+    ++files;
+    EXPECT_TRUE(dataset::FindEpisodeDefects(entry.path().string()).empty()) << entry.path();
+    auto e = dataset::ReadEpisodeFile(entry.path().string());
+    ASSERT_TRUE(e.ok());
+    for (const auto& q : e->qpos) EXPECT_LT(q[2], 0.6f) << entry.path();
+  }
+  EXPECT_GE(files, 2u);
 }
 
 }  // namespace

@@ -67,3 +67,10 @@ if(HILUMI_BUILD_TRANSPORT)
     set_tests_properties(bench.ingest_script_smoke PROPERTIES TIMEOUT 120 LABELS bench-smoke)
   endif()
 endif()
+
+# Per-frame CPU cost of a station, rendering excluded (docs/performance.md).
+if(HILUMI_BUILD_TRANSPORT)
+  add_executable(hilumi_station_bench station_bench.cc)
+  target_link_libraries(hilumi_station_bench PRIVATE hilumi_stations benchmark::benchmark)
+  hilumi_strict_warnings(hilumi_station_bench)
+endif()

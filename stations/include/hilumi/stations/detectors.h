@@ -39,9 +39,9 @@ struct PolicyVerdict {
 class PolicyDetector {
  public:
   struct Options {
-    uint32_t stride = 10;       // policy_stride, frames between requests
+    uint32_t stride = 10;        // policy_stride, frames between requests
     uint32_t chunk_length = 20;  // T
-    uint32_t samples = 10;      // N
+    uint32_t samples = 10;       // N
     double tau_p = 1.2;
     math::ChunkWeights weights;
     size_t max_open = 8;  // probes waiting at once; a request is not made beyond it

@@ -142,7 +142,7 @@ struct Recovery {
   // Segments cut by a crash before one whole frame: removed; their leases are to be given
   // back (lease id, round, station as recorded in the header).
   std::vector<SegmentHeader> discarded;
-  uint64_t torn_bytes = 0;  // bytes cut off the ends of logs
+  uint64_t torn_bytes = 0;            // bytes cut off the ends of logs
   std::vector<std::string> problems;  // directories that could not be read (left in place)
 };
 
@@ -177,7 +177,8 @@ class Spool {
   const SpoolOptions& options() const { return options_; }
 
  private:
-  Spool(SpoolOptions options, FileLock lock) : options_(std::move(options)), lock_(std::move(lock)) {}
+  Spool(SpoolOptions options, FileLock lock)
+      : options_(std::move(options)), lock_(std::move(lock)) {}
   SpoolOptions options_;
   FileLock lock_;
 };

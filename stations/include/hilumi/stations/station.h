@@ -55,19 +55,24 @@ struct StationConfig {
   std::string stream = "auto";  // auto | advantage | policy
   uint32_t policy_stride = 10;
   uint32_t advantage_stride = 10;
-  uint32_t horizon_k = 50;     // K
-  uint32_t num_samples = 10;   // N
-  uint32_t chunk_length = 20;  // T
+  uint32_t horizon_k = 50;            // K
+  uint32_t num_samples = 10;          // N
+  uint32_t chunk_length = 20;         // T
   uint32_t lease_frames = 150;        // asked per lease
   uint32_t max_segment_frames = 300;  // a longer segment is sealed as truncated
   uint32_t min_segment_frames = 2;    // a shorter one (lease end) is still kept
   uint32_t request_budget_ms = 1000;  // per pool request
-  std::string cue_command;            // run (sh -c) on every trigger; "" = none
+  // A pose this far (m) from the previous frame's is a tracking glitch: the frame is not used.
+  double max_pose_jump_m = 0.1;
+  std::string cue_command;  // run (sh -c) on every trigger; "" = none
   bool publish_observations = true;
   // The frame source: "sim" (SimSourceOptions) or "replay" (replay_path).
   std::string source = "sim";
   SimSourceOptions sim;
   std::string replay_path;
+  // A source of the caller's own (tests, programs embedding the library); set, it is used
+  // instead of `source`.
+  std::function<Result<std::unique_ptr<FrameSource>>()> make_source;
   SpoolOptions spool;
 };
 Status ValidateStationConfig(const StationConfig& config);
@@ -86,7 +91,7 @@ struct HostOptions {
 
 // What one station is doing (for the terminal line, tests, and StationStatus).
 struct StationView {
-  std::string key;  // "<site>/<station>"
+  std::string key;    // "<site>/<station>"
   std::string state;  // idle | observing | recording | uploading | fault
   std::string detail;
   uint32_t round = 0;
@@ -107,11 +112,11 @@ struct StationView {
 
 struct HostStats {
   uint64_t ticks = 0;
-  uint64_t late_ticks = 0;       // a tick that started over one period late
-  uint64_t frames_dropped = 0;   // frames skipped because the host fell behind
-  uint64_t stale_ignored = 0;    // round states, grants, acks of an older epoch
+  uint64_t late_ticks = 0;      // a tick that started over one period late
+  uint64_t frames_dropped = 0;  // frames skipped because the host fell behind
+  uint64_t stale_ignored = 0;   // round states, grants, acks of an older epoch
   uint64_t max_epoch = 0;
-  double mean_tick_ms = 0;       // over the last second, all stations
+  double mean_tick_ms = 0;  // over the last second, all stations
   double measured_fps = 0;
 };
 
