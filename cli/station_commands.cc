@@ -171,6 +171,9 @@ int RunStation(const StationFlags& f) {
               hc.stations.size(), hc.host.host_id.c_str(), f.dds.dds.c_str(), f.dds.domain,
               hc.host.coordinator_id.c_str(), hc.host.fps,
               hc.stations.size() == 1 ? hc.stations[0].spool.dir.c_str() : f.spool.c_str());
+  for (const StationView& v : (*host)->Views()) {
+    if (hc.stations.size() <= 8) std::printf("station %s: %s\n", v.key.c_str(), v.source.c_str());
+  }
   std::fflush(stdout);
   (*host)->Start();
 

@@ -1,17 +1,20 @@
 # Operator stations: sources, detectors, the crash-safe spool, and the host that runs
 # one or many stations on one DDS participant (`hilumi station`).
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 add_library(hilumi_stations src/spool.cc src/detectors.cc src/sources.cc src/station.cc
             src/config.cc)
 target_include_directories(hilumi_stations PUBLIC include)
 target_link_libraries(hilumi_stations PUBLIC hilumi_base hilumi_dataset hilumi_math hilumi_sim
                       hilumi_transport hilumi_msg hilumi_inference hilumi_config
-                      PRIVATE nlohmann_json::nlohmann_json)
+                      PRIVATE nlohmann_json::nlohmann_json opencv_imgproc opencv_videoio)
 hilumi_strict_warnings(hilumi_stations)
 
 if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_stations_test
-    SOURCES test/spool_test.cc test/detectors_test.cc
-    LIBS hilumi_stations)
+    SOURCES test/spool_test.cc test/detectors_test.cc test/capture_source_test.cc
+            test/config_test.cc
+    LIBS hilumi_stations opencv_imgcodecs opencv_videoio)
+  target_compile_definitions(hilumi_stations_test PRIVATE HILUMI_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()
 
 if(HILUMI_BUILD_TESTS)

@@ -1,8 +1,23 @@
 #include "hilumi/stations/sources.h"
 
-#include <cmath>
-#include <random>
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <ctime>
+#include <deque>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+#include <random>
+#include <tuple>
+
+#include "hilumi/base/file_util.h"
 #include "hilumi/dataset/hdf5_episode.h"
 #include "hilumi/sim/episodes.h"
 #include "hilumi/sim/renderer.h"
@@ -123,6 +138,196 @@ Result<std::unique_ptr<FrameSource>> MakeReplaySource(const std::string& path) {
   HILUMI_ASSIGN_OR_RETURN(dataset::Episode e, dataset::ReadEpisodeFile(path));
   if (e.size() < 2) return InvalidArgumentError(path + ": a replay needs at least 2 frames");
   return std::unique_ptr<FrameSource>(new ReplaySource(path, std::move(e)));
+}
+
+}  // namespace hilumi::stations
+
+// --- Cameras + UDP tracker ------------------------------------------------------------------
+
+namespace hilumi::stations {
+namespace {
+
+// Unix ns now (the clock the kernel stamps datagrams with: SO_TIMESTAMPNS).
+int64_t RealNanos() {
+  timespec ts{};
+  ::clock_gettime(CLOCK_REALTIME, &ts);
+  return static_cast<int64_t>(ts.tv_sec) * 1000000000 + ts.tv_nsec;
+}
+
+struct TimedPose {
+  int64_t at_ns = 0;  // when the datagram arrived (kernel timestamp)
+  dataset::PoseVector pose{};
+};
+
+class CaptureSourceImpl final : public CaptureSource {
+ public:
+  CaptureSourceImpl(CaptureSourceOptions o, int fd, uint16_t port)
+      : options_(std::move(o)), fd_(fd), port_(port) {}
+  ~CaptureSourceImpl() override {
+    if (fd_ >= 0) ::close(fd_);
+  }
+
+  Status OpenCameras() {
+    for (auto [cap, name] :
+         {std::pair{&wrist_, &options_.wrist_camera}, std::pair{&third_, &options_.third_camera}}) {
+      if (!Open(*cap, *name)) return NotFoundError("camera '" + *name + "' does not open");
+    }
+    return Status::Ok();
+  }
+
+  Result<CapturedFrame> Next() override {
+    CapturedFrame f;
+    std::string problem;
+    for (auto [cap, name, out, misses] :
+         {std::tuple{&wrist_, &options_.wrist_camera, &f.wrist, &wrist_misses_},
+          std::tuple{&third_, &options_.third_camera, &f.third, &third_misses_}}) {
+      cv::Mat img;
+      if (!cap->read(img) || img.empty()) {
+        if (problem.empty()) problem = "camera '" + *name + "' gave no frame";
+        if (++*misses >= 30) {
+          Open(*cap, *name);
+          *misses = 0;
+        }
+        continue;
+      }
+      *misses = 0;
+      cv::Mat small;
+      cv::resize(img, small, cv::Size(sim::kImageSize, sim::kImageSize), 0, 0, cv::INTER_AREA);
+      *out = sim::EncodeJpeg(small, options_.jpeg_quality);
+    }
+    const int64_t now = RealNanos();
+    Drain();
+    if (poses_.empty()) {
+      if (problem.empty()) problem = "tracker silent: no pose received yet";
+    } else {
+      const TimedPose* best = &poses_.front();
+      for (const TimedPose& p : poses_) {
+        if (std::llabs(p.at_ns - now) < std::llabs(best->at_ns - now)) best = &p;
+      }
+      f.pose = best->pose;
+      const double age_ms = static_cast<double>(now - best->at_ns) * 1e-6;
+      if (age_ms > options_.max_pose_age_ms && problem.empty()) {
+        problem = "tracker silent for " + std::to_string(static_cast<int>(age_ms)) + " ms";
+      }
+    }
+    f.subtask_done = done_;
+    done_ = false;
+    f.episode_start = first_;
+    first_ = false;
+    f.problem = problem;
+    return f;
+  }
+
+  std::string Describe() const override {
+    return "cameras " + options_.wrist_camera + " + " + options_.third_camera +
+           ", tracker on udp " + options_.tracker_bind + ":" + std::to_string(port_);
+  }
+  uint16_t port() const override { return port_; }
+  uint64_t bad_datagrams() const override { return bad_; }
+
+ private:
+  static bool Open(cv::VideoCapture& cap, const std::string& name) {
+    const bool index = !name.empty() && name.find_first_not_of("0123456789") == std::string::npos;
+    return index ? cap.open(std::stoi(name)) : cap.open(name);
+  }
+
+  // Takes every datagram waiting on the socket.
+  void Drain() {
+    char buf[1025];
+    alignas(cmsghdr) char control[CMSG_SPACE(sizeof(timespec))];
+    while (true) {
+      iovec iov{buf, sizeof buf};
+      msghdr m{};
+      m.msg_iov = &iov;
+      m.msg_iovlen = 1;
+      m.msg_control = control;
+      m.msg_controllen = sizeof control;
+      const ssize_t n = ::recvmsg(fd_, &m, MSG_DONTWAIT);
+      if (n < 0) break;
+      int64_t arrived = RealNanos();
+      for (cmsghdr* c = CMSG_FIRSTHDR(&m); c != nullptr; c = CMSG_NXTHDR(&m, c)) {
+        if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS) {
+          timespec ts{};
+          std::memcpy(&ts, CMSG_DATA(c), sizeof ts);
+          arrived = static_cast<int64_t>(ts.tv_sec) * 1000000000 + ts.tv_nsec;
+        }
+      }
+      if (n == 0 || n > 1024) {
+        ++bad_;
+        continue;
+      }
+      auto pose = Parse(std::string_view(buf, static_cast<size_t>(n)));
+      if (!pose.ok()) {
+        ++bad_;
+        continue;
+      }
+      poses_.push_back({arrived, *pose});
+      if (poses_.size() > 32) poses_.pop_front();
+    }
+  }
+
+  Result<dataset::PoseVector> Parse(std::string_view text) {
+    auto j = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
+    if (j.is_discarded() || !j.is_object()) return InvalidArgumentError("not a JSON object");
+    try {
+      const auto& p = j.at("p");
+      const auto& q = j.at("q");
+      if (!p.is_array() || p.size() != 3 || !q.is_array() || q.size() != 4) {
+        return InvalidArgumentError("p needs 3 numbers, q 4");
+      }
+      dataset::PoseVector v{};
+      for (int i = 0; i < 3; ++i) v[i] = p.at(i).get<float>();
+      for (int i = 0; i < 4; ++i) v[3 + i] = q.at(i).get<float>();
+      v[7] = j.at("g").get<float>();
+      if (!dataset::PoseDefect(v).empty()) return InvalidArgumentError(dataset::PoseDefect(v));
+      if (j.contains("done") && j.at("done").get<bool>()) done_ = true;
+      return v;
+    } catch (const nlohmann::json::exception& e) {
+      return InvalidArgumentError(e.what());
+    }
+  }
+
+  CaptureSourceOptions options_;
+  int fd_ = -1;
+  uint16_t port_ = 0;
+  cv::VideoCapture wrist_, third_;
+  int wrist_misses_ = 0, third_misses_ = 0;
+  std::deque<TimedPose> poses_;
+  bool done_ = false, first_ = true;
+  uint64_t bad_ = 0;
+};
+
+}  // namespace
+
+Result<std::unique_ptr<CaptureSource>> CaptureSource::Create(const CaptureSourceOptions& o) {
+  if (o.wrist_camera.empty() || o.third_camera.empty()) {
+    return InvalidArgumentError("capture source: both wrist_camera and third_camera are needed");
+  }
+  if (o.jpeg_quality < 1 || o.jpeg_quality > 100) {
+    return InvalidArgumentError("capture source: jpeg_quality must be 1..100");
+  }
+  const int fd = ::socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+  if (fd < 0) return ErrnoStatus(errno, "tracker socket");
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(o.tracker_port);
+  if (::inet_pton(AF_INET, o.tracker_bind.c_str(), &addr.sin_addr) != 1) {
+    ::close(fd);
+    return InvalidArgumentError("tracker_bind '" + o.tracker_bind + "' is not an IPv4 address");
+  }
+  if (::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) {
+    const int err = errno;
+    ::close(fd);
+    return ErrnoStatus(
+        err, "bind the tracker port " + o.tracker_bind + ":" + std::to_string(o.tracker_port));
+  }
+  socklen_t len = sizeof addr;
+  ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
+  const int on = 1;
+  ::setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on);  // arrival times for the sync
+  auto source = std::make_unique<CaptureSourceImpl>(o, fd, ntohs(addr.sin_port));
+  HILUMI_RETURN_IF_ERROR(source->OpenCameras());
+  return std::unique_ptr<CaptureSource>(std::move(source));
 }
 
 }  // namespace hilumi::stations

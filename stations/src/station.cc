@@ -165,7 +165,13 @@ Status ValidateStationConfig(const StationConfig& c) {
     return Status::Ok();
   }
   if (c.make_source) return Status::Ok();
-  return InvalidArgumentError("source '" + c.source + "': expected sim or replay");
+  if (c.source == "capture") {
+    if (c.capture.wrist_camera.empty() || c.capture.third_camera.empty()) {
+      return InvalidArgumentError("source capture needs capture.wrist_camera and third_camera");
+    }
+    return Status::Ok();
+  }
+  return InvalidArgumentError("source '" + c.source + "': expected sim, replay or capture");
 }
 
 class StationHost::Impl : public std::enable_shared_from_this<StationHost::Impl> {
@@ -304,9 +310,13 @@ Status StationHost::Impl::Init(std::vector<StationConfig> configs) {
     } else if (r->cfg.source == "sim") {
       SimSourceOptions so = r->cfg.sim;
       HILUMI_ASSIGN_OR_RETURN(r->source, MakeSimSource(so));
+    } else if (r->cfg.source == "capture") {
+      HILUMI_ASSIGN_OR_RETURN(auto capture, CaptureSource::Create(r->cfg.capture));
+      r->source = std::move(capture);
     } else {
       HILUMI_ASSIGN_OR_RETURN(r->source, MakeReplaySource(r->cfg.replay_path));
     }
+    r->view.source = r->source->Describe();
     PolicyDetector::Options po;
     po.stride = r->cfg.policy_stride;
     po.chunk_length = r->cfg.chunk_length;

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Builds the base, config, metrics, math, transport, dataset, inference and
-# coordinator unit tests
+# Builds the base, config, metrics, math, transport, dataset, inference,
+# coordinator and stations unit tests
 # with ASan + UBSan and with TSan (the `asan` and `tsan` presets) and runs
 # them; any sanitizer report fails the run. TSan hides reports only through
 # tsan.supp, which names uninstrumented vendor libraries (DDS, OpenCV's GDAL
@@ -11,8 +11,8 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 targets=(hilumi_base_test hilumi_config_test hilumi_metrics_test hilumi_math_test
          hilumi_transport_test hilumi_dataset_test hilumi-episode-reader hilumi_inference_test
-         hilumi_coordinator_test)
-labels='unit:hilumi_(base|config|metrics|math|transport|dataset|inference|coordinator)_test'
+         hilumi_coordinator_test hilumi_stations_test)
+labels='unit:hilumi_(base|config|metrics|math|transport|dataset|inference|coordinator|stations)_test'
 supp="$PWD/tests/sanitizers/tsan.supp"
 for preset in "${@:-asan tsan}"; do
   for p in $preset; do

@@ -18,9 +18,12 @@
 //       request_budget_ms: 1000
 //       cue_command: "paplay /usr/share/sounds/freedesktop/stereo/bell.oga"
 //       publish_observations: true
-//       source: sim                      # sim | replay
+//       source: sim                      # sim | replay | capture
 //       sim: {seed, ood_share, noise, skill, jpeg_quality, max_episode_frames}
 //       replay: recorded/episode_x.hdf5
+//       capture: {wrist_camera, third_camera, tracker_bind, tracker_port, max_pose_age_ms,
+//                 jpeg_quality}
+//       max_pose_jump_m: 0.1
 //       spool: {dir, fsync: interval, fsync_interval_ms: 200, min_free_mb: 64, keep_acked}
 // Unknown keys and values of the wrong type are errors naming the line (config/yaml.h).
 // A station without spool.dir gets "<spool root>/<site>-<station>".

@@ -5,7 +5,8 @@
 // task in scene after scene (a share of them with out-of-distribution situations) while
 // both cameras are rendered and JPEG-encoded; it marks a subtask done when the simulated
 // operator finishes it. ReplaySource plays a recorded HDF5 episode (pose and both images)
-// frame by frame, again and again; its last frame marks the subtask done.
+// frame by frame, again and again; its last frame marks the subtask done. CaptureSource
+// reads two cameras through OpenCV and the pose from a tracker over UDP (below).
 // Threading: one thread at a time.
 #ifndef HILUMI_STATIONS_SOURCES_H_
 #define HILUMI_STATIONS_SOURCES_H_
@@ -52,6 +53,37 @@ Result<std::unique_ptr<FrameSource>> MakeSimSource(const SimSourceOptions& optio
 
 // Plays `path` (an episode file) in a loop.
 Result<std::unique_ptr<FrameSource>> MakeReplaySource(const std::string& path);
+
+// Two cameras through OpenCV VideoCapture and the gripper pose from a tracker over UDP.
+//
+// Cameras: a device index ("0"), a file or a URL, as VideoCapture opens them; every frame
+// is resized to 224x224 and JPEG-encoded. A camera that gives no frame makes that frame
+// unusable ("camera ... gave no frame"); after 30 such frames in a row it is opened again.
+//
+// Tracker datagrams (one JSON object per UDP datagram, at most 1 KiB), e.g. from a
+// headset-controller bridge:
+//   {"p": [x, y, z], "q": [w, x, y, z], "g": 0.5, "done": false}
+// p in metres (task frame), q a unit quaternion, g the gripper opening in [0, 1], "done"
+// optional: true when the operator pressed the button that marks the subtask done.
+// Malformed datagrams are counted and ignored.
+// Synchronisation: each pose is stamped by the kernel when its datagram arrives
+// (SO_TIMESTAMPNS); a frame takes the pose nearest in time to the moment its camera reads
+// returned, among the last 32 poses (nearest, not interpolated).
+// If that pose is older than max_pose_age_ms the frame is unusable ("tracker silent").
+struct CaptureSourceOptions {
+  std::string wrist_camera;  // VideoCapture source of the wrist camera
+  std::string third_camera;  // and of the fixed third-person camera
+  std::string tracker_bind = "127.0.0.1";
+  uint16_t tracker_port = 0;  // UDP port the tracker sends to (0 = any free one, see port())
+  uint32_t max_pose_age_ms = 100;
+  int jpeg_quality = 90;
+};
+class CaptureSource : public FrameSource {
+ public:
+  static Result<std::unique_ptr<CaptureSource>> Create(const CaptureSourceOptions& options);
+  virtual uint16_t port() const = 0;           // the tracker's UDP port
+  virtual uint64_t bad_datagrams() const = 0;  // malformed tracker datagrams so far
+};
 
 }  // namespace hilumi::stations
 

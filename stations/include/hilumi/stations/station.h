@@ -66,10 +66,12 @@ struct StationConfig {
   double max_pose_jump_m = 0.1;
   std::string cue_command;  // run (sh -c) on every trigger; "" = none
   bool publish_observations = true;
-  // The frame source: "sim" (SimSourceOptions) or "replay" (replay_path).
+  // The frame source: "sim" (SimSourceOptions), "replay" (replay_path) or "capture"
+  // (two VideoCapture cameras and the UDP tracker: CaptureSourceOptions).
   std::string source = "sim";
   SimSourceOptions sim;
   std::string replay_path;
+  CaptureSourceOptions capture;
   // A source of the caller's own (tests, programs embedding the library); set, it is used
   // instead of `source`.
   std::function<Result<std::unique_ptr<FrameSource>>()> make_source;
@@ -91,8 +93,9 @@ struct HostOptions {
 
 // What one station is doing (for the terminal line, tests, and StationStatus).
 struct StationView {
-  std::string key;    // "<site>/<station>"
-  std::string state;  // idle | observing | recording | uploading | fault
+  std::string key;     // "<site>/<station>"
+  std::string source;  // what its frame source is (FrameSource::Describe)
+  std::string state;   // idle | observing | recording | uploading | fault
   std::string detail;
   uint32_t round = 0;
   std::string stream;  // advantage | policy | ""
