@@ -1,5 +1,7 @@
 // `hilumi station`: one or many operator stations (stations/station.h) in this process.
+#include <poll.h>
 #include <signal.h>
+#include <termios.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -177,6 +179,18 @@ int RunStation(const StationFlags& f) {
   std::fflush(stdout);
   (*host)->Start();
 
+  // On a terminal, Enter marks the subtask done at the (first) station: the operator's key.
+  const bool keys = tty && ::isatty(STDIN_FILENO) == 1;
+  const std::string key_station = (*host)->Views().front().key;
+  termios saved{};
+  if (keys) {
+    std::printf("press Enter to mark the subtask done at %s\n", key_station.c_str());
+    // No echo and no line editing: a typed Enter must not move the cursor under the table.
+    ::tcgetattr(STDIN_FILENO, &saved);
+    termios raw = saved;
+    raw.c_lflag &= ~static_cast<tcflag_t>(ECHO | ICANON);
+    ::tcsetattr(STDIN_FILENO, TCSANOW, &raw);
+  }
   const auto started = std::chrono::steady_clock::now();
   auto last_log = started;
   size_t drawn = 0;  // lines of the live table now on screen
@@ -184,6 +198,21 @@ int RunStation(const StationFlags& f) {
   while (true) {
     const int sig = sigtimedwait(&stop, nullptr, &every);
     if (sig == SIGINT || sig == SIGTERM) break;
+    if (keys) {
+      pollfd in{STDIN_FILENO, POLLIN, 0};
+      while (::poll(&in, 1, 0) == 1 && (in.revents & POLLIN) != 0) {
+        char buf[64];
+        const ssize_t n = ::read(STDIN_FILENO, buf, sizeof buf);
+        if (n <= 0) break;
+        for (ssize_t i = 0; i < n; ++i) {
+          if (buf[i] == '\n') {
+            (void)(*host)->MarkDone(key_station);
+            std::lock_guard<std::mutex> lock(*mu);
+            queue->push_back(key_station + ": the operator marked the subtask done");
+          }
+        }
+      }
+    }
     const auto now = std::chrono::steady_clock::now();
     const bool done =
         f.duration_s > 0 && now - started >= std::chrono::duration<double>(f.duration_s);
@@ -222,6 +251,7 @@ int RunStation(const StationFlags& f) {
     std::fflush(stdout);
     if (done) break;
   }
+  if (keys) ::tcsetattr(STDIN_FILENO, TCSANOW, &saved);
   std::printf("stopping: sealing open segments, returning leases, uploading for up to %u ms\n",
               hc.host.drain_ms);
   std::fflush(stdout);

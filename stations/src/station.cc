@@ -185,6 +185,7 @@ class StationHost::Impl : public std::enable_shared_from_this<StationHost::Impl>
   void Start();
   void StopAll();
   std::vector<StationView> Views() const;
+  Status MarkDone(const std::string& key);
   HostStats stats() const {
     std::lock_guard<std::mutex> lock(stats_mu_);
     return stats_;
@@ -257,6 +258,7 @@ struct StationHost::Impl::Run {
   std::string boot;  // 8 hex digits, new per process start: episode ids never repeat
   uint64_t episode_n = 0;
   uint64_t t = 0;                                // frame index in the episode
+  bool operator_done = false;                    // MarkDone() since the last frame
   std::optional<dataset::PoseVector> last_pose;  // of the last usable frame of the episode
   double last_ts = 0;
 
@@ -316,6 +318,7 @@ Status StationHost::Impl::Init(std::vector<StationConfig> configs) {
     } else {
       HILUMI_ASSIGN_OR_RETURN(r->source, MakeReplaySource(r->cfg.replay_path));
     }
+    r->view.key = r->key;
     r->view.source = r->source->Describe();
     PolicyDetector::Options po;
     po.stride = r->cfg.policy_stride;
@@ -512,6 +515,10 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
     ++r.t;
   }
   const uint64_t t = r.t;
+  if (r.operator_done) {
+    f.subtask_done = true;
+    r.operator_done = false;
+  }
   const std::string pose_defect = dataset::PoseDefect(f.pose);
   if (f.problem.empty() && !pose_defect.empty()) f.problem = "pose " + pose_defect;
   if (f.problem.empty() && (f.wrist.empty() || f.third.empty())) {
@@ -1196,6 +1203,16 @@ std::vector<StationView> StationHost::Impl::Views() const {
   return out;
 }
 
+Status StationHost::Impl::MarkDone(const std::string& key) {
+  for (const auto& r : runs_) {
+    if (r->key == key) {
+      Post(r->index, [](Run& run) { run.operator_done = true; });
+      return Status::Ok();
+    }
+  }
+  return NotFoundError("no station " + key + " in this process");
+}
+
 bool StationHost::Impl::Drained() const {
   for (const auto& r : runs_) {
     std::lock_guard<std::mutex> lock(r->view_mu);
@@ -1220,5 +1237,6 @@ void StationHost::Stop() { impl_->StopAll(); }
 std::vector<StationView> StationHost::Views() const { return impl_->Views(); }
 HostStats StationHost::stats() const { return impl_->stats(); }
 bool StationHost::Drained() const { return impl_->Drained(); }
+Status StationHost::MarkDone(const std::string& key) { return impl_->MarkDone(key); }
 
 }  // namespace hilumi::stations

@@ -3,7 +3,9 @@
 # read back with capture-pane (DDS domain 143, no coordinator: the stations wait for a
 # round). On the terminal: one line per station and one totals line, each exactly once
 # (redrawn in place, not scrolled), saying what the station waits for; a second capture
-# 1.5 s later still shows one table. Into a pipe: plain `station` and `totals` lines.
+# 1.5 s later still shows one table; Enter (the operator's key) prints that the subtask was
+# marked done, above the table, which is still there once. Into a pipe: plain `station`
+# and `totals` lines.
 # Usage: check_station_tui.sh HILUMI WORKDIR
 set -u
 bin=$1
@@ -23,7 +25,14 @@ sleep 3
 first=$(tmux capture-pane -p -t "$session")
 sleep 1.5
 second=$(tmux capture-pane -p -t "$session")
-for screen in "$first" "$second"; do
+# The operator's key: Enter marks the subtask done at the first station (no echo).
+tmux send-keys -t "$session" Enter
+sleep 0.8
+third=$(tmux capture-pane -p -t "$session")
+grep -q '^a/sim-000: the operator marked the subtask done$' <<<"$third" ||
+  fail "Enter did not mark the subtask done:
+$third"
+for screen in "$first" "$second" "$third"; do
   for row in '^a/sim-000 ' '^b/sim-000 ' '^2 stations (2 idle)'; do
     n=$(grep -c "$row" <<<"$screen")
     [ "$n" -eq 1 ] || fail "'$row' is on the screen $n times, expected once:

@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <filesystem>
@@ -36,7 +37,7 @@ using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-constexpr uint32_t kDomain = 142;  // and 147 for the bad-input test
+constexpr uint32_t kDomain = 142;  // 147 for the bad-input test, 148 for the done mark
 using testing::Services;
 
 class StationEndToEnd : public ::testing::Test {
@@ -304,6 +305,81 @@ TEST_F(StationEndToEnd, BadFramesAreReportedCutTheSegmentAndNeverReachAFile) {
     for (const auto& q : e->qpos) EXPECT_LT(q[2], 0.6f) << entry.path();
   }
   EXPECT_GE(files, 2u);
+}
+
+// The simulator without its script's "subtask done" marks: only the operator ends a segment.
+class NoScriptDone final : public FrameSource {
+ public:
+  explicit NoScriptDone(std::unique_ptr<FrameSource> inner) : inner_(std::move(inner)) {}
+  Result<CapturedFrame> Next() override {
+    auto f = inner_->Next();
+    if (f.ok()) f->subtask_done = false;
+    return f;
+  }
+  std::string Describe() const override { return "simulator, operator ends segments"; }
+
+ private:
+  std::unique_ptr<FrameSource> inner_;
+};
+
+TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncated) {
+  ASSERT_TRUE(error_->empty()) << *error_;
+  const std::string work = hilumi::testing::FreshTempDir("station_mark_done");
+  Services services;
+  ASSERT_TRUE(services.Start(kDomain + 6, *dir_, work));
+  coordinator::RoundPlan plan;
+  plan.task = "stack";
+  plan.budget = 2000;
+  plan.order = coordinator::StreamOrder::kParallel;
+  plan.tau_p = -1.0;  // each verdict triggers
+  plan.tau_a = 0.227;
+  const uint32_t round = services.StartRound({{"a", {"pol"}}}, plan);
+  ASSERT_GT(round, 0u);
+  auto dds = transport::Participant::Create(testing::Dds(kDomain + 6, "stations"));
+  ASSERT_TRUE(dds.ok());
+  StationConfig c;
+  c.site = "a";
+  c.station = "pol";
+  c.stream = "policy";
+  c.lease_frames = 500;
+  c.max_segment_frames = 300;
+  c.spool.dir = work + "/spool";
+  c.spool.min_free_bytes = 1 << 20;
+  c.make_source = []() -> Result<std::unique_ptr<FrameSource>> {
+    HILUMI_ASSIGN_OR_RETURN(auto inner, MakeSimSource(SimSourceOptions{}));
+    return std::unique_ptr<FrameSource>(new NoScriptDone(std::move(inner)));
+  };
+  HostOptions ho;
+  ho.fps = 60;
+  auto host = StationHost::Create(**dds, ho, {c});
+  ASSERT_TRUE(host.ok()) << host.status().ToString();
+  EXPECT_EQ((*host)->MarkDone("a/nobody").code(), StatusCode::kNotFound);
+  (*host)->Start();
+  const auto deadline = Clock::now() + 30s;
+  while (Clock::now() < deadline && (*host)->Views()[0].state != "recording") {
+    std::this_thread::sleep_for(5ms);
+  }
+  std::this_thread::sleep_for(200ms);  // about 12 frames recorded
+  ASSERT_TRUE((*host)->MarkDone("a/pol").ok());
+  while (Clock::now() < deadline && (*host)->Views()[0].segments_acked == 0) {
+    std::this_thread::sleep_for(5ms);
+  }
+  (*host)->Stop();
+  const std::string stored_dir =
+      services.options.data_dir + "/rounds/" + std::to_string(round) + "/policy/a";
+  std::vector<dataset::Episode> stored;
+  for (const auto& entry : fs::directory_iterator(stored_dir)) {
+    auto e = dataset::ReadEpisodeFile(entry.path().string());
+    ASSERT_TRUE(e.ok());
+    stored.push_back(std::move(*e));
+  }
+  ASSERT_FALSE(stored.empty());
+  // The first segment: ended by the mark, long before max_segment_frames, not truncated.
+  std::sort(stored.begin(), stored.end(),
+            [](const auto& a, const auto& b) { return a.timestamp.front() < b.timestamp.front(); });
+  EXPECT_FALSE(stored[0].meta.truncated);
+  EXPECT_GE(stored[0].size(), 2u);
+  EXPECT_LT(stored[0].size(), 100u);
 }
 
 }  // namespace

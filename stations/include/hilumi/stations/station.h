@@ -139,6 +139,11 @@ class StationHost {
   // go on for up to drain_ms. Idempotent; the destructor calls it.
   void Stop();
 
+  // The operator marks the current subtask done at station `key` ("<site>/<station>"), as
+  // the done button of a tracker does (the terminal's Enter key in `hilumi station`); the
+  // segment being recorded ends at the next frame. NOT_FOUND for an unknown key.
+  Status MarkDone(const std::string& key);
+
   std::vector<StationView> Views() const;
   HostStats stats() const;
   // Whether every sealed segment was acknowledged (nothing waits in any spool).
