@@ -9,12 +9,28 @@ namespace {
 
 Status ReadStation(const YAML::Node& n, const std::string& where, StationConfig* c) {
   if (!n || n.IsNull()) return Status::Ok();
-  HILUMI_RETURN_IF_ERROR(
-      config::OnlyKeys(n, where,
-                       {"site", "station", "operator", "prompt", "stream", "policy_stride",
-                        "advantage_stride", "horizon_k", "num_samples", "chunk_length",
-                        "lease_frames", "max_segment_frames", "request_budget_ms", "cue_command",
-                        "publish_observations", "source", "sim", "replay", "spool"}));
+  HILUMI_RETURN_IF_ERROR(config::OnlyKeys(n, where,
+                                          {"site",
+                                           "station",
+                                           "operator",
+                                           "prompt",
+                                           "stream",
+                                           "policy_stride",
+                                           "advantage_stride",
+                                           "horizon_k",
+                                           "num_samples",
+                                           "chunk_length",
+                                           "lease_frames",
+                                           "max_segment_frames",
+                                           "request_budget_ms",
+                                           "cue_command",
+                                           "publish_observations",
+                                           "source",
+                                           "sim",
+                                           "replay",
+                                           "spool",
+                                           "capture",
+                                           "max_pose_jump_m"}));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "site", &c->site, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "station", &c->station, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "operator", &c->operator_id, where));

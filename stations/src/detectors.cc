@@ -28,9 +28,16 @@ bool PolicyDetector::Open(uint64_t t) {
 void PolicyDetector::OnPose(uint64_t t, const math::Action& pose) {
   for (auto it = probes_.begin(); it != probes_.end();) {
     Probe& p = it->second;
-    // Probe at t0 takes the poses of frames t0+1 .. t0+T, in order.
-    if (t > it->first && p.human.size() < options_.chunk_length &&
-        t == it->first + 1 + p.human.size()) {
+    // Probe at t0 takes the poses of frames t0+1 .. t0+T, in order; one that missed a
+    // pose (the station recorded, waited for a lease, or the round paused meanwhile) can
+    // never complete and is dropped.
+    const uint64_t next = it->first + 1 + p.human.size();
+    if (p.human.size() < options_.chunk_length && t > next) {
+      ++gaps_;
+      it = probes_.erase(it);
+      continue;
+    }
+    if (t > it->first && p.human.size() < options_.chunk_length && t == next) {
       p.human.push_back(pose);
     }
     if (p.samples && p.human.size() == options_.chunk_length) {

@@ -11,6 +11,7 @@
 #include <cstring>
 #include <ctime>
 #include <deque>
+#include <filesystem>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
@@ -228,7 +229,11 @@ class CaptureSourceImpl final : public CaptureSource {
  private:
   static bool Open(cv::VideoCapture& cap, const std::string& name) {
     const bool index = !name.empty() && name.find_first_not_of("0123456789") == std::string::npos;
-    return index ? cap.open(std::stoi(name)) : cap.open(name);
+    if (index) return cap.open(std::stoi(name));
+    // A file name (not a URL) that is not there: no backend can open it, so do not let
+    // each of them probe for it.
+    if (name.find("://") == std::string::npos && !std::filesystem::exists(name)) return false;
+    return cap.open(name);
   }
 
   // Takes every datagram waiting on the socket.

@@ -257,8 +257,10 @@ struct StationHost::Impl::Run {
   std::unique_ptr<AdvantageDetector> advantage;
   std::string boot;  // 8 hex digits, new per process start: episode ids never repeat
   uint64_t episode_n = 0;
-  uint64_t t = 0;                                // frame index in the episode
-  bool operator_done = false;                    // MarkDone() since the last frame
+  uint64_t t = 0;              // frame index in the episode
+  bool operator_done = false;  // MarkDone() since the last frame
+  // An advantage verdict that came between frames: recording starts at the next frame.
+  std::optional<dataset::TriggerRecord> queued_trigger;
   std::optional<dataset::PoseVector> last_pose;  // of the last usable frame of the episode
   double last_ts = 0;
 
@@ -509,6 +511,7 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
     ++r.episode_n;
     r.t = 0;
     r.last_pose.reset();
+    r.queued_trigger.reset();
     r.policy->Reset();
     r.advantage->Reset();
   } else {
@@ -547,6 +550,7 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
       Event(r, msg::EVENT_WARNING, "frame not usable: " + f.problem);
     }
     SetState(r, msg::STATION_FAULT, f.problem);
+    r.queued_trigger.reset();
     r.policy->Reset();
     r.advantage->Reset();
     return;
@@ -563,6 +567,7 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
     r.seen_round = round->round();
     r.frames_round_recorded = r.frames_round_acked = 0;
     r.closed_advantage = r.closed_policy = false;
+    r.queued_trigger.reset();
     r.policy->Reset();
     r.advantage->Reset();
   }
@@ -648,7 +653,8 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
              "the site's " + std::string(StreamName(want)) + " share is used up");
     return;
   }
-  if (r.lease && (r.lease->stream != want || r.lease->left() == 0)) ReturnLease(r);
+  // A segment needs two frames (one and its action); a lease with less left goes back.
+  if (r.lease && (r.lease->stream != want || r.lease->left() < 2)) ReturnLease(r);
   if (!r.lease) {
     AskLease(r, *round, want);
     if (r.lease_error.empty()) {
@@ -660,7 +666,12 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
   }
   SetState(r, msg::STATION_OBSERVING,
            "observing for the " + std::string(StreamName(want)) + " stream");
-  RunDetectors(r, f, obs, *round, now_ns);
+  if (r.queued_trigger) {
+    StartRecording(r, *r.queued_trigger, *round);
+    r.queued_trigger.reset();
+  } else {
+    RunDetectors(r, f, obs, *round, now_ns);
+  }
   if (r.rec && !r.pending && r.rec->frames() == 0) {
     // A policy trigger fired at this frame: it is the segment's first and waits for the
     // next pose as its action.
@@ -790,7 +801,7 @@ void StationHost::Impl::RunDetectors(Run& r, const CapturedFrame& f,
           trig.score = a;
           trig.threshold = tau_a;
           trig.frame = static_cast<int64_t>(t);
-          self->StartRecording(run, trig, *now_round);
+          run.queued_trigger = trig;  // started at the next frame, which is then the first
         });
       });
 }
@@ -882,7 +893,7 @@ void StationHost::Impl::FinishRecording(Run& r, bool truncated, const std::strin
   const std::string id = u.segment.header.segment_id;
   r.uploads.emplace(id, std::move(u));
   r.status_dirty = true;
-  if (r.lease && r.lease->left() == 0) {
+  if (r.lease && r.lease->left() < 2) {
     Event(r, msg::EVENT_BUDGET_EXHAUSTED, "lease " + r.lease->id + " used up");
     ReturnLease(r);
   }

@@ -25,6 +25,29 @@ TEST(StationConfig, TheShippedExampleReadsAndNamesItsStations) {
   EXPECT_EQ(hc->stations[0].spool.dir, "/tmp/spool/lab-a-sim-a");
 }
 
+TEST(StationConfig, ACaptureStationReadsItsCamerasTrackerAndJumpLimit) {
+  auto root = config::LoadString(
+      "stations:\n"
+      "  - site: a\n"
+      "    station: st1\n"
+      "    max_pose_jump_m: 0.05\n"
+      "    capture: {wrist_camera: '0', third_camera: 'rtsp://10.0.0.7/s', tracker_port: 9870,\n"
+      "              tracker_bind: 0.0.0.0, max_pose_age_ms: 50, jpeg_quality: 80}\n",
+      "t.yaml");
+  ASSERT_TRUE(root.ok());
+  auto hc = ReadHostConfig(*root, "spool");
+  ASSERT_TRUE(hc.ok()) << hc.status().ToString();
+  const StationConfig& c = hc->stations[0];
+  EXPECT_EQ(c.source, "capture");  // implied by the capture section
+  EXPECT_EQ(c.capture.wrist_camera, "0");
+  EXPECT_EQ(c.capture.third_camera, "rtsp://10.0.0.7/s");
+  EXPECT_EQ(c.capture.tracker_port, 9870);
+  EXPECT_EQ(c.capture.tracker_bind, "0.0.0.0");
+  EXPECT_EQ(c.capture.max_pose_age_ms, 50u);
+  EXPECT_EQ(c.capture.jpeg_quality, 80);
+  EXPECT_DOUBLE_EQ(c.max_pose_jump_m, 0.05);
+}
+
 TEST(StationConfig, TyposAndBadValuesAreRefusedWithTheirPlace) {
   auto bad = [](const std::string& text) {
     auto root = config::LoadString(text, "t.yaml");

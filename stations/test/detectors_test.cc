@@ -87,6 +87,25 @@ TEST(PolicyDetector, AtMostMaxOpenProbesAndResetDropsThem) {
   EXPECT_EQ(d.bad_replies(), 0u);
 }
 
+TEST(PolicyDetector, AProbeThatMissedAPoseIsDroppedSoProbesNeverPileUp) {
+  PolicyDetector::Options o = Small();
+  o.max_open = 2;
+  PolicyDetector d(o);
+  ASSERT_TRUE(d.Open(0));
+  d.OnPose(1, Pose(0.01));
+  // Frames 2..9 never reach the detector (the station was recording), then poses resume.
+  d.OnPose(10, Pose(0.1));
+  EXPECT_EQ(d.open(), 0u);
+  EXPECT_EQ(d.gaps(), 1u);
+  // Over many such gaps the detector keeps opening probes.
+  for (uint64_t t = 10; t < 200; t += 10) {
+    EXPECT_TRUE(d.Open(t)) << t;
+    d.OnPose(t + 1, Pose(0));
+    d.OnPose(t + 9, Pose(0));  // skips t+2..t+8
+  }
+  EXPECT_LE(d.open(), 1u);
+}
+
 TEST(AdvantageDetector, AsksAtStrideMultiplesFromKWithTheObservationKFramesBack) {
   AdvantageDetector d({/*stride=*/10, /*horizon_k=*/25, /*tau_a=*/0.1});
   std::vector<std::pair<uint64_t, uint64_t>> asked;  // (t, frame of o_{t-K})

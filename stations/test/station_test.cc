@@ -149,6 +149,9 @@ TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPass
         auto e = dataset::ReadEpisodeFile(stored);
         ASSERT_TRUE(e.ok()) << e.status().ToString();
         ASSERT_EQ(e->size(), logged->size());
+        // The segment's name and header give its first frame: the first frame it holds.
+        EXPECT_EQ(name.substr(name.rfind("-f") + 2), std::to_string(e->frame_id.front())) << name;
+        EXPECT_EQ(header.start_frame, static_cast<uint64_t>(e->frame_id.front())) << name;
         for (size_t t = 0; t < e->size(); ++t) {
           EXPECT_EQ(e->wrist[t], (*logged)[t].wrist);
           EXPECT_EQ(e->third[t], (*logged)[t].third);

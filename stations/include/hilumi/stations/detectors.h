@@ -7,7 +7,8 @@
 // the next pose). H_t is complete once the pose of frame t+T has arrived; the samples may
 // come before or after that. When both are there, ES(H_t) is computed here and the trigger
 // is ES > tau_P. A probe whose samples never come (the request failed) is dropped and
-// counted; an episode boundary (Reset) drops every open probe.
+// counted; so is one that missed a pose of its chunk (the station skips the detector while
+// it records or waits for a lease); an episode boundary (Reset) drops every open probe.
 //
 // Advantage (AdvantageDetector): for t >= K with t % advantage_stride == 0 the station asks
 // for A_t = f(o_{t-K}, o_t, c); the trigger is A_t < tau_A. The detector keeps only the
@@ -63,6 +64,7 @@ class PolicyDetector {
 
   uint64_t failed() const { return failed_; }
   uint64_t bad_replies() const { return bad_replies_; }
+  uint64_t gaps() const { return gaps_; }  // probes dropped because a pose was missed
   size_t open() const { return probes_.size(); }
   const Options& options() const { return options_; }
 
@@ -75,7 +77,7 @@ class PolicyDetector {
   Options options_;
   std::map<uint64_t, Probe> probes_;
   std::vector<PolicyVerdict> verdicts_;
-  uint64_t failed_ = 0, bad_replies_ = 0;
+  uint64_t failed_ = 0, bad_replies_ = 0, gaps_ = 0;
 };
 
 class AdvantageDetector {

@@ -21,8 +21,8 @@
 // uploads are idempotent by segment id). A segment without it was cut by a crash: its log is
 // read up to the last record whose length and CRC are whole, the torn tail is cut off, and
 // the frames before it are sealed as a truncated segment (the crash policy:
-// docs/station.md). A cut segment with no whole frame is removed; its lease is given back
-// by the caller.
+// docs/station.md). A cut segment with no whole frame is removed (listed in
+// Recovery::discarded); its lease is left to expire at the coordinator.
 //
 // Durability: the header record and every seal are fdatasync-ed; frames are synced per
 // `fsync` policy (every frame, at most every `fsync_interval_ms`, or never). A process

@@ -60,7 +60,6 @@ struct StationConfig {
   uint32_t chunk_length = 20;         // T
   uint32_t lease_frames = 150;        // asked per lease
   uint32_t max_segment_frames = 300;  // a longer segment is sealed as truncated
-  uint32_t min_segment_frames = 2;    // a shorter one (lease end) is still kept
   uint32_t request_budget_ms = 1000;  // per pool request
   // A pose this far (m) from the previous frame's is a tracking glitch: the frame is not used.
   double max_pose_jump_m = 0.1;
