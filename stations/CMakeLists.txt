@@ -5,7 +5,7 @@ add_library(hilumi_stations src/spool.cc src/detectors.cc src/sources.cc src/sta
             src/config.cc)
 target_include_directories(hilumi_stations PUBLIC include)
 target_link_libraries(hilumi_stations PUBLIC hilumi_base hilumi_dataset hilumi_math hilumi_sim
-                      hilumi_transport hilumi_msg hilumi_inference hilumi_config
+                      hilumi_transport hilumi_msg hilumi_inference hilumi_config hilumi_models
                       PRIVATE nlohmann_json::nlohmann_json opencv_imgproc opencv_videoio)
 hilumi_strict_warnings(hilumi_stations)
 

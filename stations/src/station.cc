@@ -22,6 +22,7 @@
 #include "hilumi/inference/observation.h"
 #include "hilumi/inference/pool_client.h"
 #include "hilumi/math/advantage.h"
+#include "hilumi/models/episode_scoring.h"
 #include "hilumi/sim/world.h"
 #include "hilumi/stations/detectors.h"
 #include "hilumi/status.h"
@@ -733,12 +734,7 @@ void StationHost::Impl::RunDetectors(Run& r, const CapturedFrame& f,
                                        });
                           });
     }
-    auto pose = inference::PoseToMsg(f.pose);
-    auto action = math::MakeAction(
-        Eigen::Vector3d(pose.position().x(), pose.position().y(), pose.position().z()),
-        Eigen::Quaterniond(pose.orientation().w(), pose.orientation().x(), pose.orientation().y(),
-                           pose.orientation().z()),
-        pose.gripper(), "pose");
+    auto action = models::ToAction(f.pose, "pose");
     if (action.ok()) r.policy->OnPose(t, *action);
     for (const PolicyVerdict& v : r.policy->TakeVerdicts()) {
       {
