@@ -227,6 +227,7 @@ class StationHost::Impl : public std::enable_shared_from_this<StationHost::Impl>
   std::unique_ptr<transport::Requester<msg::LeaseRequest, msg::LeaseGrant>> leases_;
   std::unique_ptr<transport::SegmentSender> sender_;
   std::unique_ptr<transport::Publisher<msg::Observation>> observations_;
+  std::unique_ptr<transport::Publisher<msg::HumanAction>> actions_;
   std::unique_ptr<transport::Publisher<msg::StationStatus>> statuses_;
   std::unique_ptr<transport::Publisher<msg::OperatorEvent>> events_;
   std::unique_ptr<transport::Publisher<msg::LeaseReturn>> returns_;
@@ -263,6 +264,9 @@ struct StationHost::Impl::Run {
   // An advantage verdict that came between frames: recording starts at the next frame.
   std::optional<dataset::TriggerRecord> queued_trigger;
   std::optional<dataset::PoseVector> last_pose;  // of the last usable frame of the episode
+  // The last usable frame t of the episode whose action a_t (= the next frame's pose) is
+  // still to be published on hilumi/action; unset after a frame that was not usable.
+  std::optional<uint64_t> action_frame;
   double last_ts = 0;
 
   std::optional<Lease> lease;
@@ -370,6 +374,8 @@ Status StationHost::Impl::Init(std::vector<StationConfig> configs) {
   HILUMI_ASSIGN_OR_RETURN(sender_, transport::SegmentSender::Create(participant_, so));
   HILUMI_ASSIGN_OR_RETURN(observations_,
                           participant_.CreatePublisher<msg::Observation>(topics::kObservation));
+  HILUMI_ASSIGN_OR_RETURN(actions_,
+                          participant_.CreatePublisher<msg::HumanAction>(topics::kAction));
   HILUMI_ASSIGN_OR_RETURN(statuses_,
                           participant_.CreatePublisher<msg::StationStatus>(topics::kStationStatus));
   HILUMI_ASSIGN_OR_RETURN(events_,
@@ -512,6 +518,7 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
     ++r.episode_n;
     r.t = 0;
     r.last_pose.reset();
+    r.action_frame.reset();
     r.queued_trigger.reset();
     r.policy->Reset();
     r.advantage->Reset();
@@ -551,6 +558,7 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
       Event(r, msg::EVENT_WARNING, "frame not usable: " + f.problem);
     }
     SetState(r, msg::STATION_FAULT, f.problem);
+    r.action_frame.reset();
     r.queued_trigger.reset();
     r.policy->Reset();
     r.advantage->Reset();
@@ -615,6 +623,15 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
   if (r.cfg.publish_observations) {
     obs = MakeObservation(r.cfg, episode, t, round ? round->task() : "", f, now_ns);
     (void)observations_->Publish(*obs);
+    if (r.action_frame && *r.action_frame + 1 == t) {
+      msg::HumanAction a;
+      a.id(obs->id());
+      a.id().frame(*r.action_frame);
+      a.pose_ns(obs->pose_ns());
+      a.action(obs->state());
+      (void)actions_->Publish(a);
+    }
+    r.action_frame = t;
   }
 
   if (!round || round->round() == 0) {

@@ -24,7 +24,9 @@
 #include "hilumi/inference/backend.h"
 #include "hilumi/inference/server.h"
 #include "hilumi/testing/temp_dir.h"
+#include "hilumi/transport/topics.h"
 #include "services.h"
+#include "tmpfs.h"
 
 #ifndef HILUMI_BIN
 #error "HILUMI_BIN (the hilumi executable) comes from stations/CMakeLists.txt"
@@ -37,7 +39,8 @@ using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-constexpr uint32_t kDomain = 142;  // 147 for the bad-input test, 148 for the done mark
+// 147 for the bad-input test, 148 for the done mark, 149 for the streams, 151 for the full disk
+constexpr uint32_t kDomain = 142;
 using testing::Services;
 
 class StationEndToEnd : public ::testing::Test {
@@ -198,12 +201,18 @@ TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPass
 // without a wrist image.
 class FaultySource final : public FrameSource {
  public:
-  FaultySource(std::unique_ptr<FrameSource> inner, std::shared_ptr<std::atomic<int>> ask)
-      : inner_(std::move(inner)), ask_(std::move(ask)) {}
+  // `spoiled`, when given, is set to the frame index t (counted the way the station counts,
+  // from 0 at each episode start) of the last frame this source spoiled.
+  FaultySource(std::unique_ptr<FrameSource> inner, std::shared_ptr<std::atomic<int>> ask,
+               std::shared_ptr<std::atomic<int64_t>> spoiled = nullptr)
+      : inner_(std::move(inner)), ask_(std::move(ask)), spoiled_(std::move(spoiled)) {}
   Result<CapturedFrame> Next() override {
     auto f = inner_->Next();
     if (!f.ok()) return f;
-    switch (ask_->exchange(0)) {
+    t_ = f->episode_start ? 0 : t_ + 1;
+    const int kind = ask_->exchange(0);
+    if (kind != 0 && spoiled_) spoiled_->store(t_);
+    switch (kind) {
       case 1:
         f->pose[0] = std::nanf("");
         break;
@@ -223,6 +232,8 @@ class FaultySource final : public FrameSource {
  private:
   std::unique_ptr<FrameSource> inner_;
   std::shared_ptr<std::atomic<int>> ask_;
+  std::shared_ptr<std::atomic<int64_t>> spoiled_;
+  int64_t t_ = -1;
 };
 
 TEST_F(StationEndToEnd, BadFramesAreReportedCutTheSegmentAndNeverReachAFile) {
@@ -308,6 +319,102 @@ TEST_F(StationEndToEnd, BadFramesAreReportedCutTheSegmentAndNeverReachAFile) {
     for (const auto& q : e->qpos) EXPECT_LT(q[2], 0.6f) << entry.path();
   }
   EXPECT_GE(files, 2u);
+}
+
+// hilumi/observation and hilumi/action seen by a Cyclone DDS reader (the station writes with
+// Fast DDS, domain 149): every action a_t received equals the state of observation t+1 of the
+// same episode, and the frames on both sides of an unusable frame carry no action across it.
+TEST(StationStreams, EachActionIsTheNextObservationsStateAndNoneCrossesAnUnusableFrame) {
+  constexpr uint32_t kStreamsDomain = 149;
+  const std::string work = hilumi::testing::FreshTempDir("station_streams");
+  auto watcher_options = testing::Dds(kStreamsDomain, "watcher");
+  watcher_options.vendor = transport::Vendor::kCycloneDds;
+  auto watcher = transport::Participant::Create(watcher_options);
+  ASSERT_TRUE(watcher.ok()) << watcher.status().ToString();
+  using FrameKey = std::pair<std::string, uint64_t>;  // (episode, frame)
+  std::mutex mu;
+  std::map<FrameKey, msg::ActionPose> states, actions;
+  auto obs_sub = (*watcher)->CreateSubscriber<msg::Observation>(
+      transport::topics::kObservation,
+      {.on_sample = [&](const msg::Observation& o, const transport::SampleInfo&) {
+        std::lock_guard<std::mutex> lock(mu);
+        states[{o.id().episode(), o.id().frame()}] = o.state();
+      }});
+  ASSERT_TRUE(obs_sub.ok()) << obs_sub.status().ToString();
+  auto action_sub = (*watcher)->CreateSubscriber<msg::HumanAction>(
+      transport::topics::kAction,
+      {.on_sample = [&](const msg::HumanAction& a, const transport::SampleInfo&) {
+        std::lock_guard<std::mutex> lock(mu);
+        actions[{a.id().episode(), a.id().frame()}] = a.action();
+      }});
+  ASSERT_TRUE(action_sub.ok()) << action_sub.status().ToString();
+
+  auto dds = transport::Participant::Create(testing::Dds(kStreamsDomain, "stations"));
+  ASSERT_TRUE(dds.ok());
+  StationConfig c;
+  c.site = "a";
+  c.station = "watched";
+  c.spool.dir = work + "/spool";
+  c.spool.min_free_bytes = 1 << 20;
+  auto ask = std::make_shared<std::atomic<int>>(0);
+  auto spoiled = std::make_shared<std::atomic<int64_t>>(-1);
+  c.make_source = [ask, spoiled]() -> Result<std::unique_ptr<FrameSource>> {
+    SimSourceOptions so;
+    so.seed = 9;
+    HILUMI_ASSIGN_OR_RETURN(auto inner, MakeSimSource(so));
+    return std::unique_ptr<FrameSource>(new FaultySource(std::move(inner), ask, spoiled));
+  };
+  HostOptions ho;
+  ho.fps = 60;
+  auto host = StationHost::Create(**dds, ho, {c});
+  ASSERT_TRUE(host.ok()) << host.status().ToString();
+  (*host)->Start();
+  auto wait_for_frames = [&](uint64_t n) {
+    const auto deadline = Clock::now() + 30s;
+    while (Clock::now() < deadline && (*host)->Views()[0].frames < n) {
+      std::this_thread::sleep_for(5ms);
+    }
+  };
+  wait_for_frames(60);
+  ask->store(3);  // the next frame has no wrist image: not usable, not published
+  wait_for_frames(180);
+  (*host)->Stop();
+  ASSERT_EQ((*host)->Views()[0].frames_bad, 1u);
+
+  std::lock_guard<std::mutex> lock(mu);
+  auto same = [](const msg::ActionPose& a, const msg::ActionPose& b) {
+    return a.position().x() == b.position().x() && a.position().y() == b.position().y() &&
+           a.position().z() == b.position().z() && a.orientation().w() == b.orientation().w() &&
+           a.orientation().x() == b.orientation().x() &&
+           a.orientation().y() == b.orientation().y() &&
+           a.orientation().z() == b.orientation().z() && a.gripper() == b.gripper();
+  };
+  size_t compared = 0;
+  for (const auto& [key, action] : actions) {
+    auto next = states.find({key.first, key.second + 1});
+    if (next == states.end()) continue;  // best effort: that observation was not received
+    ++compared;
+    EXPECT_TRUE(same(action, next->second)) << key.first << " frame " << key.second;
+  }
+  // Best effort on loopback loses few samples; most of the ~180 frames are compared.
+  EXPECT_GE(compared, 120u) << actions.size() << " actions, " << states.size() << " observations";
+  // The unusable frame b: its episode is the one whose frames b-1 and b+1 were received
+  // and b not (the station publishes nothing of an unusable frame).
+  const int64_t b = spoiled->load();
+  ASSERT_GE(b, 1) << "the spoiled frame was an episode's first: nothing to check across";
+  std::vector<std::string> episodes;
+  for (const auto& [key, state] : states) {
+    if (static_cast<int64_t>(key.second) == b - 1 && states.count({key.first, b + 1}) &&
+        !states.count({key.first, b})) {
+      episodes.push_back(key.first);
+    }
+  }
+  ASSERT_EQ(episodes.size(), 1u) << "frame " << b << " is not the one gap among the observations";
+  const uint64_t ub = static_cast<uint64_t>(b);
+  EXPECT_FALSE(actions.count({episodes[0], ub - 1})) << "an action across unusable frame " << b;
+  EXPECT_FALSE(actions.count({episodes[0], ub})) << "an action for unusable frame " << b;
+  EXPECT_TRUE(actions.count({episodes[0], ub + 1})) << "actions resume after frame " << b;
+  std::filesystem::remove_all(work);
 }
 
 // The simulator without its script's "subtask done" marks: only the operator ends a segment.

@@ -209,6 +209,7 @@ int Run(int argc, char** argv) {
     if (s.ok()) s = st;
   };
   add(peer.Add<msg::Observation>(topics::kObservation));
+  add(peer.Add<msg::HumanAction>(topics::kAction));
   add(peer.Add<msg::PolicyRequest>(topics::kPolicyRequest));
   add(peer.Add<msg::PolicySamples>(topics::kPolicySamples));
   add(peer.Add<msg::AdvantageRequest>(topics::kAdvantageRequest));

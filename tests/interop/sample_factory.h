@@ -105,6 +105,11 @@ class Factory {
     Fill(o.third());
     Fill(o.state());
   }
+  void Fill(msg::HumanAction& a) {
+    Fill(a.id());
+    a.pose_ns(I64());
+    Fill(a.action());
+  }
   void Fill(msg::PolicyRequest& r) {
     Fill(r.header());
     Fill(r.observation());

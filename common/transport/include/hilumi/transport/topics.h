@@ -12,6 +12,8 @@ namespace hilumi::transport::topics {
 
 // Stations -> anyone (dashboards, viewers). msg::Observation.
 inline constexpr TopicDef kObservation{"hilumi/observation", QosProfile::kSensorStream};
+// Stations -> anyone: the operator's actions, a_t = state of frame t+1. msg::HumanAction.
+inline constexpr TopicDef kAction{"hilumi/action", QosProfile::kSensorStream};
 
 // Stations <-> inference servers.
 inline constexpr TopicDef kPolicyRequest{"hilumi/policy_request", QosProfile::kRequestReply};
