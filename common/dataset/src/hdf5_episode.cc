@@ -183,23 +183,36 @@ void CheckValues(Loaded& in) {
 
 }  // namespace
 
+// The file is built in memory (HDF5's core driver, no backing store) and written out by
+// WriteFileAtomically: HDF5 itself never writes to the disk. A disk that fills up is then
+// an ordinary write error here, and HDF5 is not left holding a file it could not flush
+// (the Debian 1.10 library crashes at exit closing such a file).
 Status WriteEpisodeFile(const std::string& path, const Episode& episode) {
   HILUMI_RETURN_IF_ERROR(ValidateEpisode(episode).WithContext(path));
-  const std::string partial = path + ".partial";
+  std::string image;
   {
     h5::Hdf5Session session;
     Handle fcpl(H5Pcreate(H5P_FILE_CREATE), H5Pclose);
     H5Pset_obj_track_times(fcpl.get(), false);
-    Handle file(H5Fcreate(partial.c_str(), H5F_ACC_TRUNC, fcpl.get(), H5P_DEFAULT), H5Fclose);
-    if (!file.valid()) return UnavailableError(partial + ": cannot create file");
-    Status st = WriteBody(file.get(), episode);
-    if (st.ok() && !file.Close()) st = InternalError("closing failed (disk full?)");
-    if (!st.ok()) {
-      std::remove(partial.c_str());
-      return st.WithContext(path);
+    Handle fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
+    if (H5Pset_fapl_core(fapl.get(), size_t{1} << 20, /*backing_store=*/false) < 0) {
+      return InternalError(path + ": cannot set up an in-memory HDF5 file");
     }
+    Handle file(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get()), H5Fclose);
+    if (!file.valid()) return UnavailableError(path + ": cannot create an HDF5 file");
+    HILUMI_RETURN_IF_ERROR(WriteBody(file.get(), episode).WithContext(path));
+    if (H5Fflush(file.get(), H5F_SCOPE_GLOBAL) < 0) {
+      return InternalError(path + ": cannot flush the in-memory HDF5 file");
+    }
+    const ssize_t size = H5Fget_file_image(file.get(), nullptr, 0);
+    if (size <= 0) return InternalError(path + ": cannot take the HDF5 file image");
+    image.resize(static_cast<size_t>(size));
+    if (H5Fget_file_image(file.get(), image.data(), image.size()) != size) {
+      return InternalError(path + ": cannot copy the HDF5 file image");
+    }
+    if (!file.Close()) return InternalError(path + ": closing the in-memory HDF5 file failed");
   }
-  return CommitFile(partial, path);
+  return WriteFileAtomically(path, image);
 }
 
 Result<Episode> ParseEpisode(std::string_view bytes, const std::string& name) {

@@ -59,8 +59,10 @@ inline constexpr size_t kMaxEpisodeFileBytes = size_t{1} << 30;
 // At most this many frames per episode (about 55 minutes at 30 Hz).
 inline constexpr size_t kMaxEpisodeFrames = 100000;
 
-// Writes `episode` to `path` (any name; datasets use EpisodeFileName()).
-// Validates first; an invalid episode writes nothing.
+// Writes `episode` to `path` (any name; datasets use EpisodeFileName()), atomically and
+// durably: the file is built in memory and written with WriteFileAtomically, so a failure
+// (e.g. a full disk) leaves neither the file nor a partial one. Validates first; an invalid
+// episode writes nothing. Holds the whole file in memory while writing it.
 Status WriteEpisodeFile(const std::string& path, const Episode& episode);
 
 // Testing seam for the child process that parses files. Thread-safe: each read takes a copy of
