@@ -61,7 +61,8 @@ class StandInStation {
     return leases_->Call(r, "coordinator", wait);
   }
 
-  // Writes a segment of `frames` frames under `lease` and uploads it.
+  // Writes a segment of `frames` frames under `lease` and uploads it. The final ack, or
+  // INVALID_ARGUMENT with the reason when the coordinator rejected it.
   Result<msg::SegmentAck> Upload(const msg::LeaseGrant& lease, uint32_t frames,
                                  const std::string& tag, int64_t file_round = -1,
                                  std::chrono::milliseconds wait = 60s) {
@@ -104,7 +105,13 @@ class StandInStation {
       return DeadlineExceededError("segment " + m.segment_id() + ": no final ack within " +
                                    std::to_string(wait.count()) + " ms");
     }
-    return answer.get();
+    Result<msg::SegmentAck> ack = answer.get();
+    // The tests read a refusal as an error: INVALID_ARGUMENT with the coordinator's reason.
+    if (ack.ok() && ack->code() == msg::ACK_REJECTED) {
+      return InvalidArgumentError("segment '" + ack->segment_id() +
+                                  "' rejected by the receiver: " + ack->error());
+    }
+    return ack;
   }
 
   // The task its segments are of ("stack" unless set).

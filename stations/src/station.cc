@@ -1044,7 +1044,8 @@ void StationHost::Impl::OnAck(Run& r, const std::string& segment_id, Result<msg:
   Upload& u = it->second;
   u.in_flight = false;
   if (ack.ok() && !FreshEpoch(ack->epoch())) {
-    u.retry_at = Clock::now() + 1s;  // a stale coordinator's ack counts for nothing
+    // A stale coordinator's verdict, stored or rejected, counts for nothing.
+    u.retry_at = Clock::now() + 1s;
     return;
   }
   if (ack.ok() && ack->code() == msg::ACK_STORED) {
@@ -1071,12 +1072,12 @@ void StationHost::Impl::OnAck(Run& r, const std::string& segment_id, Result<msg:
     r.status_dirty = true;
     return;
   }
-  if (!ack.ok() && ack.status().code() == StatusCode::kInvalidArgument) {
-    // Rejected: kept, never deleted, and the operator is told.
-    auto kept = r.spool->Reject(u.segment, ack.status().message());
+  if (ack.ok() && ack->code() == msg::ACK_REJECTED) {
+    // Rejected by a coordinator of the current epoch: kept, never deleted, and the operator
+    // is told.
+    auto kept = r.spool->Reject(u.segment, ack->error());
     Event(r, msg::EVENT_WARNING,
-          "segment " + segment_id + " rejected by the coordinator (" + ack.status().message() +
-              "); " +
+          "segment " + segment_id + " rejected by the coordinator (" + ack->error() + "); " +
               (kept.ok() ? "kept in " + *kept : "left in place: " + kept.status().message()));
     {
       std::lock_guard<std::mutex> lock(r.view_mu);

@@ -97,11 +97,7 @@ void SegmentSender::State::Finish(Done& done, Result<msg::SegmentAck> result, co
   {
     std::lock_guard<std::mutex> lock(mutex);
     queued_ids.erase(id);
-    if (result.ok()) {
-      ++(stored ? stats.stored : stats.rejected);
-    } else if (result.status().code() == StatusCode::kInvalidArgument) {
-      ++stats.rejected;
-    }
+    if (result.ok()) ++(stored ? stats.stored : stats.rejected);
     outbox.emplace_back(std::move(done), std::move(result));
   }
   std::weak_ptr<State> weak = self;
@@ -234,10 +230,7 @@ void SegmentSender::State::Loop() {
         Finish(t.done, ack, ack.segment_id(), true);
         active.erase(it);
       } else if (ack.code() == msg::ACK_REJECTED) {
-        Finish(t.done,
-               InvalidArgumentError("segment '" + ack.segment_id() +
-                                    "' rejected by the receiver: " + ack.error()),
-               ack.segment_id(), false);
+        Finish(t.done, ack, ack.segment_id(), false);
         active.erase(it);
       } else {
         ApplyIncomplete(t, ack);

@@ -188,9 +188,11 @@ TEST_P(SegmentTransferTest, SameIdWithOtherChecksumIsRejectedLoudly) {
   ASSERT_TRUE(SendAndWait(*sender, "s/2", file).ok());
   WriteRandom(file, 200000, 4);  // other content, same id
   auto again = SendAndWait(*sender, "s/2", file);
-  EXPECT_EQ(again.status().code(), StatusCode::kInvalidArgument);
-  EXPECT_NE(again.status().message().find("already stored with SHA-256"), std::string::npos)
-      << again.status().ToString();
+  ASSERT_TRUE(again.ok()) << again.status().ToString();  // the receiver's verdict, as its ack
+  EXPECT_EQ(again->code(), msg::ACK_REJECTED);
+  EXPECT_NE(again->error().find("already stored with SHA-256"), std::string::npos)
+      << again->error();
+  EXPECT_EQ(sender->stats().rejected, 1u);
   EXPECT_EQ(Handled("s/2"), 1);
 }
 

@@ -75,8 +75,9 @@ class SegmentSender {
     size_t active = 0;      // transfers not ended
   };
 
-  // The receiver's final answer: ACK_STORED (with frames_counted), or an
-  // error: INVALID_ARGUMENT for ACK_REJECTED (the message is the receiver's),
+  // The receiver's final answer, as the ack itself: ACK_STORED (with
+  // frames_counted) or ACK_REJECTED (its error says why; the ack's epoch lets
+  // the caller ignore a stale receiver's verdict). Local failures are errors:
   // NOT_FOUND / DATA_LOSS if the file cannot be read, UNAVAILABLE if the
   // sender is destroyed first.
   using Done = std::function<void(Result<msg::SegmentAck>)>;
