@@ -267,12 +267,13 @@ int RunStation(const StationFlags& f) {
     sealed += v.segments_sealed;
     acked += v.segments_acked;
     rejected += v.segments_rejected;
-    left += v.uploads_pending;
+    left += v.uploads_pending + v.segments_unsealed;
     left_frames += v.frames_spooled;
   }
   std::printf(
       "stopped: %zu stations, segments sealed %llu, acknowledged %llu, rejected %llu (kept in "
-      "<spool>/rejected), left in the spool %llu (%llu frames; uploaded at the next start)\n",
+      "<spool>/rejected), left in the spool %llu (%llu frames; sealed and uploaded at the next "
+      "start)\n",
       hc.stations.size(), static_cast<unsigned long long>(sealed),
       static_cast<unsigned long long>(acked), static_cast<unsigned long long>(rejected),
       static_cast<unsigned long long>(left), static_cast<unsigned long long>(left_frames));

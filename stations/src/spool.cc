@@ -259,9 +259,8 @@ Result<SealedSegment> SealDir(const std::string& dir, bool truncated, bool recov
   s.recovered = recovered;
   s.end_ns = static_cast<int64_t>(frames.back().timestamp * 1e9);
   const dataset::Episode episode = EpisodeOf(header, frames, truncated);
-  const std::string temp = s.file + ".partial";
-  HILUMI_RETURN_IF_ERROR(dataset::WriteEpisodeFile(temp, episode));
-  HILUMI_RETURN_IF_ERROR(CommitFile(temp, s.file));
+  // Atomic and durable; a write that fails (a full disk) removes what it had written.
+  HILUMI_RETURN_IF_ERROR(dataset::WriteEpisodeFile(s.file, episode));
   HILUMI_ASSIGN_OR_RETURN(s.sha256, Sha256File(s.file));
   std::error_code ec;
   s.bytes = fs::file_size(s.file, ec);
@@ -509,6 +508,13 @@ Result<Recovery> Spool::Recover() {
   }
   if (!out.discarded.empty()) (void)SyncDir(options_.dir);
   return out;
+}
+
+Result<SealedSegment> Spool::Reseal(const std::string& segment_dir, bool truncated) {
+  if (fs::exists(segment_dir + "/" + kSealed)) {
+    return FailedPreconditionError(segment_dir + ": already sealed");
+  }
+  return SealDir(segment_dir, truncated, /*recovered=*/false);
 }
 
 Result<std::unique_ptr<SpoolWriter>> Spool::Begin(const SegmentHeader& header) {

@@ -211,6 +211,9 @@ class StationHost::Impl : public std::enable_shared_from_this<StationHost::Impl>
   void AskLease(Run& r, const msg::RoundState& round, msg::Stream stream);
   void ReturnLease(Run& r);
   void SendUploads(Run& r);
+  // A segment sealed in the spool: counted, announced and queued for upload.
+  void Sealed(Run& r, SealedSegment sealed, const std::string& note);
+  void RetrySeals(Run& r);
   void OnAck(Run& r, const std::string& segment_id, Result<msg::SegmentAck> ack);
   void Event(Run& r, msg::OperatorEventKind kind, const std::string& message,
              const dataset::TriggerRecord* trigger = nullptr);
@@ -281,6 +284,15 @@ struct StationHost::Impl::Run {
   std::optional<SpoolFrame> pending;  // the last frame, waiting for the next pose
   bool ending = false, ending_truncated = false;
   std::map<std::string, Upload> uploads;
+  // Segments whose seal failed (e.g. a full disk while segment.hdf5 was written): their
+  // frames are in the spool's log; sealed again every 5 s until it works.
+  struct Unsealed {
+    std::string dir;
+    bool truncated = false;
+    uint32_t frames = 0;
+  };
+  std::vector<Unsealed> unsealed;
+  Clock::time_point reseal_at{};
 
   msg::StationState state = msg::STATION_IDLE;
   std::string detail = "starting";
@@ -885,30 +897,58 @@ void StationHost::Impl::FinishRecording(Run& r, bool truncated, const std::strin
     fs::remove_all(dir, ec);
     return;
   }
+  const uint32_t frames = w->frames();
+  const std::string dir = w->dir();
   auto sealed = w->Seal(truncated);
-  if (!sealed.ok()) {
-    // The frames stay in the spool's log; the next start seals them (Recover).
-    Event(r, msg::EVENT_WARNING, "cannot seal: " + sealed.status().message());
+  const std::string note = truncated ? " (truncated: " + why + ")" : "";
+  if (sealed.ok()) {
+    Sealed(r, std::move(*sealed), note);
+  } else {
+    // The frames stay in the spool's log: sealed again every 5 s (RetrySeals), or at the
+    // next start (Recover) if the process ends first.
+    Event(r, msg::EVENT_WARNING,
+          "cannot seal " + dir + " (" + std::to_string(frames) +
+              " frames kept in its log, sealing again every 5 s): " + sealed.status().message());
     SetState(r, msg::STATION_FAULT, "seal: " + sealed.status().message());
-    return;
+    r.unsealed.push_back({dir, truncated, frames});
+    r.reseal_at = Clock::now() + 5s;
+    r.status_dirty = true;
   }
-  r.frames_round_recorded += sealed->frames;
-  {
-    std::lock_guard<std::mutex> lock(r.view_mu);
-    r.view.frames_recorded += sealed->frames;
-    ++r.view.segments_sealed;
-  }
-  Event(r, msg::EVENT_SEGMENT_SEALED,
-        "sealed " + sealed->header.segment_id + ": " + std::to_string(sealed->frames) + " frames" +
-            (truncated ? " (truncated: " + why + ")" : ""));
-  Upload u;
-  u.segment = std::move(*sealed);
-  const std::string id = u.segment.header.segment_id;
-  r.uploads.emplace(id, std::move(u));
-  r.status_dirty = true;
   if (r.lease && r.lease->left() < 2) {
     Event(r, msg::EVENT_BUDGET_EXHAUSTED, "lease " + r.lease->id + " used up");
     ReturnLease(r);
+  }
+}
+
+void StationHost::Impl::Sealed(Run& r, SealedSegment sealed, const std::string& note) {
+  r.frames_round_recorded += sealed.frames;
+  {
+    std::lock_guard<std::mutex> lock(r.view_mu);
+    r.view.frames_recorded += sealed.frames;
+    ++r.view.segments_sealed;
+  }
+  Event(r, msg::EVENT_SEGMENT_SEALED,
+        "sealed " + sealed.header.segment_id + ": " + std::to_string(sealed.frames) + " frames" +
+            note);
+  Upload u;
+  u.segment = std::move(sealed);
+  const std::string id = u.segment.header.segment_id;
+  r.uploads.emplace(id, std::move(u));
+  r.status_dirty = true;
+}
+
+void StationHost::Impl::RetrySeals(Run& r) {
+  if (r.unsealed.empty() || Clock::now() < r.reseal_at) return;
+  while (!r.unsealed.empty()) {
+    const Run::Unsealed& u = r.unsealed.front();
+    auto sealed = r.spool->Reseal(u.dir, u.truncated);
+    if (!sealed.ok()) {
+      r.reseal_at = Clock::now() + 5s;
+      return;
+    }
+    Sealed(r, std::move(*sealed),
+           u.truncated ? " (truncated; sealed on a later try)" : " (sealed on a later try)");
+    r.unsealed.erase(r.unsealed.begin());
   }
 }
 
@@ -997,6 +1037,7 @@ void StationHost::Impl::ReturnLease(Run& r) {
 }
 
 void StationHost::Impl::SendUploads(Run& r) {
+  RetrySeals(r);
   const auto now = Clock::now();
   std::weak_ptr<Impl> weak = weak_from_this();
   for (auto& [id, u] : r.uploads) {
@@ -1143,6 +1184,14 @@ void StationHost::Impl::PublishStatus(Run& r, int64_t now_ns) {
   const std::optional<msg::RoundState> round = CurrentRound();
   uint64_t spooled = r.rec ? r.rec->frames() : 0;
   for (const auto& [id, u] : r.uploads) spooled += u.segment.frames;
+  for (const Run::Unsealed& u : r.unsealed) spooled += u.frames;
+  // A segment waiting for room to be sealed shows in every status, whatever the state.
+  std::string detail = r.detail;
+  if (!r.unsealed.empty()) {
+    detail += (detail.empty() ? "" : "; ") + std::to_string(r.unsealed.size()) +
+              (r.unsealed.size() == 1 ? " segment" : " segments") +
+              " not sealed (spool disk full?), trying every 5 s";
+  }
   {
     std::lock_guard<std::mutex> lock(r.view_mu);
     StationView& v = r.view;
@@ -1150,13 +1199,14 @@ void StationHost::Impl::PublishStatus(Run& r, int64_t now_ns) {
     static constexpr const char* kStates[] = {"idle", "observing", "recording", "uploading",
                                               "fault"};
     v.state = kStates[static_cast<int>(r.state)];
-    v.detail = r.detail;
+    v.detail = detail;
     v.round = round ? round->round() : 0;
     v.stream = r.lease ? StreamName(r.lease->stream) : "";
     v.tau_p = round ? round->tau_p() : kNan;
     v.tau_a = round ? round->tau_a() : kNan;
     v.lease_left = r.lease ? r.lease->left() : 0;
     v.frames_spooled = spooled;
+    v.segments_unsealed = r.unsealed.size();
   }
   if (!r.status_dirty &&
       now - r.last_status < std::chrono::milliseconds(options_.status_every_ms)) {
@@ -1170,7 +1220,7 @@ void StationHost::Impl::PublishStatus(Run& r, int64_t now_ns) {
   s.station(r.cfg.station);
   s.operator_id(r.cfg.operator_id);
   s.state(r.state);
-  s.detail(r.detail);
+  s.detail(detail);
   s.round(round ? round->round() : 0);
   s.stream(r.lease ? r.lease->stream : msg::STREAM_BASE);
   s.frames_recorded(r.frames_round_recorded);

@@ -9,6 +9,7 @@
 
 #include "hilumi/base/sha256.h"
 #include "hilumi/dataset/hdf5_episode.h"
+#include "tmpfs.h"
 
 namespace hilumi::stations {
 namespace {
@@ -236,6 +237,62 @@ TEST(Spool, NoSegmentStartsBelowTheFreeSpaceFloor) {
   auto w = (*spool)->Begin(Header("f"));
   EXPECT_EQ(w.status().code(), StatusCode::kResourceExhausted);
   EXPECT_NE(w.status().message().find("spool disk full"), std::string::npos);
+}
+
+// A real full disk (a 1 MiB tmpfs; root only): appends stop with RESOURCE_EXHAUSTED and the
+// log keeps every frame appended before; the seal, which needs as much room again, fails and
+// gives back what it had written; once there is room, Reseal() seals exactly those frames.
+TEST(Spool, ADiskFullMidSegmentKeepsEveryWholeFrameAndTheSegmentSealsOnceThereIsRoom) {
+  const std::string dir = TempDir("enospc");
+  testing::Tmpfs disk(dir, "1m");
+  if (!disk.ok()) GTEST_SKIP() << "needs a tmpfs mount: " << disk.error();
+  SpoolOptions o = Options(dir);
+  o.min_free_bytes = 0;  // no floor: write until the disk itself is full
+  auto spool = Spool::Open(o);
+  ASSERT_TRUE(spool.ok()) << spool.status().ToString();
+  auto w = (*spool)->Begin(Header("d"));
+  ASSERT_TRUE(w.ok()) << w.status().ToString();
+  std::vector<SpoolFrame> appended;
+  Status last;
+  for (int t = 0; t < 100 && last.ok(); ++t) {
+    SpoolFrame f = Frame(t);
+    // About 16 frames fill the disk; bytes that no compression could shrink.
+    f.wrist.resize(60000);
+    uint32_t x = 2463534242u + static_cast<uint32_t>(t);
+    for (uint8_t& b : f.wrist) {
+      x ^= x << 13, x ^= x >> 17, x ^= x << 5;
+      b = static_cast<uint8_t>(x);
+    }
+    last = (*w)->Append(f);
+    if (last.ok()) appended.push_back(f);
+  }
+  ASSERT_FALSE(last.ok()) << "a 1 MiB disk took 100 frames of 60 KB";
+  EXPECT_EQ(last.code(), StatusCode::kResourceExhausted) << last.ToString();
+  ASSERT_GE(appended.size(), 2u);
+  const std::string segment_dir = (*w)->dir();
+  auto logged = Spool::ReadFrames(segment_dir);
+  ASSERT_TRUE(logged.ok()) << logged.status().ToString();
+  ASSERT_EQ(logged->size(), appended.size());
+
+  auto sealed = (*w)->Seal(/*truncated=*/true);
+  ASSERT_FALSE(sealed.ok()) << "the seal found room for a second copy on a full disk";
+  EXPECT_FALSE(fs::exists(segment_dir + "/segment.hdf5.partial"));
+  EXPECT_FALSE(fs::exists(segment_dir + "/segment.hdf5"));
+  EXPECT_FALSE(fs::exists(segment_dir + "/sealed.json"));
+
+  ASSERT_TRUE(disk.Resize("8m"));
+  auto again = (*spool)->Reseal(segment_dir, /*truncated=*/true);
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_EQ(again->frames, appended.size());
+  EXPECT_TRUE(again->truncated);
+  auto e = dataset::ReadEpisodeFile(again->file);
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  ASSERT_EQ(e->size(), appended.size());
+  for (size_t i = 0; i < appended.size(); ++i) {
+    EXPECT_EQ(e->qpos[i], appended[i].qpos) << "frame " << i;
+    EXPECT_EQ(e->wrist[i], appended[i].wrist) << "frame " << i;
+  }
+  EXPECT_EQ((*spool)->Reseal(segment_dir, true).status().code(), StatusCode::kFailedPrecondition);
 }
 
 }  // namespace

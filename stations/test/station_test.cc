@@ -492,5 +492,109 @@ TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncated) {
   EXPECT_LT(stored[0].size(), 100u);
 }
 
+// The station's spool on a 4 MiB tmpfs (root only): a segment of one simulated scene fits
+// in the log, but its seal (the HDF5 copy needs as much room again) does not. The failed
+// seal is warned about with the frames kept, shown in the station's status, and the frames
+// stay counted as spooled (not drained). Once the disk is bigger the station seals that
+// segment on its own and uploads it; the stored file is the same bytes and holds every
+// frame the log kept.
+TEST_F(StationEndToEnd, AFailedSealOnAFullSpoolDiskIsReportedAndRetriedUntilTheSegmentIsStored) {
+  ASSERT_TRUE(error_->empty()) << *error_;
+  const std::string work = hilumi::testing::FreshTempDir("station_disk_full");
+  testing::Tmpfs disk(work + "/spool", "4m");
+  if (!disk.ok()) GTEST_SKIP() << "needs a tmpfs mount: " << disk.error();
+  Services services;
+  ASSERT_TRUE(services.Start(kDomain + 9, *dir_, work));
+  coordinator::RoundPlan plan;
+  plan.task = "stack";
+  plan.budget = 4000;
+  plan.order = coordinator::StreamOrder::kParallel;
+  plan.tau_p = -1.0;  // each verdict triggers
+  plan.tau_a = 0.227;
+  const uint32_t round = services.StartRound({{"a", {"pol"}}}, plan);
+  ASSERT_GT(round, 0u);
+  auto dds = transport::Participant::Create(testing::Dds(kDomain + 9, "stations"));
+  ASSERT_TRUE(dds.ok());
+  StationConfig c;
+  c.site = "a";
+  c.station = "pol";
+  c.stream = "policy";
+  c.lease_frames = 2000;
+  c.max_segment_frames = 2000;  // the end of the scene ends the segment
+  c.spool.dir = work + "/spool";
+  c.spool.min_free_bytes = 1 << 20;
+  c.spool.keep_acked = true;
+  c.make_source = []() -> Result<std::unique_ptr<FrameSource>> {
+    HILUMI_ASSIGN_OR_RETURN(auto inner, MakeSimSource(SimSourceOptions{}));
+    return std::unique_ptr<FrameSource>(new NoScriptDone(std::move(inner)));
+  };
+  std::mutex mu;
+  std::vector<std::string> events;
+  HostOptions ho;
+  ho.fps = 60;
+  ho.on_event = [&](const std::string&, msg::OperatorEventKind, const std::string& m) {
+    std::lock_guard<std::mutex> lock(mu);
+    events.push_back(m);
+  };
+  auto find_event = [&](const std::string& part) {
+    std::lock_guard<std::mutex> lock(mu);
+    for (const std::string& e : events) {
+      if (e.find(part) != std::string::npos) return e;
+    }
+    return std::string();
+  };
+  auto host = StationHost::Create(**dds, ho, {c});
+  ASSERT_TRUE(host.ok()) << host.status().ToString();
+  (*host)->Start();
+  auto deadline = Clock::now() + 60s;
+  while (Clock::now() < deadline && (*host)->Views()[0].segments_unsealed == 0) {
+    std::this_thread::sleep_for(5ms);
+  }
+  const StationView full = (*host)->Views()[0];
+  ASSERT_EQ(full.segments_unsealed, 1u) << full.state << ": " << full.detail;
+  EXPECT_NE(full.detail.find("1 segment not sealed"), std::string::npos) << full.detail;
+  EXPECT_FALSE((*host)->Drained());
+  // "cannot seal <dir> (<n> frames kept in its log, sealing again every 5 s): <why>"
+  const std::string warning = find_event("cannot seal ");
+  ASSERT_FALSE(warning.empty());
+  const std::string seg_dir = warning.substr(12, warning.find(" (") - 12);
+  const uint64_t kept = std::stoull(warning.substr(warning.find(" (") + 2));
+  EXPECT_GE(kept, 20u) << warning;
+  EXPECT_GE(full.frames_spooled, kept);
+  EXPECT_EQ(full.segments_sealed, 0u);
+
+  ASSERT_TRUE(disk.Resize("256m"));
+  deadline = Clock::now() + 30s;
+  while (Clock::now() < deadline && (*host)->Views()[0].segments_unsealed > 0) {
+    std::this_thread::sleep_for(5ms);
+  }
+  EXPECT_EQ((*host)->Views()[0].segments_unsealed, 0u);
+  const std::string later = find_event("sealed on a later try");
+  EXPECT_NE(later.find(std::to_string(kept) + " frames"), std::string::npos) << later;
+  (*host)->Stop();  // uploads what is sealed (drain_ms)
+  // acked/<episode id>/ holds the segment once the coordinator stored it.
+  const std::string acked = c.spool.dir + "/acked/" + fs::path(seg_dir).filename().string();
+  ASSERT_TRUE(fs::exists(acked + "/segment.hdf5")) << acked << " not acknowledged";
+  auto sha = Sha256File(acked + "/segment.hdf5");
+  ASSERT_TRUE(sha.ok());
+  auto logged = Spool::ReadFrames(acked);
+  ASSERT_TRUE(logged.ok());
+  EXPECT_EQ(logged->size(), kept);
+  const std::string stored_dir =
+      services.options.data_dir + "/rounds/" + std::to_string(round) + "/policy/a";
+  bool found = false;
+  for (const auto& entry : fs::directory_iterator(stored_dir)) {
+    if (entry.path().extension() != ".hdf5" || *Sha256File(entry.path().string()) != *sha) {
+      continue;
+    }
+    found = true;
+    auto e = dataset::ReadEpisodeFile(entry.path().string());
+    ASSERT_TRUE(e.ok());
+    EXPECT_EQ(e->size(), kept);
+    EXPECT_TRUE(e->meta.truncated);
+  }
+  EXPECT_TRUE(found) << "the resealed segment is not among the stored files";
+}
+
 }  // namespace
 }  // namespace hilumi::stations

@@ -159,6 +159,11 @@ class Spool {
   // segment of that episode id is in the spool; RESOURCE_EXHAUSTED below min_free_bytes.
   Result<std::unique_ptr<SpoolWriter>> Begin(const SegmentHeader& header);
 
+  // Seals, from its log, a segment whose SpoolWriter::Seal() failed (e.g. the disk filled
+  // while segment.hdf5 was written; the frames are still in the log). FAILED_PRECONDITION
+  // if it is sealed already.
+  Result<SealedSegment> Reseal(const std::string& segment_dir, bool truncated);
+
   // After the coordinator acknowledged the segment: writes acked.json first, then removes
   // the segment's directory (or moves it to acked/ with keep_acked); a crash in between
   // leaves acked.json, and Recover() finishes the job without uploading again.

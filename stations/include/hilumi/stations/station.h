@@ -108,7 +108,8 @@ struct StationView {
   uint64_t frames_acked = 0;     // acknowledged and counted, this process
   uint64_t triggers = 0;
   uint64_t segments_sealed = 0, segments_acked = 0, segments_rejected = 0;
-  uint64_t uploads_pending = 0;
+  uint64_t uploads_pending = 0;    // sealed, not acknowledged yet
+  uint64_t segments_unsealed = 0;  // whose seal failed (frames in the log), sealed again
   uint64_t requests_failed = 0;
 };
 
