@@ -1,6 +1,7 @@
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 add_library(hilumi_cli_lib command.cc score_energy.cc progress.cc plot.cc dataset_commands.cc sim_commands.cc
-                           train_commands.cc score_episode.cc)
+                           train_commands.cc score_episode.cc
+                           score_calibrate.cc)
 target_include_directories(hilumi_cli_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(hilumi_cli_lib
   PUBLIC hilumi_math hilumi_dataset hilumi_sim hilumi_models nlohmann_json::nlohmann_json

@@ -39,6 +39,7 @@ void AddSimCommands(CLI::App& root, Commands& out);
 void AddDatasetCommands(CLI::App& root, Commands& out);
 void AddTrainCommands(CLI::App& root, Commands& out);
 void AddScoreEpisodeCommand(CLI::App& score, Commands& out);
+void AddScoreCalibrateCommand(CLI::App& score, Commands& out);
 // serve, query (built with the transport layer).
 void AddPoolCommands(CLI::App& root, Commands& out);
 // coordinator, admin (built with the transport layer).

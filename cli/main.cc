@@ -75,7 +75,8 @@ int main(int argc, char** argv) {
 
   // score
   auto* score = app.add_subcommand(
-      "score", "offline scoring to tune thresholds: score energy (one chunk), score episode");
+      "score",
+      "offline scoring and thresholds: score energy, score episode, score calibrate (tau_P)");
   score->require_subcommand(1);
   std::string input;
   double tau_p = hilumi::math::kDefaultTauP;
@@ -96,6 +97,7 @@ int main(int argc, char** argv) {
   energy->add_flag("--pretty", pretty, "indent the JSON output");
   hilumi::cli::Commands commands;
   hilumi::cli::AddScoreEpisodeCommand(*score, commands);
+  hilumi::cli::AddScoreCalibrateCommand(*score, commands);
   hilumi::cli::AddSimCommands(app, commands);
   hilumi::cli::AddDatasetCommands(app, commands);
   hilumi::cli::AddTrainCommands(app, commands);

@@ -2,7 +2,7 @@
 # Thresholds (tau_P, tau_A) and model versions come from the round the lab admin plans
 # (`hilumi admin round plan --tau-p --tau-a`), not from here: tau_A from
 # `hilumi train-reference advantage` (kappa_0 / 2 per task), tau_P from
-# `hilumi score episode` over base and off-distribution episodes (docs/station.md).
+# `hilumi score calibrate` over held-out base episodes (docs/station.md).
 host: {id: lab-a-stations, coordinator_id: coordinator, fps: 30, drain_ms: 10000}
 defaults:
   operator: field-team

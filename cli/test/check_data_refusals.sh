@@ -153,6 +153,14 @@ PY
 expect 2 "calibration: tasks\[0\].tau_a" -- \
   "$bin" score episode d/episode_000000.hdf5 --policy p1.hlm --advantage badcal.hlm --out s2
 
+# score calibrate: its flags are checked, an advantage model is not a policy, data with no
+# base episode gives no tau_P, and good input prints one per task.
+expect 2 "quantile must be in (0, 1)" -- "$bin" score calibrate --policy p1.hlm --data d --quantile 1
+expect 2 "samples must be in 2" -- "$bin" score calibrate --policy p1.hlm --data d --samples 1
+expect 2 "expected a policy model" -- "$bin" score calibrate --policy adv1.hlm --data d
+expect 2 "no base episodes" -- "$bin" score calibrate --policy p1.hlm --data r1
+expect 0 "task 'stack the red cube on the blue cube'.*tau_P = " -- "$bin" score calibrate --policy p1.hlm --data d --stride 5
+
 # A changed episode file after indexing is refused for training, and the progress lines
 # printed before the refusal show plausible rates (feature extraction cannot exceed 10^5/s).
 printf 'x' >> d/episode_000001.hdf5

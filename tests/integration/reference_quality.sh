@@ -6,6 +6,7 @@
 # ES(OOD), and median A_t(OOD) <= 0.5 * median A_t(in-distribution).
 # Recomputes every frame's ES of one base and one OOD episode with numpy and derives the
 # trigger onsets from it (check_episode_scores.py); the OOD episode must trigger.
+# `score calibrate`'s tau_P is numpy.quantile of the held-out base ES (check_tau_p.py).
 # Determinism: the same commands and seeds, run again in another directory, give the
 # same bytes for every dataset file, the advantage model and the policy (cmp).
 # usage: reference_quality.sh HILUMI_BINARY WORK_DIR
@@ -32,6 +33,11 @@ for set in heldout_base heldout_ood; do
   done
 done
 /usr/bin/python3 "$here/reference_figures.py" "$work"
+
+# tau_P from the held-out base episodes, against numpy.quantile of the ES values `score
+# episode` gave for the same frames (same seed), and how it splits base from OOD frames.
+"$bin" score calibrate --policy pol.hlm --data heldout_base --json 2>/dev/null > tau_p.json
+/usr/bin/python3 "$here/check_tau_p.py" "$work"
 
 # The ES values themselves, recomputed in numpy from the episode file and the drawn samples,
 # at the simulator-scale threshold so that triggers fire in the OOD episode.

@@ -1,8 +1,10 @@
 #include "hilumi/math/energy_score.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <string>
+#include <vector>
 
 namespace hilumi::math {
 namespace {
@@ -110,6 +112,24 @@ Result<EnergyScoreResult> EnergyScore(const std::vector<Chunk>& samples, const C
         "): some action is not finite or out of range; build actions with MakeAction()");
   }
   return result;
+}
+
+Result<double> Quantile(std::span<const double> values, double q) {
+  if (!(q >= 0.0 && q <= 1.0)) {
+    return InvalidArgumentError("quantile " + std::to_string(q) + ": expected 0 <= q <= 1");
+  }
+  if (values.empty()) return InvalidArgumentError("quantile of no values");
+  for (size_t i = 0; i < values.size(); ++i) {
+    if (!std::isfinite(values[i])) {
+      return InvalidArgumentError("values[" + std::to_string(i) + "] is not finite");
+    }
+  }
+  std::vector<double> v(values.begin(), values.end());
+  std::sort(v.begin(), v.end());
+  const double h = q * static_cast<double>(v.size() - 1);
+  const size_t lo = static_cast<size_t>(std::floor(h));
+  if (lo + 1 >= v.size()) return v.back();
+  return v[lo] + (h - static_cast<double>(lo)) * (v[lo + 1] - v[lo]);
 }
 
 }  // namespace hilumi::math

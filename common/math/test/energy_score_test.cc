@@ -256,4 +256,26 @@ TEST(EnergyScoreTest, NonFiniteResultIsAnErrorNotANumber) {
 }
 
 }  // namespace
+// Quantile: the values numpy.quantile(v, q) gives (its default "linear" method), worked out by
+// hand for v = [4, 1, 3, 2] (sorted 1 2 3 4, h = 3q).
+TEST(QuantileTest, InterpolatesBetweenOrderStatisticsLikeNumpysDefault) {
+  const std::vector<double> v = {4, 1, 3, 2};
+  EXPECT_DOUBLE_EQ(*Quantile(v, 0.0), 1.0);
+  EXPECT_DOUBLE_EQ(*Quantile(v, 1.0), 4.0);
+  EXPECT_DOUBLE_EQ(*Quantile(v, 0.5), 2.5);    // h = 1.5
+  EXPECT_DOUBLE_EQ(*Quantile(v, 0.9), 3.7);    // h = 2.7
+  EXPECT_DOUBLE_EQ(*Quantile(v, 0.25), 1.75);  // h = 0.75
+  const std::vector<double> one = {0.25};
+  EXPECT_DOUBLE_EQ(*Quantile(one, 0.99), 0.25);
+}
+
+TEST(QuantileTest, RefusesNoValuesNonFiniteValuesAndQOutsideZeroToOne) {
+  const std::vector<double> v = {1, 2};
+  EXPECT_FALSE(Quantile(std::vector<double>{}, 0.5).ok());
+  EXPECT_FALSE(Quantile(v, -0.1).ok());
+  EXPECT_FALSE(Quantile(v, 1.5).ok());
+  EXPECT_FALSE(Quantile(v, std::nan("")).ok());
+  EXPECT_FALSE(Quantile(std::vector<double>{1, std::nan("")}, 0.5).ok());
+}
+
 }  // namespace hilumi::math

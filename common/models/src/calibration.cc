@@ -1,10 +1,13 @@
 #include "hilumi/models/calibration.h"
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 
 #include "hilumi/math/advantage.h"
 #include "hilumi/models/advantage_model.h"
+#include "hilumi/models/episode_scoring.h"
+#include "hilumi/models/reference_policy.h"
 
 namespace hilumi::models {
 
@@ -126,6 +129,60 @@ Result<AdvantageCalibration> CalibrateAdvantage(const AdvantageModel& f0,
     if (!kappa.ok()) return kappa.status().WithContext("calibration of task '" + task + "'");
     out.tasks.push_back(
         {task, pool.episodes, pool.scores.size(), *kappa, math::AdvantageThreshold(*kappa)});
+  }
+  return out;
+}
+
+Result<std::vector<TaskPolicyThreshold>> CalibratePolicyThreshold(
+    const ReferencePolicy& policy, const std::vector<const EpisodeData*>& episodes,
+    const PolicyThresholdOptions& o, const std::function<void(size_t, size_t)>& progress) {
+  if (!(o.quantile > 0.0 && o.quantile < 1.0)) {
+    return InvalidArgumentError("tau_P calibration: the quantile must be in (0, 1)");
+  }
+  if (o.samples < 2 || o.samples > math::kMaxSamples) {
+    return InvalidArgumentError("tau_P calibration: samples must be in 2.." +
+                                std::to_string(math::kMaxSamples));
+  }
+  if (o.stride == 0) return InvalidArgumentError("tau_P calibration: stride must be >= 1");
+  HILUMI_RETURN_IF_ERROR(math::ValidateWeights(o.weights));
+  struct Pool {
+    size_t episodes = 0;
+    std::vector<double> scores;
+  };
+  std::map<std::string, Pool> by_task;
+  const size_t t_len = policy.chunk_length();
+  for (size_t i = 0; i < episodes.size(); ++i) {
+    const EpisodeData* e = episodes[i];
+    if (e->meta.stream == dataset::EpisodeStream::kBase) {
+      Pool& pool = by_task[e->meta.task];
+      ++pool.episodes;
+      for (size_t t = 0; t + t_len <= e->size(); t += o.stride) {
+        auto es = FrameEnergyScore(*e, policy, t, o.samples, o.seed, o.weights);
+        if (!es.ok()) return es.status().WithContext(e->file);
+        pool.scores.push_back(es->energy_score);
+      }
+    }
+    if (progress) progress(i + 1, episodes.size());
+  }
+  if (by_task.empty()) {
+    return InvalidArgumentError("tau_P calibration: no base episodes among the data");
+  }
+  std::vector<TaskPolicyThreshold> out;
+  for (const auto& [task, pool] : by_task) {
+    if (pool.scores.empty()) {
+      return InvalidArgumentError("tau_P calibration: task '" + task +
+                                  "' has no base episode of "
+                                  "at least T = " +
+                                  std::to_string(t_len) + " frames");
+    }
+    TaskPolicyThreshold t;
+    t.task = task;
+    t.episodes = pool.episodes;
+    t.frames = pool.scores.size();
+    HILUMI_ASSIGN_OR_RETURN(t.median, math::Quantile(pool.scores, 0.5));
+    HILUMI_ASSIGN_OR_RETURN(t.tau_p, math::Quantile(pool.scores, o.quantile));
+    t.max = *std::max_element(pool.scores.begin(), pool.scores.end());
+    out.push_back(std::move(t));
   }
   return out;
 }

@@ -14,6 +14,41 @@ Result<math::Action> ToAction(const dataset::PoseVector& pose, const std::string
   return math::MakeAction(flat, where);
 }
 
+Result<math::EnergyScoreResult> FrameEnergyScore(const EpisodeData& e,
+                                                 const ReferencePolicy& policy, size_t t,
+                                                 size_t samples, uint64_t seed,
+                                                 const math::ChunkWeights& weights,
+                                                 std::vector<PoseChunk>* drawn) {
+  const size_t t_len = policy.chunk_length();
+  if (t + t_len > e.size()) {
+    return InvalidArgumentError("frame " + std::to_string(t) + ": a chunk of " +
+                                std::to_string(t_len) +
+                                " actions needs t + T <= L = " + std::to_string(e.size()));
+  }
+  math::Chunk human;
+  for (size_t k = 0; k < t_len; ++k) {
+    HILUMI_ASSIGN_OR_RETURN(math::Action a,
+                            ToAction(e.action[t + k], "action[" + std::to_string(t + k) + "]"));
+    human.push_back(a);
+  }
+  const Eigen::VectorXd ft = e.features.row(static_cast<Eigen::Index>(t)).transpose();
+  HILUMI_ASSIGN_OR_RETURN(auto chunks,
+                          policy.Sample(ft, e.qpos[t], TaggedPromptText(e.meta.task, true), samples,
+                                        seed * 0x9E3779B97F4A7C15ull + t));
+  std::vector<math::Chunk> converted;
+  for (const auto& chunk : chunks) {
+    math::Chunk c;
+    for (const auto& pose : chunk) {
+      HILUMI_ASSIGN_OR_RETURN(math::Action a, ToAction(pose, "policy sample"));
+      c.push_back(a);
+    }
+    converted.push_back(std::move(c));
+  }
+  HILUMI_ASSIGN_OR_RETURN(math::EnergyScoreResult es, math::EnergyScore(converted, human, weights));
+  if (drawn) *drawn = std::move(chunks);
+  return es;
+}
+
 Result<EpisodeScores> ScoreEpisode(const EpisodeData& e, const ReferencePolicy& policy,
                                    const AdvantageModel& advantage, const ScoreOptions& o) {
   if (o.samples < 2 || o.samples > math::kMaxSamples) {
@@ -28,7 +63,6 @@ Result<EpisodeScores> ScoreEpisode(const EpisodeData& e, const ReferencePolicy& 
   EpisodeScores out;
   out.chunk_length = policy.chunk_length();
   const size_t t_len = policy.chunk_length();
-  const std::string prompt = TaggedPromptText(e.meta.task, true);
   const Eigen::VectorXd f0 = e.features.row(0).transpose();
   // A_t = f(o_{t-K}, o_t, c) is the K-apart advantage of the pair starting at t - K.
   const std::vector<double> k_apart = KApartAdvantages(advantage, e, o.horizon_k);
@@ -39,25 +73,9 @@ Result<EpisodeScores> ScoreEpisode(const EpisodeData& e, const ReferencePolicy& 
     const Eigen::VectorXd ft = e.features.row(static_cast<Eigen::Index>(t)).transpose();
     s.progress_from_start = advantage.Predict(f0, ft, e.meta.task);
     if (t + t_len <= e.size()) {
-      math::Chunk human;
-      for (size_t k = 0; k < t_len; ++k) {
-        HILUMI_ASSIGN_OR_RETURN(math::Action a,
-                                ToAction(e.action[t + k], "action[" + std::to_string(t + k) + "]"));
-        human.push_back(a);
-      }
-      HILUMI_ASSIGN_OR_RETURN(auto drawn, policy.Sample(ft, e.qpos[t], prompt, o.samples,
-                                                        o.seed * 0x9E3779B97F4A7C15ull + t));
-      std::vector<math::Chunk> samples;
-      for (const auto& chunk : drawn) {
-        math::Chunk c;
-        for (const auto& pose : chunk) {
-          HILUMI_ASSIGN_OR_RETURN(math::Action a, ToAction(pose, "policy sample"));
-          c.push_back(a);
-        }
-        samples.push_back(std::move(c));
-      }
+      std::vector<PoseChunk> drawn;
       HILUMI_ASSIGN_OR_RETURN(math::EnergyScoreResult es,
-                              math::EnergyScore(samples, human, o.weights));
+                              FrameEnergyScore(e, policy, t, o.samples, o.seed, o.weights, &drawn));
       s.energy = es;
       if (o.keep_samples) s.samples = std::move(drawn);
       s.policy_triggered = math::PolicyOodTriggered(es.energy_score, o.tau_p);

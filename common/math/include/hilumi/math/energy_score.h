@@ -19,6 +19,7 @@
 #define HILUMI_MATH_ENERGY_SCORE_H_
 
 #include <cstddef>
+#include <span>
 #include <vector>
 
 #include "hilumi/base/status.h"
@@ -67,6 +68,12 @@ Result<EnergyScoreResult> EnergyScore(const std::vector<Chunk>& samples, const C
 
 // The policy OOD trigger delta^P = 1[ES > tau_P] (strictly greater).
 inline bool PolicyOodTriggered(double energy_score, double tau_p) { return energy_score > tau_p; }
+
+// The q-quantile of `values` (0 <= q <= 1), interpolated linearly between order statistics:
+// with the values sorted as v_0 <= ... <= v_{n-1}, h = q (n - 1), the result is
+// v_floor(h) + (h - floor(h)) (v_floor(h)+1 - v_floor(h)) (numpy.quantile's default). Used to
+// calibrate tau_P from the Energy Scores of held-out base frames. Values must be finite.
+Result<double> Quantile(std::span<const double> values, double q);
 
 }  // namespace hilumi::math
 

@@ -14,16 +14,19 @@
 #ifndef HILUMI_MODELS_CALIBRATION_H_
 #define HILUMI_MODELS_CALIBRATION_H_
 
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
 #include "hilumi/base/status.h"
+#include "hilumi/math/energy_score.h"
 #include "hilumi/models/training_data.h"
 
 namespace hilumi::models {
 
 class AdvantageModel;
+class ReferencePolicy;
 
 // f(o_t, o_{t+K}, c) for t = 0 .. L-K-1 (empty if L <= K), c = the episode's task.
 std::vector<double> KApartAdvantages(const AdvantageModel& f, const EpisodeData& episode,
@@ -57,6 +60,38 @@ struct AdvantageCalibration {
 Result<AdvantageCalibration> CalibrateAdvantage(const AdvantageModel& f0,
                                                 const std::vector<const EpisodeData*>& episodes,
                                                 size_t horizon_k, double eta);
+
+// The policy trigger's threshold tau_P, calibrated from base data the policy was not
+// trained on (held-out base demonstrations: on its own training frames a nearest-neighbour
+// policy gives back the human chunk and ES is near 0, which says nothing about new ones).
+// Per task: ES(H_t) (FrameEnergyScore) at every `stride`-th frame t with t + T <= L of
+// the task's base episodes, and tau_P = the `quantile` of those values (math::Quantile), so
+// an in-distribution probe exceeds it with probability about 1 - quantile. The paper's
+// shared 1.2 is for its scale of actions; the simulator's ES is about 0.015 on base frames
+// (docs/reference-models.md).
+struct PolicyThresholdOptions {
+  double quantile = 0.99;
+  size_t samples = 10;  // N
+  size_t stride = 1;    // every stride-th frame
+  uint64_t seed = 1;
+  math::ChunkWeights weights;
+};
+
+struct TaskPolicyThreshold {
+  std::string task;
+  size_t episodes = 0;  // base episodes of the task
+  size_t frames = 0;    // frames whose ES was computed
+  double median = 0.0;  // of those ES values
+  double max = 0.0;
+  double tau_p = 0.0;  // their `quantile`
+};
+
+// Sorted by task. `progress(done, total)` after each episode, if set. Episodes of other
+// streams than base are ignored; a task with no frame to score is an error.
+Result<std::vector<TaskPolicyThreshold>> CalibratePolicyThreshold(
+    const ReferencePolicy& policy, const std::vector<const EpisodeData*>& episodes,
+    const PolicyThresholdOptions& options,
+    const std::function<void(size_t, size_t)>& progress = nullptr);
 
 }  // namespace hilumi::models
 

@@ -52,6 +52,17 @@ struct EpisodeScores {
 Result<EpisodeScores> ScoreEpisode(const EpisodeData& episode, const ReferencePolicy& policy,
                                    const AdvantageModel& advantage, const ScoreOptions& options);
 
+// ES(H_t) at frame t of `episode`: the human chunk (a_t .. a_{t+T-1}) against `samples`
+// chunks drawn from `policy` at o_t with the positive tag, drawn with the seed
+// seed * 0x9E3779B97F4A7C15 + t (ScoreEpisode and the tau_P calibration use it, so both give
+// the same value for one seed and frame). Needs t + T <= L. `drawn`, if given, receives the
+// chunks.
+Result<math::EnergyScoreResult> FrameEnergyScore(const EpisodeData& episode,
+                                                 const ReferencePolicy& policy, size_t t,
+                                                 size_t samples, uint64_t seed,
+                                                 const math::ChunkWeights& weights,
+                                                 std::vector<PoseChunk>* drawn = nullptr);
+
 // math::Action of a stored pose, or an error naming `where`.
 Result<math::Action> ToAction(const dataset::PoseVector& pose, const std::string& where);
 
