@@ -62,14 +62,16 @@ Status ReadStation(const YAML::Node& n, const std::string& where, StationConfig*
   HILUMI_RETURN_IF_ERROR(config::Get(sim, "max_episode_frames", &c->sim.max_episode_frames, sw));
   const YAML::Node cap = n["capture"];
   const std::string cw = where + ".capture";
-  HILUMI_RETURN_IF_ERROR(config::OnlyKeys(cap, cw,
-                                          {"wrist_camera", "third_camera", "tracker_bind",
-                                           "tracker_port", "max_pose_age_ms", "jpeg_quality"}));
+  HILUMI_RETURN_IF_ERROR(
+      config::OnlyKeys(cap, cw,
+                       {"wrist_camera", "third_camera", "tracker_bind", "tracker_port",
+                        "max_pose_age_ms", "max_frame_age_ms", "jpeg_quality"}));
   HILUMI_RETURN_IF_ERROR(config::Get(cap, "wrist_camera", &c->capture.wrist_camera, cw));
   HILUMI_RETURN_IF_ERROR(config::Get(cap, "third_camera", &c->capture.third_camera, cw));
   HILUMI_RETURN_IF_ERROR(config::Get(cap, "tracker_bind", &c->capture.tracker_bind, cw));
   HILUMI_RETURN_IF_ERROR(config::Get(cap, "tracker_port", &c->capture.tracker_port, cw));
   HILUMI_RETURN_IF_ERROR(config::Get(cap, "max_pose_age_ms", &c->capture.max_pose_age_ms, cw));
+  HILUMI_RETURN_IF_ERROR(config::Get(cap, "max_frame_age_ms", &c->capture.max_frame_age_ms, cw));
   HILUMI_RETURN_IF_ERROR(config::Get(cap, "jpeg_quality", &c->capture.jpeg_quality, cw));
   if (cap && !n["source"]) c->source = "capture";
   const YAML::Node spool = n["spool"];

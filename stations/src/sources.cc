@@ -8,14 +8,18 @@
 #include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstring>
 #include <ctime>
 #include <deque>
 #include <filesystem>
+#include <memory>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 #include <random>
+#include <thread>
 #include <tuple>
 
 #include "hilumi/base/file_util.h"
@@ -160,50 +164,173 @@ struct TimedPose {
   dataset::PoseVector pose{};
 };
 
+// One camera, read on a thread of its own. VideoCapture::read blocks (a USB camera until
+// its next frame, an RTSP stream for as long as the network stalls), and one tick thread
+// serves every station of the process: it must never wait on a camera. The grabber keeps
+// the newest frame, already resized and JPEG-encoded; Latest() hands it over at once. A
+// camera that fails 30 reads in a row is opened again (after 1 s when it would not open).
+// A file plays at its own frame rate (CAP_PROP_FPS, else 30), as a camera would deliver it.
+// The thread's state is shared with it, so a read that never returns cannot hold up the
+// station's stop: the destructor waits 2 s, then leaves the thread to end with the process.
+class CameraGrabber {
+ public:
+  struct Frame {
+    std::vector<uint8_t> jpeg;
+    int64_t read_ns = 0;  // Unix ns when the read returned (0: no frame yet)
+  };
+
+  CameraGrabber(std::string name, int jpeg_quality)
+      : state_(std::make_shared<State>(std::move(name), jpeg_quality)) {}
+  ~CameraGrabber() {
+    if (!thread_.joinable()) return;
+    std::unique_lock<std::mutex> lock(state_->mu);
+    state_->stop = true;
+    state_->cv.notify_all();
+    if (state_->cv.wait_for(lock, std::chrono::seconds(2), [&] { return state_->exited; })) {
+      lock.unlock();
+      thread_.join();
+    } else {
+      thread_.detach();  // stuck in read(): it holds its own reference to the state
+    }
+  }
+  CameraGrabber(const CameraGrabber&) = delete;
+  CameraGrabber& operator=(const CameraGrabber&) = delete;
+
+  // Opens the camera here (NOT_FOUND if it does not open), starts the thread, and waits up
+  // to 2 s for a first frame so that a station's first frames are not all unusable.
+  Status Start() {
+    if (!Open(state_->cap, state_->name, &state_->period)) {
+      return NotFoundError("camera '" + state_->name + "' does not open");
+    }
+    thread_ = std::thread([state = state_] { Run(*state); });
+    std::unique_lock<std::mutex> lock(state_->mu);
+    state_->cv.wait_for(lock, std::chrono::seconds(2), [&] { return state_->latest.read_ns > 0; });
+    return Status::Ok();
+  }
+
+  Frame Latest() const {
+    std::lock_guard<std::mutex> lock(state_->mu);
+    return state_->latest;
+  }
+  const std::string& name() const { return state_->name; }
+
+  static bool Open(cv::VideoCapture& cap, const std::string& name,
+                   std::chrono::nanoseconds* period) {
+    const bool index = !name.empty() && name.find_first_not_of("0123456789") == std::string::npos;
+    if (index) return cap.open(std::stoi(name));
+    // A file name (not a URL) that is not there: no backend can open it, so do not let
+    // each of them probe for it.
+    const bool url = name.find("://") != std::string::npos;
+    if (!url && !std::filesystem::exists(name)) return false;
+    if (!cap.open(name)) return false;
+    if (!url) {
+      const double fps = cap.get(cv::CAP_PROP_FPS);
+      *period = std::chrono::nanoseconds(
+          static_cast<int64_t>(1e9 / (fps > 0 && fps <= 240 ? fps : 30.0)));
+    }
+    return true;
+  }
+
+ private:
+  struct State {
+    State(std::string n, int q) : name(std::move(n)), jpeg_quality(q) {}
+    const std::string name;
+    const int jpeg_quality;
+    cv::VideoCapture cap;                // the thread's alone once it runs
+    std::chrono::nanoseconds period{0};  // files: pace reads at this; 0 for live sources
+    std::mutex mu;
+    std::condition_variable cv;
+    Frame latest;                       // guarded by mu
+    bool stop = false, exited = false;  // guarded by mu
+  };
+
+  static void Run(State& s) {
+    int misses = 0;
+    auto next = std::chrono::steady_clock::now();
+    // Waits until `t` or the stop, whichever comes first; false on the stop.
+    auto wait_until = [&s](std::chrono::steady_clock::time_point t) {
+      std::unique_lock<std::mutex> lock(s.mu);
+      return !s.cv.wait_until(lock, t, [&s] { return s.stop; });
+    };
+    for (bool first = true;; first = false) {
+      if (s.period.count() > 0 && !first) next += s.period;  // a file: at its frame rate
+      if (!wait_until(s.period.count() > 0 ? next : std::chrono::steady_clock::now())) break;
+      cv::Mat img;
+      if (!s.cap.read(img) || img.empty()) {
+        auto pause = std::chrono::steady_clock::now() + std::chrono::milliseconds(33);
+        if (++misses >= 30) {
+          misses = 0;
+          s.cap.release();
+          if (!Open(s.cap, s.name, &s.period)) pause += std::chrono::seconds(1);
+        }
+        if (!wait_until(pause)) break;
+        next = std::chrono::steady_clock::now();
+        continue;
+      }
+      misses = 0;
+      const int64_t read_ns = RealNanos();
+      cv::Mat small;
+      cv::resize(img, small, cv::Size(sim::kImageSize, sim::kImageSize), 0, 0, cv::INTER_AREA);
+      std::vector<uint8_t> jpeg = sim::EncodeJpeg(small, s.jpeg_quality);
+      std::lock_guard<std::mutex> lock(s.mu);
+      s.latest.jpeg = std::move(jpeg);
+      s.latest.read_ns = read_ns;
+      s.cv.notify_all();
+    }
+    std::lock_guard<std::mutex> lock(s.mu);
+    s.exited = true;
+    s.cv.notify_all();
+  }
+
+  std::shared_ptr<State> state_;
+  std::thread thread_;
+};
+
 class CaptureSourceImpl final : public CaptureSource {
  public:
   CaptureSourceImpl(CaptureSourceOptions o, int fd, uint16_t port)
-      : options_(std::move(o)), fd_(fd), port_(port) {}
+      : options_(std::move(o)),
+        fd_(fd),
+        port_(port),
+        wrist_(options_.wrist_camera, options_.jpeg_quality),
+        third_(options_.third_camera, options_.jpeg_quality) {}
   ~CaptureSourceImpl() override {
     if (fd_ >= 0) ::close(fd_);
   }
 
   Status OpenCameras() {
-    for (auto [cap, name] :
-         {std::pair{&wrist_, &options_.wrist_camera}, std::pair{&third_, &options_.third_camera}}) {
-      if (!Open(*cap, *name)) return NotFoundError("camera '" + *name + "' does not open");
-    }
-    return Status::Ok();
+    HILUMI_RETURN_IF_ERROR(wrist_.Start());
+    return third_.Start();
   }
 
   Result<CapturedFrame> Next() override {
     CapturedFrame f;
     std::string problem;
-    for (auto [cap, name, out, misses] :
-         {std::tuple{&wrist_, &options_.wrist_camera, &f.wrist, &wrist_misses_},
-          std::tuple{&third_, &options_.third_camera, &f.third, &third_misses_}}) {
-      cv::Mat img;
-      if (!cap->read(img) || img.empty()) {
-        if (problem.empty()) problem = "camera '" + *name + "' gave no frame";
-        if (++*misses >= 30) {
-          Open(*cap, *name);
-          *misses = 0;
+    const int64_t now = RealNanos();
+    int64_t wrist_read_ns = 0;
+    for (auto [grabber, out] : {std::pair{&wrist_, &f.wrist}, std::pair{&third_, &f.third}}) {
+      CameraGrabber::Frame latest = grabber->Latest();
+      const int64_t age_ms = (now - latest.read_ns) / 1000000;
+      if (latest.read_ns == 0 || age_ms > static_cast<int64_t>(options_.max_frame_age_ms)) {
+        if (problem.empty()) {
+          problem = "camera '" + grabber->name() + "' gave no frame" +
+                    (latest.read_ns == 0 ? std::string(" yet")
+                                         : " for " + std::to_string(age_ms) + " ms");
         }
         continue;
       }
-      *misses = 0;
-      cv::Mat small;
-      cv::resize(img, small, cv::Size(sim::kImageSize, sim::kImageSize), 0, 0, cv::INTER_AREA);
-      *out = sim::EncodeJpeg(small, options_.jpeg_quality);
+      *out = std::move(latest.jpeg);
+      if (grabber == &wrist_) wrist_read_ns = latest.read_ns;
     }
-    const int64_t now = RealNanos();
+    // The pose is matched to the moment the wrist camera's frame was read.
+    const int64_t at = wrist_read_ns > 0 ? wrist_read_ns : now;
     Drain();
     if (poses_.empty()) {
       if (problem.empty()) problem = "tracker silent: no pose received yet";
     } else {
       const TimedPose* best = &poses_.front();
       for (const TimedPose& p : poses_) {
-        if (std::llabs(p.at_ns - now) < std::llabs(best->at_ns - now)) best = &p;
+        if (std::llabs(p.at_ns - at) < std::llabs(best->at_ns - at)) best = &p;
       }
       f.pose = best->pose;
       const double age_ms = static_cast<double>(now - best->at_ns) * 1e-6;
@@ -227,15 +354,6 @@ class CaptureSourceImpl final : public CaptureSource {
   uint64_t bad_datagrams() const override { return bad_; }
 
  private:
-  static bool Open(cv::VideoCapture& cap, const std::string& name) {
-    const bool index = !name.empty() && name.find_first_not_of("0123456789") == std::string::npos;
-    if (index) return cap.open(std::stoi(name));
-    // A file name (not a URL) that is not there: no backend can open it, so do not let
-    // each of them probe for it.
-    if (name.find("://") == std::string::npos && !std::filesystem::exists(name)) return false;
-    return cap.open(name);
-  }
-
   // Takes every datagram waiting on the socket.
   void Drain() {
     char buf[1025];
@@ -295,8 +413,7 @@ class CaptureSourceImpl final : public CaptureSource {
   CaptureSourceOptions options_;
   int fd_ = -1;
   uint16_t port_ = 0;
-  cv::VideoCapture wrist_, third_;
-  int wrist_misses_ = 0, third_misses_ = 0;
+  CameraGrabber wrist_, third_;
   std::deque<TimedPose> poses_;
   bool done_ = false, first_ = true;
   uint64_t bad_ = 0;

@@ -19,10 +19,10 @@ namespace {
 
 using namespace std::chrono_literals;
 
-// A 320x240 MJPEG AVI of `frames` frames.
-std::string Video(const std::string& dir, const std::string& name, int frames) {
+// A 320x240 MJPEG AVI of `frames` frames at `fps`.
+std::string Video(const std::string& dir, const std::string& name, int frames, double fps = 30) {
   const std::string path = dir + "/" + name + ".avi";
-  cv::VideoWriter w(path, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 30, cv::Size(320, 240));
+  cv::VideoWriter w(path, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps, cv::Size(320, 240));
   EXPECT_TRUE(w.isOpened()) << path;
   for (int i = 0; i < frames; ++i) {
     w.write(cv::Mat(240, 320, CV_8UC3, cv::Scalar(10 * i % 255, 80, 160)));
@@ -50,8 +50,8 @@ class Tracker {
 TEST(CaptureSource, FramesCarryTheNearestTrackerPoseAndTheOperatorsDoneButton) {
   const std::string dir = hilumi::testing::FreshTempDir("capture_source");
   CaptureSourceOptions o;
-  o.wrist_camera = Video(dir, "wrist", 10);
-  o.third_camera = Video(dir, "third", 10);
+  o.wrist_camera = Video(dir, "wrist", 100);  // 3.3 s: longer than the test
+  o.third_camera = Video(dir, "third", 100);
   o.max_pose_age_ms = 200;
   auto source = CaptureSource::Create(o);
   ASSERT_TRUE(source.ok()) << source.status().ToString();
@@ -96,18 +96,47 @@ TEST(CaptureSource, FramesCarryTheNearestTrackerPoseAndTheOperatorsDoneButton) {
 TEST(CaptureSource, ACameraThatEndsGivesUnusableFramesNotACrash) {
   const std::string dir = hilumi::testing::FreshTempDir("capture_source_end");
   CaptureSourceOptions o;
-  o.wrist_camera = Video(dir, "wrist", 2);
-  o.third_camera = Video(dir, "third", 10);
+  o.wrist_camera = Video(dir, "wrist", 2);  // ends after 67 ms
+  o.third_camera = Video(dir, "third", 100);
+  o.max_frame_age_ms = 100;
   auto source = CaptureSource::Create(o);
   ASSERT_TRUE(source.ok()) << source.status().ToString();
   std::string problem;
-  for (int i = 0; i < 5; ++i) {
+  for (int i = 0; i < 20 && problem.empty(); ++i) {
+    std::this_thread::sleep_for(30ms);
     auto f = (*source)->Next();
     ASSERT_TRUE(f.ok());
-    if (i >= 2) problem = f->problem;
+    if (f->problem.find("camera") != std::string::npos) problem = f->problem;
   }
-  EXPECT_NE(problem.find("camera '" + o.wrist_camera + "' gave no frame"), std::string::npos)
+  EXPECT_NE(problem.find("camera '" + o.wrist_camera + "' gave no frame for"), std::string::npos)
       << problem;
+}
+
+// Next() takes each camera's newest frame without waiting for the camera: with cameras that
+// deliver one frame per second, every call returns at once, and once the newest frame is
+// older than max_frame_age_ms the frame is unusable and says for how long.
+TEST(CaptureSource, NextNeverWaitsForASlowCamera) {
+  const std::string dir = hilumi::testing::FreshTempDir("capture_source_slow");
+  CaptureSourceOptions o;
+  o.wrist_camera = Video(dir, "wrist", 10, 1.0);
+  o.third_camera = Video(dir, "third", 10, 1.0);
+  o.max_frame_age_ms = 150;
+  auto source = CaptureSource::Create(o);
+  ASSERT_TRUE(source.ok()) << source.status().ToString();
+  auto slowest = std::chrono::steady_clock::duration::zero();
+  std::string problem;
+  const auto start = std::chrono::steady_clock::now();
+  for (int i = 0; i < 20; ++i) {  // 20 x 25 ms: within the camera's first second
+    const auto t0 = std::chrono::steady_clock::now();
+    auto f = (*source)->Next();
+    slowest = std::max(slowest, std::chrono::steady_clock::now() - t0);
+    ASSERT_TRUE(f.ok());
+    if (std::chrono::steady_clock::now() - start > 300ms) problem = f->problem;
+    std::this_thread::sleep_for(25ms);
+  }
+  // A read would have waited up to a second for the camera's next frame.
+  EXPECT_LT(slowest, 100ms);
+  EXPECT_NE(problem.find("gave no frame for"), std::string::npos) << problem;
 }
 
 TEST(CaptureSource, RefusesMissingCamerasAndABadBindAddress) {

@@ -56,9 +56,13 @@ Result<std::unique_ptr<FrameSource>> MakeReplaySource(const std::string& path);
 
 // Two cameras through OpenCV VideoCapture and the gripper pose from a tracker over UDP.
 //
-// Cameras: a device index ("0"), a file or a URL, as VideoCapture opens them; every frame
-// is resized to 224x224 and JPEG-encoded. A camera that gives no frame makes that frame
-// unusable ("camera ... gave no frame"); after 30 such frames in a row it is opened again.
+// Cameras: a device index ("0"), a file or a URL, as VideoCapture opens them. Each camera
+// is read on a thread of its own (a blocking read must not stall the station host's one
+// tick thread), which resizes every frame to 224x224 and JPEG-encodes it; a station frame
+// takes each camera's newest frame. When a camera's newest frame is older than
+// max_frame_age_ms (or there is none yet) the station frame is unusable ("camera ... gave no
+// frame for N ms"); a camera that fails 30 reads in a row is opened again. Files play at
+// their own frame rate.
 //
 // Tracker datagrams (one JSON object per UDP datagram, at most 1 KiB), e.g. from a
 // headset-controller bridge:
@@ -67,8 +71,8 @@ Result<std::unique_ptr<FrameSource>> MakeReplaySource(const std::string& path);
 // optional: true when the operator pressed the button that marks the subtask done.
 // Malformed datagrams are counted and ignored.
 // Synchronisation: each pose is stamped by the kernel when its datagram arrives
-// (SO_TIMESTAMPNS); a frame takes the pose nearest in time to the moment its camera reads
-// returned, among the last 32 poses (nearest, not interpolated).
+// (SO_TIMESTAMPNS); a frame takes the pose nearest in time to the moment the wrist camera's
+// frame was read, among the last 32 poses (nearest, not interpolated).
 // If that pose is older than max_pose_age_ms the frame is unusable ("tracker silent").
 struct CaptureSourceOptions {
   std::string wrist_camera;  // VideoCapture source of the wrist camera
@@ -76,6 +80,7 @@ struct CaptureSourceOptions {
   std::string tracker_bind = "127.0.0.1";
   uint16_t tracker_port = 0;  // UDP port the tracker sends to (0 = any free one, see port())
   uint32_t max_pose_age_ms = 100;
+  uint32_t max_frame_age_ms = 200;  // a camera's newest frame older than this: unusable
   int jpeg_quality = 90;
 };
 class CaptureSource : public FrameSource {
