@@ -764,9 +764,34 @@ class Coordinator::Impl : public std::enable_shared_from_this<Coordinator::Impl>
         const StreamProgress& sp =
             stream == EpisodeStream::kAdvantage ? site->advantage : site->policy;
         const uint32_t unused = sp.share - std::min(sp.share, sp.stored + sp.reserved);
-        for (size_t i = 0; i < live.size() && unused > 0; ++i) {
-          const auto n = static_cast<uint32_t>(live.size());
-          const uint32_t frames = unused / n + (i < unused % n ? 1 : 0);
+        if (unused == 0) continue;
+        // Equal parts, then no receiving site may be left a single frame to lease (a
+        // segment needs 2, so it could never be recorded): such a part goes to another
+        // live site that will have frames to lease anyway.
+        const auto n = static_cast<uint32_t>(live.size());
+        std::vector<uint32_t> parts(live.size());
+        std::vector<uint32_t> left(live.size());
+        for (size_t i = 0; i < live.size(); ++i) {
+          parts[i] = unused / n + (i < unused % n ? 1 : 0);
+          for (const auto& other : p.sites) {
+            if (other.site != live[i]) continue;
+            const StreamProgress& o =
+                stream == EpisodeStream::kAdvantage ? other.advantage : other.policy;
+            left[i] = o.share - std::min(o.share, o.stored + o.reserved);
+          }
+        }
+        for (size_t i = 0; i < live.size(); ++i) {
+          if (parts[i] == 0 || left[i] + parts[i] != 1) continue;
+          for (size_t j = 0; j < live.size(); ++j) {
+            if (j != i && left[j] + parts[j] >= 1) {
+              parts[j] += parts[i];
+              parts[i] = 0;
+              break;
+            }
+          }
+        }
+        for (size_t i = 0; i < live.size(); ++i) {
+          const uint32_t frames = parts[i];
           if (frames == 0) continue;
           RebalanceRecord move{r.round,
                                stream,

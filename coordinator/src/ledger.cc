@@ -517,12 +517,15 @@ Result<std::vector<std::pair<std::string, std::string>>> Ledger::Stations() cons
 Result<uint32_t> Ledger::Plan(const RoundPlan& plan, const Actor& who, int64_t now_ns) {
   if (plan.task.empty()) return InvalidArgumentError("round plan: task is empty");
   if (plan.sites.empty()) return InvalidArgumentError("round plan: no sites");
-  if (plan.budget < plan.sites.size()) {
+  if (plan.budget < 2 * plan.sites.size()) {
     return InvalidArgumentError("round plan: budget " + std::to_string(plan.budget) +
-                                " is smaller than the number of sites (" +
-                                std::to_string(plan.sites.size()) + ")");
+                                " gives a site fewer than 2 frames per stream (" +
+                                std::to_string(plan.sites.size()) +
+                                " sites; a segment needs 2 frames)");
   }
-  if (plan.lease_frames == 0) return InvalidArgumentError("round plan: lease_frames is 0");
+  if (plan.lease_frames < 2) {
+    return InvalidArgumentError("round plan: lease_frames must be >= 2 (a segment needs 2 frames)");
+  }
   if (plan.lease_ttl_ms < 1000 || plan.lease_ttl_ms > int64_t{7} * 24 * 3600 * 1000) {
     return InvalidArgumentError(
         "round plan: lease_ttl_ms must be 1000 (1 s) .. 604800000 (7 days)");
@@ -761,7 +764,18 @@ Result<LeaseInfo> Ledger::Grant(const LeaseAsk& ask, int64_t now_ns) {
   }
   HILUMI_ASSIGN_OR_RETURN(StreamProgress b, impl_->Budget(ask.round, ask.site, ask.stream));
   const uint32_t available = b.share - std::min(b.share, b.stored + b.reserved);
-  const uint32_t frames = std::min({ask.frames, info.plan.lease_frames, available});
+  uint32_t frames = std::min({ask.frames, info.plan.lease_frames, available});
+  // A segment has at least 2 frames (progress targets need two), so no grant may leave a
+  // single frame of the share behind, and a single frame is not granted: nobody could
+  // record it and the share would never fill.
+  if (frames == 1 && available >= 2) frames = 2;  // a lease is at least 2 frames
+  if (available - frames == 1) frames = frames > 2 ? frames - 1 : available;
+  if (frames == 1) {
+    lease.why_none = "site " + ask.site + " has a single " +
+                     std::string(dataset::EpisodeStreamName(ask.stream)) +
+                     " frame left: a segment needs 2";
+    return lease;
+  }
   if (frames == 0) {
     lease.why_none = "site " + ask.site + " has no " +
                      std::string(dataset::EpisodeStreamName(ask.stream)) +

@@ -215,7 +215,7 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
   auto r2 = coordinator_->Plan(aborted, kAdmin);
   ASSERT_TRUE(r2.ok());
   ASSERT_TRUE(coordinator_->Abort(*r2, kAdmin, "not needed").ok());
-  const uint32_t r3 = run_round("wipe", 2);
+  const uint32_t r3 = run_round("wipe", 4);
   // Round 4 collects stack: a wipe segment is refused, naming both tasks.
   RoundPlan p4;
   p4.task = "stack";
@@ -226,9 +226,9 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
   ASSERT_TRUE(r4.ok());
   ASSERT_TRUE(coordinator_->Start(*r4, kAdmin).ok());
   a.set_task("wipe");
-  auto lease = a.Lease(*r4, msg::STREAM_ADVANTAGE, 1);
+  auto lease = a.Lease(*r4, msg::STREAM_ADVANTAGE, 2);
   ASSERT_TRUE(lease.ok());
-  auto wrong = a.Upload(*lease, 1, "wrong-task");
+  auto wrong = a.Upload(*lease, 2, "wrong-task");
   ASSERT_FALSE(wrong.ok());
   EXPECT_NE(wrong.status().message().find("its task is wipe; round 4 collects task stack"),
             std::string::npos)
@@ -237,7 +237,7 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
   // union, one flat directory, could not hold both) is refused, naming it.
   a.set_task("stack");
   a.set_segment_prefix("new-");
-  auto again = a.Upload(*lease, 1, "u1");
+  auto again = a.Upload(*lease, 2, "u1");
   ASSERT_FALSE(again.ok());
   EXPECT_NE(again.status().message().find(
                 "an episode named episode_a-st1-u1.hdf5 of this task and stream is already stored "
@@ -247,7 +247,7 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
   EXPECT_FALSE(fs::exists(coordinator_->SiteDir(*r4, EpisodeStream::kAdvantage, "a") +
                           "/episode_a-st1-u1.hdf5"));  // placed, then taken back
   // A name that differs only in case is another file (the check compares exactly).
-  auto other_case = a.Upload(*lease, 1, "U1");
+  auto other_case = a.Upload(*lease, 2, "U1");
   ASSERT_TRUE(other_case.ok()) << other_case.status().ToString();
   EXPECT_EQ(other_case->code(), msg::ACK_STORED);
   a.set_segment_prefix("");
@@ -262,7 +262,7 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
     std::vector<uint32_t> rounds;
     size_t frames;
   };
-  for (const Want& w : {Want{r1, "advantage", {r1}, 4}, Want{r3, "policy", {r3}, 2},
+  for (const Want& w : {Want{r1, "advantage", {r1}, 4}, Want{r3, "policy", {r3}, 4},
                         Want{r5, "advantage", {r1, r5}, 10}, Want{r5, "policy", {r1, r5}, 10}}) {
     SCOPED_TRACE("round " + std::to_string(w.round) + " " + w.stream);
     const std::string dir = dir_ + "/data/rounds/" + std::to_string(w.round) + "/union/" + w.stream;
@@ -285,7 +285,7 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
   // Round 1's advantage files moved away (pruned by hand): round 6 still seals, its
   // advantage union leaves round 1 out and says why; its policy union keeps it.
   fs::rename(dir_ + "/data/rounds/1/advantage", dir_ + "/pruned");
-  const uint32_t r6 = run_round("stack", 2);
+  const uint32_t r6 = run_round("stack", 4);
   auto summary =
       ReadFileBytes(dir_ + "/data/rounds/" + std::to_string(r6) + "/round.json", 1 << 20);
   ASSERT_TRUE(summary.ok());
@@ -293,7 +293,7 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
   ASSERT_TRUE(json.ok());
   EXPECT_EQ((*json)["union"]["advantage"]["rounds"].get<std::vector<uint32_t>>(),
             (std::vector<uint32_t>{r5, r6}));
-  EXPECT_EQ((*json)["union"]["advantage"]["frames"], 8);
+  EXPECT_EQ((*json)["union"]["advantage"]["frames"], 10);
   ASSERT_EQ((*json)["union"]["advantage"]["left_out"].size(), 1u);
   EXPECT_EQ((*json)["union"]["advantage"]["left_out"][0]["round"], r1);
   EXPECT_EQ((*json)["union"]["policy"]["rounds"].get<std::vector<uint32_t>>(),
@@ -302,7 +302,7 @@ TEST_F(CoordinatorTest, EachStreamsUnionHoldsEveryReadyRoundOfTheTaskUpToThisOne
   const dataset::DatasetReport report =
       dataset::CheckDataset(dir_ + "/data/rounds/" + std::to_string(r6) + "/union/advantage");
   EXPECT_TRUE(report.defects.empty()) << report.defects.front();
-  EXPECT_EQ(report.frames, 8u);
+  EXPECT_EQ(report.frames, 10u);
 }
 
 // A server's, two stations' and a trigger's announcements on their topics show up in
@@ -668,9 +668,12 @@ TEST_F(CoordinatorTest, SitesOfVeryDifferentSpeedAndOneThatDiesFillTheRoundExact
     EXPECT_EQ(site->advantage.stored, site->advantage.share) << site->site;
     EXPECT_EQ(site->policy.stored, site->policy.share) << site->site;
   }
-  // c's 17 frames (7 advantage, 10 policy) split equally between a and b (a gets the odd one).
-  EXPECT_EQ(pa.advantage.share, 14u);
-  EXPECT_EQ(pb.advantage.share, 13u);
+  // c's 17 frames (7 advantage, 10 policy) split equally between a and b (a gets the odd
+  // one), except that no site is left a single frame to lease (a segment needs 2): the
+  // expired lease's 3 advantage frames split 2 + 1, or all go to a when b has nothing left
+  // to lease by then (b is the slow one), which makes 15 + 12 instead of 14 + 13.
+  EXPECT_EQ(pa.advantage.share + pb.advantage.share, 27u);
+  EXPECT_TRUE(pa.advantage.share == 14u || pa.advantage.share == 15u) << pa.advantage.share;
   EXPECT_EQ(pa.policy.share, 15u);
   EXPECT_EQ(pb.policy.share, 15u);
   EXPECT_EQ(coordinator_->stats().frames_rebalanced, 17u);

@@ -132,10 +132,25 @@ TEST_F(LedgerTest, GrantsNeverExceedTheSiteShareOrTheLeaseSize) {
   EXPECT_EQ(none.frames, 0u);
   EXPECT_TRUE(none.lease_id.empty());
   EXPECT_NE(none.why_none.find("no advantage frames left"), std::string::npos) << none.why_none;
-  // Site b and the other stream have their own shares.
-  EXPECT_EQ(Grant(r, "b/st1", EpisodeStream::kAdvantage, 5).frames, 4u);
-  EXPECT_EQ(Grant(r, "b/st1", EpisodeStream::kAdvantage, 5).frames, 1u);
+  // Site b and the other stream have their own shares. A grant never leaves a single
+  // frame of a share behind (a segment needs 2, so nobody could record it): 3 of 5, not
+  // the lease size 4; a lease is at least 2 frames, even when 1 is asked for.
+  EXPECT_EQ(Grant(r, "b/st1", EpisodeStream::kAdvantage, 5).frames, 3u);
+  EXPECT_EQ(Grant(r, "b/st1", EpisodeStream::kAdvantage, 1).frames, 2u);
+  EXPECT_EQ(Grant(r, "b/st1", EpisodeStream::kAdvantage, 1).frames, 0u);
   EXPECT_EQ(Grant(r, "a/st1", EpisodeStream::kPolicy, 3).frames, 3u);
+  // A single frame left (a lease of 3 used for 2 and given back): not granted, and said why.
+  const LeaseInfo two = Grant(r, "b/st2", EpisodeStream::kPolicy, 2);
+  ASSERT_EQ(two.frames, 2u);
+  ASSERT_TRUE(Store(two, 2, 7).ok());
+  const LeaseInfo rest = Grant(r, "b/st2", EpisodeStream::kPolicy, 5);  // b's policy: 5
+  ASSERT_EQ(rest.frames, 3u);
+  ASSERT_TRUE(Store(rest, 2, 8).ok());
+  ASSERT_TRUE(ledger_->Return(rest.lease_id, "b/st2", 2, kSecond).ok());
+  const LeaseInfo single = Grant(r, "b/st1", EpisodeStream::kPolicy, 5);
+  EXPECT_EQ(single.frames, 0u);
+  EXPECT_NE(single.why_none.find("a single policy frame left"), std::string::npos)
+      << single.why_none;
   auto p = ledger_->Progress(r);
   ASSERT_TRUE(p.ok());
   ASSERT_EQ(p->sites.size(), 2u);

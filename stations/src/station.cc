@@ -131,6 +131,21 @@ SpoolFrame ToSpoolFrame(const CapturedFrame& f, uint64_t t, double ts) {
   return sf;
 }
 
+// A source's problem without the " for N ms" of its age ("tracker silent for 130 ms" ->
+// "tracker silent"), so that a lasting problem reads the same from frame to frame.
+std::string WithoutAge(const std::string& problem) {
+  const size_t at = problem.rfind(" for ");
+  if (at == std::string::npos || problem.size() < at + 8 ||
+      problem.compare(problem.size() - 3, 3, " ms") != 0) {
+    return problem;
+  }
+  const std::string digits = problem.substr(at + 5, problem.size() - 3 - at - 5);
+  if (digits.empty() || digits.find_first_not_of("0123456789") != std::string::npos) {
+    return problem;
+  }
+  return problem.substr(0, at);
+}
+
 struct Upload {
   SealedSegment segment;
   bool in_flight = false;
@@ -277,12 +292,18 @@ struct StationHost::Impl::Run {
   std::string lease_error;  // why the last lease request was refused ("" = it was not)
   Clock::time_point lease_retry_at{};
   uint32_t closed_round = 0;
-  bool closed_advantage = false, closed_policy = false;
+  // A grant of 0 frames (the site's share leased or stored): the stream is not asked for
+  // again until then (frames given back by other stations may reopen it); told once a round.
+  Clock::time_point closed_advantage_until{}, closed_policy_until{};
+  bool told_closed_advantage = false, told_closed_policy = false;
   uint32_t seen_round = 0;
 
   std::unique_ptr<SpoolWriter> rec;
   std::optional<SpoolFrame> pending;  // the last frame, waiting for the next pose
   bool ending = false, ending_truncated = false;
+  // The operator's done came with exactly 2 frames left in the lease: one more frame is
+  // recorded, so that the lease is not left with a single frame no segment could use.
+  bool done_next = false;
   std::map<std::string, Upload> uploads;
   // Segments whose seal failed (e.g. a full disk while segment.hdf5 was written): their
   // frames are in the spool's log; sealed again every 5 s until it works.
@@ -565,11 +586,13 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
       ++r.view.frames_bad;
     }
     if (r.rec) FinishRecording(r, true, "bad frame: " + f.problem);
-    // Once per problem, not once per frame of a lasting one (a camera gone at 30 Hz).
-    if (r.state != msg::STATION_FAULT || r.detail != f.problem) {
+    // Once per problem, not once per frame of a lasting one (a camera gone at 30 Hz): the
+    // state shows the problem without its growing age, so it stays the same while it lasts.
+    const std::string problem = WithoutAge(f.problem);
+    if (r.state != msg::STATION_FAULT || r.detail != problem) {
       Event(r, msg::EVENT_WARNING, "frame not usable: " + f.problem);
     }
-    SetState(r, msg::STATION_FAULT, f.problem);
+    SetState(r, msg::STATION_FAULT, problem);
     r.action_frame.reset();
     r.queued_trigger.reset();
     r.policy->Reset();
@@ -587,7 +610,8 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
     if (r.lease) ReturnLease(r);
     r.seen_round = round->round();
     r.frames_round_recorded = r.frames_round_acked = 0;
-    r.closed_advantage = r.closed_policy = false;
+    r.closed_advantage_until = r.closed_policy_until = Clock::time_point{};
+    r.told_closed_advantage = r.told_closed_policy = false;
     r.queued_trigger.reset();
     r.policy->Reset();
     r.advantage->Reset();
@@ -620,10 +644,16 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
     } else {
       r.pending = ToSpoolFrame(f, t, ts);
       const uint32_t in_segment = r.rec->frames() + 1;
-      if (f.subtask_done) {
+      if (f.subtask_done && r.lease->used + 2 == r.lease->granted) {
+        r.done_next = true;
+      } else if (f.subtask_done || r.done_next) {
         r.ending = true;
         r.ending_truncated = false;
-      } else if (in_segment >= r.cfg.max_segment_frames || r.lease->used + 1 >= r.lease->granted) {
+      } else if ((in_segment >= r.cfg.max_segment_frames &&
+                  r.lease->used + 2 != r.lease->granted) ||
+                 r.lease->used + 1 >= r.lease->granted) {
+        // At max_segment_frames, unless that would leave the lease a single frame: then
+        // one frame more, where the lease ends.
         r.ending = true;
         r.ending_truncated = true;
       }
@@ -647,7 +677,9 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
   }
 
   if (!round || round->round() == 0) {
-    SetState(r, msg::STATION_IDLE, "waiting for a round");
+    SetState(r, msg::STATION_IDLE,
+             round ? "waiting for a round"
+                   : "waiting for a round: no round state heard from any coordinator yet");
     return;
   }
   if (r.rec) {
@@ -675,10 +707,11 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
     for (const msg::SiteProgress& p : round->sites()) {
       if (p.site() == r.cfg.site) site_full = p.done_advantage() >= p.budget_advantage();
     }
-    if (!r.closed_advantage && !site_full) want = msg::STREAM_ADVANTAGE;
+    if (Clock::now() >= r.closed_advantage_until && !site_full) want = msg::STREAM_ADVANTAGE;
   }
-  if ((want == msg::STREAM_ADVANTAGE && r.closed_advantage) ||
-      (want == msg::STREAM_POLICY && r.closed_policy)) {
+  const auto now = Clock::now();
+  if ((want == msg::STREAM_ADVANTAGE && now < r.closed_advantage_until) ||
+      (want == msg::STREAM_POLICY && now < r.closed_policy_until)) {
     SetState(r, r.uploads.empty() ? msg::STATION_IDLE : msg::STATION_UPLOADING,
              "the site's " + std::string(StreamName(want)) + " share is used up");
     return;
@@ -880,17 +913,26 @@ void StationHost::Impl::StartRecording(Run& r, const dataset::TriggerRecord& tri
 
 void StationHost::Impl::FinishRecording(Run& r, bool truncated, const std::string& why) {
   if (!r.rec) return;
-  if (r.pending) {
-    // The last frame repeats its own pose as its action (docs/dataset-format.md).
+  // A cut segment's last frame repeats its own pose as its action (docs/dataset-format.md);
+  // it is left out when it would leave a single frame in the lease (no segment could use
+  // it, and the site's share would never fill) and the segment has 2 frames without it.
+  // A segment cut before its second frame is dropped whole: its one frame was never
+  // written (it waited for its action) and a segment needs 2 frames.
+  const bool orphan = r.lease && r.lease->left() == 2 && r.rec->frames() >= 2;
+  if (r.pending && !orphan && r.rec->frames() >= 1) {
     r.pending->action = r.pending->qpos;
     Status s = r.rec->Append(*r.pending);
-    r.pending.reset();
     if (s.ok() && r.lease) ++r.lease->used;
   }
+  r.pending.reset();
   std::unique_ptr<SpoolWriter> w = std::move(r.rec);
   r.ending = false;
+  r.done_next = false;
   if (w->frames() == 0) {
-    // Nothing whole was recorded: drop the empty directory.
+    // Nothing was written (cut at its first frame): drop the empty directory, and say so.
+    Event(r, msg::EVENT_WARNING,
+          "segment " + w->header().segment_id + " dropped: " + why +
+              " before its second frame (a segment needs 2 frames)");
     std::error_code ec;
     const std::string dir = w->dir();
     w.reset();
@@ -1003,10 +1045,17 @@ void StationHost::Impl::AskLease(Run& r, const msg::RoundState& round, msg::Stre
             return;
           }
           if (g->frames_granted() == 0 || g->lease_id().empty()) {
-            (stream == msg::STREAM_ADVANTAGE ? run.closed_advantage : run.closed_policy) = true;
-            self->Event(run, msg::EVENT_BUDGET_EXHAUSTED,
-                        std::string("the site's ") + StreamName(stream) + " share of round " +
-                            std::to_string(round_n) + " is used up");
+            const bool adv = stream == msg::STREAM_ADVANTAGE;
+            (adv ? run.closed_advantage_until : run.closed_policy_until) = Clock::now() + 2s;
+            bool& told = adv ? run.told_closed_advantage : run.told_closed_policy;
+            if (!told) {
+              told = true;
+              self->Event(
+                  run, msg::EVENT_BUDGET_EXHAUSTED,
+                  std::string("the site's ") + StreamName(stream) + " share of round " +
+                      std::to_string(round_n) + " is used up" +
+                      (g->header().error().empty() ? "" : " (" + g->header().error() + ")"));
+            }
             return;
           }
           Lease l;

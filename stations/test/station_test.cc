@@ -199,6 +199,21 @@ TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPass
 // The simulator's frames, with a bad one put in when the test asks: 1 = a NaN pose, 2 = a
 // pose 1 m above the last one (for one frame: the next is back where it was), 3 = a frame
 // without a wrist image.
+// The simulator without its script's "subtask done" marks: only the operator ends a segment.
+class NoScriptDone final : public FrameSource {
+ public:
+  explicit NoScriptDone(std::unique_ptr<FrameSource> inner) : inner_(std::move(inner)) {}
+  Result<CapturedFrame> Next() override {
+    auto f = inner_->Next();
+    if (f.ok()) f->subtask_done = false;
+    return f;
+  }
+  std::string Describe() const override { return "simulator, operator ends segments"; }
+
+ private:
+  std::unique_ptr<FrameSource> inner_;
+};
+
 class FaultySource final : public FrameSource {
  public:
   // `spoiled`, when given, is set to the frame index t (counted the way the station counts,
@@ -210,7 +225,10 @@ class FaultySource final : public FrameSource {
     auto f = inner_->Next();
     if (!f.ok()) return f;
     t_ = f->episode_start ? 0 : t_ + 1;
-    const int kind = ask_->exchange(0);
+    // With a `spoiled` record, only frames well inside a scene (5..60), so that the frames
+    // on both sides of the spoiled one belong to its scene.
+    const bool inside = !spoiled_ || (t_ >= 5 && t_ <= 60);
+    const int kind = inside ? ask_->exchange(0) : 0;
     if (kind != 0 && spoiled_) spoiled_->store(t_);
     switch (kind) {
       case 1:
@@ -259,11 +277,13 @@ TEST_F(StationEndToEnd, BadFramesAreReportedCutTheSegmentAndNeverReachAFile) {
   c.spool.dir = work + "/spool";
   c.spool.min_free_bytes = 1 << 20;
   auto ask = std::make_shared<std::atomic<int>>(0);
+  // Without the script's done marks, a segment being recorded lasts until something cuts it.
   c.make_source = [ask]() -> Result<std::unique_ptr<FrameSource>> {
     SimSourceOptions so;
     so.seed = 5;
     HILUMI_ASSIGN_OR_RETURN(auto inner, MakeSimSource(so));
-    return std::unique_ptr<FrameSource>(new FaultySource(std::move(inner), ask));
+    return std::unique_ptr<FrameSource>(
+        new FaultySource(std::make_unique<NoScriptDone>(std::move(inner)), ask));
   };
   std::mutex mu;
   std::vector<std::string> warnings;
@@ -283,17 +303,22 @@ TEST_F(StationEndToEnd, BadFramesAreReportedCutTheSegmentAndNeverReachAFile) {
     while (Clock::now() < deadline && !done((*host)->Views()[0])) {
       std::this_thread::sleep_for(5ms);
     }
+    return done((*host)->Views()[0]);
   };
   uint64_t bad = 0;
   for (int kind : {1, 2, 3}) {
     const uint64_t sealed = (*host)->Views()[0].segments_sealed;
-    if (kind != 3) wait_for([](const StationView& sv) { return sv.state == "recording"; });
+    if (kind != 3) {
+      ASSERT_TRUE(wait_for([](const StationView& sv) { return sv.state == "recording"; }));
+      std::this_thread::sleep_for(100ms);  // a few frames into the segment (60 fps)
+    }
     ask->store(kind);
     bad += kind == 2 ? 2 : 1;  // the jump up, and the jump back down the frame after
-    wait_for([bad](const StationView& sv) { return sv.frames_bad >= bad; });
+    ASSERT_TRUE(wait_for([bad](const StationView& sv) { return sv.frames_bad >= bad; }));
     // The segment the bad frame cut is sealed before the next one may start.
     if (kind != 3) {
-      wait_for([sealed](const StationView& sv) { return sv.segments_sealed > sealed; });
+      ASSERT_TRUE(
+          wait_for([sealed](const StationView& sv) { return sv.segments_sealed > sealed; }));
     }
   }
   (*host)->Stop();
@@ -305,7 +330,13 @@ TEST_F(StationEndToEnd, BadFramesAreReportedCutTheSegmentAndNeverReachAFile) {
   EXPECT_NE(all.find("frame not usable: pose"), std::string::npos) << all;
   EXPECT_NE(all.find("pose jumped"), std::string::npos) << all;
   EXPECT_NE(all.find("a camera gave no image"), std::string::npos) << all;
-  EXPECT_NE(all.find("truncated: bad frame"), std::string::npos) << all;
+  // Both segments being recorded when a bad frame came (the NaN and the jump) were cut.
+  size_t cuts = 0;
+  for (size_t at = all.find("truncated: bad frame"); at != std::string::npos;
+       at = all.find("truncated: bad frame", at + 1)) {
+    ++cuts;
+  }
+  EXPECT_GE(cuts, 2u) << all;
   // Every stored frame is sound and none is the raised one.
   const std::string stored_dir =
       services.options.data_dir + "/rounds/" + std::to_string(round) + "/policy/a";
@@ -416,21 +447,6 @@ TEST(StationStreams, EachActionIsTheNextObservationsStateAndNoneCrossesAnUnusabl
   EXPECT_TRUE(actions.count({episodes[0], ub + 1})) << "actions resume after frame " << b;
   std::filesystem::remove_all(work);
 }
-
-// The simulator without its script's "subtask done" marks: only the operator ends a segment.
-class NoScriptDone final : public FrameSource {
- public:
-  explicit NoScriptDone(std::unique_ptr<FrameSource> inner) : inner_(std::move(inner)) {}
-  Result<CapturedFrame> Next() override {
-    auto f = inner_->Next();
-    if (f.ok()) f->subtask_done = false;
-    return f;
-  }
-  std::string Describe() const override { return "simulator, operator ends segments"; }
-
- private:
-  std::unique_ptr<FrameSource> inner_;
-};
 
 TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncated) {
   ASSERT_TRUE(error_->empty()) << *error_;
