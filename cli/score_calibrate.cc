@@ -1,10 +1,12 @@
 // `hilumi score calibrate --policy M --data DIR...`: tau_P per task from the Energy Scores
 // of held-out base episodes (models::CalibratePolicyThreshold).
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <set>
 
 #include "command.h"
 #include "hilumi/models/calibration.h"
@@ -31,6 +33,14 @@ int Run(CalibrateArgs& a) {
   a.options.weights = *weights;
   auto policy = models::ReferencePolicy::Load(a.policy);
   if (!policy.ok()) return Fail(what, policy.status().WithContext("--policy"));
+  std::set<std::string> seen;
+  for (const std::string& dir : a.data) {
+    std::error_code ec;
+    const std::string key = std::filesystem::weakly_canonical(dir, ec).string();
+    if (!seen.insert(ec ? dir : key).second) {
+      return Fail(what, InvalidArgumentError("--data " + dir + " is given twice"));
+    }
+  }
   std::vector<models::DatasetData> loaded;
   for (const std::string& dir : a.data) {
     std::optional<Progress> progress;

@@ -318,7 +318,8 @@ void AddStationCommands(CLI::App& root, Commands& out) {
       ->check(CLI::Range(1, 3600))
       ->capture_default_str();
   app->add_flag("--no-observations", f->no_observations,
-                "simulated stations do not publish hilumi/observation (load tests)");
+                "simulated stations publish neither hilumi/observation nor hilumi/action "
+                "(load tests)");
   app->add_option("--cue-command", f->cue_command,
                   "simulated stations run this (sh -c) on every trigger");
   out.push_back({app, [f] { return RunStation(*f); }});

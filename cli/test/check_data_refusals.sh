@@ -159,6 +159,7 @@ expect 2 "quantile must be in (0, 1)" -- "$bin" score calibrate --policy p1.hlm 
 expect 2 "samples must be in 2" -- "$bin" score calibrate --policy p1.hlm --data d --samples 1
 expect 2 "expected a policy model" -- "$bin" score calibrate --policy adv1.hlm --data d
 expect 2 "no base episodes" -- "$bin" score calibrate --policy p1.hlm --data r1
+expect 2 "is given twice" -- "$bin" score calibrate --policy p1.hlm --data d --data ./d
 expect 0 "task 'stack the red cube on the blue cube'.*tau_P = " -- "$bin" score calibrate --policy p1.hlm --data d --stride 5
 
 # A changed episode file after indexing is refused for training, and the progress lines

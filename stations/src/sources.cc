@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
@@ -183,9 +184,8 @@ class CameraGrabber {
       : state_(std::make_shared<State>(std::move(name), jpeg_quality)) {}
   ~CameraGrabber() {
     if (!thread_.joinable()) return;
+    RequestStop();
     std::unique_lock<std::mutex> lock(state_->mu);
-    state_->stop = true;
-    state_->cv.notify_all();
     if (state_->cv.wait_for(lock, std::chrono::seconds(2), [&] { return state_->exited; })) {
       lock.unlock();
       thread_.join();
@@ -208,6 +208,14 @@ class CameraGrabber {
     return Status::Ok();
   }
 
+  // Tells the thread to stop without waiting (a source stops all its cameras first, then
+  // waits for each, so a stuck camera costs one 2 s wait, not one per camera).
+  void RequestStop() {
+    std::lock_guard<std::mutex> lock(state_->mu);
+    state_->stop = true;
+    state_->cv.notify_all();
+  }
+
   Frame Latest() const {
     std::lock_guard<std::mutex> lock(state_->mu);
     return state_->latest;
@@ -216,13 +224,22 @@ class CameraGrabber {
 
   static bool Open(cv::VideoCapture& cap, const std::string& name,
                    std::chrono::nanoseconds* period) {
+    // Opening and reading a network stream give up after these (FFmpeg backend); a device
+    // or a file does not stall.
+    const std::vector<int> timeouts = {cv::CAP_PROP_OPEN_TIMEOUT_MSEC, 5000,
+                                       cv::CAP_PROP_READ_TIMEOUT_MSEC, 2000};
     const bool index = !name.empty() && name.find_first_not_of("0123456789") == std::string::npos;
-    if (index) return cap.open(std::stoi(name));
+    if (index) {
+      int device = -1;
+      const auto [end, ec] = std::from_chars(name.data(), name.data() + name.size(), device);
+      if (ec != std::errc() || end != name.data() + name.size() || device > 4095) return false;
+      return cap.open(device);
+    }
     // A file name (not a URL) that is not there: no backend can open it, so do not let
     // each of them probe for it.
     const bool url = name.find("://") != std::string::npos;
     if (!url && !std::filesystem::exists(name)) return false;
-    if (!cap.open(name)) return false;
+    if (!(url ? cap.open(name, cv::CAP_ANY, timeouts) : cap.open(name))) return false;
     if (!url) {
       const double fps = cap.get(cv::CAP_PROP_FPS);
       *period = std::chrono::nanoseconds(
@@ -295,6 +312,8 @@ class CaptureSourceImpl final : public CaptureSource {
         wrist_(options_.wrist_camera, options_.jpeg_quality),
         third_(options_.third_camera, options_.jpeg_quality) {}
   ~CaptureSourceImpl() override {
+    wrist_.RequestStop();
+    third_.RequestStop();
     if (fd_ >= 0) ::close(fd_);
   }
 
@@ -427,6 +446,10 @@ Result<std::unique_ptr<CaptureSource>> CaptureSource::Create(const CaptureSource
   }
   if (o.jpeg_quality < 1 || o.jpeg_quality > 100) {
     return InvalidArgumentError("capture source: jpeg_quality must be 1..100");
+  }
+  if (o.max_frame_age_ms < 10 || o.max_pose_age_ms < 10) {
+    return InvalidArgumentError(
+        "capture source: max_frame_age_ms and max_pose_age_ms must be >= 10 (ms)");
   }
   const int fd = ::socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC, 0);
   if (fd < 0) return ErrnoStatus(errno, "tracker socket");

@@ -511,8 +511,10 @@ Result<Recovery> Spool::Recover() {
 }
 
 Result<SealedSegment> Spool::Reseal(const std::string& segment_dir, bool truncated) {
+  // A seal that failed after sealed.json was in place (e.g. the directory sync) is done.
   if (fs::exists(segment_dir + "/" + kSealed)) {
-    return FailedPreconditionError(segment_dir + ": already sealed");
+    auto done = ReadSealed(segment_dir);
+    if (done.ok()) return done;
   }
   return SealDir(segment_dir, truncated, /*recovered=*/false);
 }

@@ -112,10 +112,11 @@ TEST(CaptureSource, ACameraThatEndsGivesUnusableFramesNotACrash) {
       << problem;
 }
 
-// Next() takes each camera's newest frame without waiting for the camera: with cameras that
-// deliver one frame per second, every call returns at once, and once the newest frame is
-// older than max_frame_age_ms the frame is unusable and says for how long.
-TEST(CaptureSource, NextNeverWaitsForASlowCamera) {
+// With cameras that deliver one frame per second, once a camera's newest frame is older than
+// max_frame_age_ms the station frame is unusable and says for how long; Next() returns at
+// once meanwhile (a file's read never blocks, so this does not show that a blocking read
+// is kept off the caller's thread: that is by construction, CameraGrabber).
+TEST(CaptureSource, AFrameOlderThanMaxFrameAgeMakesTheStationFrameUnusable) {
   const std::string dir = hilumi::testing::FreshTempDir("capture_source_slow");
   CaptureSourceOptions o;
   o.wrist_camera = Video(dir, "wrist", 10, 1.0);
@@ -134,7 +135,6 @@ TEST(CaptureSource, NextNeverWaitsForASlowCamera) {
     if (std::chrono::steady_clock::now() - start > 300ms) problem = f->problem;
     std::this_thread::sleep_for(25ms);
   }
-  // A read would have waited up to a second for the camera's next frame.
   EXPECT_LT(slowest, 100ms);
   EXPECT_NE(problem.find("gave no frame for"), std::string::npos) << problem;
 }

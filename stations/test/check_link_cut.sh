@@ -96,6 +96,8 @@ for _ in $(seq 1 1200); do
 done
 [ -n "$sealed_dir" ] || fail "no segment sealed within 60 s"
 ip link set "$here_if" down || fail "cannot cut the link"
+# The cut came mid-upload: that segment is still in the spool, not acknowledged.
+[ -f "$sealed_dir" ] || fail "$(dirname "$sealed_dir") was acknowledged before the link was cut"
 echo "link down at $(date +%T.%N) while $(dirname "$sealed_dir") uploads"
 sleep 10
 ip link set "$here_if" up || fail "cannot heal the link"

@@ -292,7 +292,10 @@ TEST(Spool, ADiskFullMidSegmentKeepsEveryWholeFrameAndTheSegmentSealsOnceThereIs
     EXPECT_EQ(e->qpos[i], appended[i].qpos) << "frame " << i;
     EXPECT_EQ(e->wrist[i], appended[i].wrist) << "frame " << i;
   }
-  EXPECT_EQ((*spool)->Reseal(segment_dir, true).status().code(), StatusCode::kFailedPrecondition);
+  // Sealed already: the same segment again, not a second seal.
+  auto twice = (*spool)->Reseal(segment_dir, /*truncated=*/true);
+  ASSERT_TRUE(twice.ok()) << twice.status().ToString();
+  EXPECT_EQ(twice->sha256, again->sha256);
 }
 
 }  // namespace

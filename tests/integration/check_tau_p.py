@@ -3,9 +3,10 @@
 
 tau_P must be numpy.quantile (linear, its default) of the Energy Scores that
 `hilumi score episode` computed for the same held-out base frames with the same
-seed, read from its JSON; the frame count and median must agree too. On the OOD
-episodes the calibrated tau_P must be exceeded by most frames (the trigger
-separates the two), and on the base frames by about 1 - quantile of them.
+seed, read from its JSON; the frame count, median and maximum must agree too.
+Then on frames it was not computed from: on a second held-out base set (seed 14)
+at most 5 % of the frames may exceed it (1 - quantile = 1 % is expected), and on
+the OOD episodes at least half must (the trigger separates the two).
 Writes tau_p_figures.json. usage: check_tau_p.py WORK_DIR
 """
 import glob
@@ -32,6 +33,7 @@ def es_values(prefix):
 
 base = np.array(es_values("scores_heldout_base_"))
 ood = np.array(es_values("scores_heldout_ood_"))
+fresh = np.array(es_values("scores_fresh_base_"))
 q = cal["quantile"]
 want = float(np.quantile(base, q))
 problems = []
@@ -43,15 +45,17 @@ for name, got, ref in [("tau_p", task["tau_p"], want),
     if abs(got - ref) > 1e-12 * max(1.0, abs(ref)):
         problems.append(f"{name}: calibrate {got!r}, numpy {ref!r}")
 tau = task["tau_p"]
-above_base = float(np.mean(base > tau))
+above_fresh = float(np.mean(fresh > tau))
 above_ood = float(np.mean(ood > tau))
-figures = {"tau_p": tau, "quantile": q, "base_frames": len(base), "ood_frames": len(ood),
-           "base_share_above": above_base, "ood_share_above": above_ood}
+figures = {"tau_p": tau, "quantile": q, "base_frames": len(base), "fresh_base_frames": len(fresh),
+           "ood_frames": len(ood), "fresh_base_share_above": above_fresh,
+           "ood_share_above": above_ood}
 json.dump(figures, open(os.path.join(work, "tau_p_figures.json"), "w"), indent=2)
 print(f"tau_P = {tau:.4f} (the {q} quantile of {len(base)} held-out base frames, numpy agrees); "
-      f"frames above it: base {above_base:.3f}, OOD {above_ood:.3f}")
-if above_base > 1.0 - q + 0.01:
-    problems.append(f"{above_base:.3f} of base frames above tau_P, expected about {1 - q:.3f}")
+      f"frames above it: other base {above_fresh:.3f} of {len(fresh)}, "
+      f"OOD {above_ood:.3f} of {len(ood)}")
+if above_fresh > 0.05:
+    problems.append(f"{above_fresh:.3f} of the other base frames above tau_P, expected <= 0.05")
 if above_ood < 0.5:
     problems.append(f"only {above_ood:.3f} of OOD frames above tau_P, expected at least 0.5")
 if problems:

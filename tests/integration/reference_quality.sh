@@ -35,8 +35,14 @@ done
 /usr/bin/python3 "$here/reference_figures.py" "$work"
 
 # tau_P from the held-out base episodes, against numpy.quantile of the ES values `score
-# episode` gave for the same frames (same seed), and how it splits base from OOD frames.
+# episode` gave for the same frames (same seed), and how it splits frames it was not
+# computed from: a second held-out base set (seed 14) and the OOD episodes.
 "$bin" score calibrate --policy pol.hlm --data heldout_base --json 2>/dev/null > tau_p.json
+"$bin" sim demos --count 4 --seed 14 --out fresh_base 2>/dev/null
+for f in fresh_base/episode_*.hdf5; do
+  "$bin" score episode "$f" --policy pol.hlm --advantage adv.hlm \
+    --out "scores_fresh_base_$(basename "$f" .hdf5)" --json > /dev/null
+done
 /usr/bin/python3 "$here/check_tau_p.py" "$work"
 
 # The ES values themselves, recomputed in numpy from the episode file and the drawn samples,

@@ -160,8 +160,8 @@ class Spool {
   Result<std::unique_ptr<SpoolWriter>> Begin(const SegmentHeader& header);
 
   // Seals, from its log, a segment whose SpoolWriter::Seal() failed (e.g. the disk filled
-  // while segment.hdf5 was written; the frames are still in the log). FAILED_PRECONDITION
-  // if it is sealed already.
+  // while segment.hdf5 was written; the frames are still in the log). A segment whose
+  // sealed.json is already in place (the failure came after it) is returned as it is.
   Result<SealedSegment> Reseal(const std::string& segment_dir, bool truncated);
 
   // After the coordinator acknowledged the segment: writes acked.json first, then removes
