@@ -403,7 +403,15 @@ TEST_F(LedgerTest, PlansThatCannotBeMetAreRefused) {
   p.budget = 1;
   p.sites = {"a", "b"};
   EXPECT_EQ(ledger_->Plan(p, kAdmin, 1).status().code(), StatusCode::kInvalidArgument);
+  p.budget = 3;  // a site would get 1 frame per stream: no segment is that short
+  auto short_share = ledger_->Plan(p, kAdmin, 1);
+  EXPECT_EQ(short_share.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(short_share.status().message().find("fewer than 2 frames"), std::string::npos)
+      << short_share.status().message();
+  p.lease_frames = 1;
   p.budget = 10;
+  EXPECT_EQ(ledger_->Plan(p, kAdmin, 1).status().code(), StatusCode::kInvalidArgument);
+  p.lease_frames = 300;
   p.sites = {"a", "a"};
   EXPECT_EQ(ledger_->Plan(p, kAdmin, 1).status().code(), StatusCode::kInvalidArgument);
   p.sites = {"a", "mars"};
