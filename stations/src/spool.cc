@@ -494,7 +494,7 @@ Result<Recovery> Spool::Recover() {
         continue;
       }
     }
-    if (frames->empty()) {
+    if (frames->size() < 2) {  // a segment needs 2 frames (progress targets)
       out.discarded.push_back(header);
       fs::remove_all(dir, ec);
       continue;

@@ -707,7 +707,13 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
     for (const msg::SiteProgress& p : round->sites()) {
       if (p.site() == r.cfg.site) site_full = p.done_advantage() >= p.budget_advantage();
     }
-    if (Clock::now() >= r.closed_advantage_until && !site_full) want = msg::STREAM_ADVANTAGE;
+    // A policy lease in hand is used up first: going back to the advantage stream after a
+    // refused advantage grant would give it back, and ask for it again, every 2 s.
+    const bool policy_in_hand =
+        r.lease && r.lease->stream == msg::STREAM_POLICY && r.lease->left() >= 2;
+    if (Clock::now() >= r.closed_advantage_until && !site_full && !policy_in_hand) {
+      want = msg::STREAM_ADVANTAGE;
+    }
   }
   const auto now = Clock::now();
   if ((want == msg::STREAM_ADVANTAGE && now < r.closed_advantage_until) ||
@@ -928,11 +934,13 @@ void StationHost::Impl::FinishRecording(Run& r, bool truncated, const std::strin
   std::unique_ptr<SpoolWriter> w = std::move(r.rec);
   r.ending = false;
   r.done_next = false;
-  if (w->frames() == 0) {
-    // Nothing was written (cut at its first frame): drop the empty directory, and say so.
+  if (w->frames() < 2) {
+    // Cut at its first frame (nothing written), or its second write failed (one frame): a
+    // segment needs 2 frames (progress targets), so it is dropped, and said so.
     Event(r, msg::EVENT_WARNING,
           "segment " + w->header().segment_id + " dropped: " + why +
               " before its second frame (a segment needs 2 frames)");
+    if (r.lease && w->frames() == 1) --r.lease->used;  // its frame counts for nothing
     std::error_code ec;
     const std::string dir = w->dir();
     w.reset();

@@ -159,22 +159,27 @@ TEST(Spool, AFlippedByteEndsTheLogAtTheFrameBeforeIt) {
   EXPECT_EQ(rec->ready[0].frames, 2u);
 }
 
-TEST(Spool, ACutSegmentWithoutAWholeFrameIsRemovedAndItsLeaseListed) {
+// A segment needs 2 frames: cut logs with none or one whole frame are removed.
+TEST(Spool, ACutSegmentWithFewerThanTwoWholeFramesIsRemovedAndItsLeaseListed) {
   const std::string dir = TempDir("empty");
   {
     auto spool = Spool::Open(Options(dir));
     ASSERT_TRUE(spool.ok());
     auto w = (*spool)->Begin(Header("e"));
     ASSERT_TRUE(w.ok());
+    auto one = (*spool)->Begin(Header("o"));
+    ASSERT_TRUE(one.ok());
+    ASSERT_TRUE((*one)->Append(Frame(0)).ok());
   }
   auto spool = Spool::Open(Options(dir));
   ASSERT_TRUE(spool.ok());
   auto rec = (*spool)->Recover();
   ASSERT_TRUE(rec.ok());
   EXPECT_TRUE(rec->ready.empty());
-  ASSERT_EQ(rec->discarded.size(), 1u);
+  ASSERT_EQ(rec->discarded.size(), 2u);
   EXPECT_EQ(rec->discarded[0].lease_id, "lease-1");
   EXPECT_FALSE(fs::exists(dir + "/a-st1-e"));
+  EXPECT_FALSE(fs::exists(dir + "/a-st1-o"));
 }
 
 TEST(Spool, RemovedAfterTheAckAndACutRemovalIsFinishedAtTheNextStart) {

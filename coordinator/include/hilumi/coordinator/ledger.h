@@ -82,7 +82,7 @@ struct SiteSpec {
 
 struct RoundPlan {
   std::string task;
-  uint32_t budget = 0;             // B: frames per stream, >= number of sites
+  uint32_t budget = 0;             // B: frames per stream, >= 2 per site
   std::vector<std::string> sites;  // known sites, no repeats
   StreamOrder order = StreamOrder::kSequential;
   double tau_p = 0.0;

@@ -21,7 +21,7 @@
 // uploads are idempotent by segment id). A segment without it was cut by a crash: its log is
 // read up to the last record whose length and CRC are whole, the torn tail is cut off, and
 // the frames before it are sealed as a truncated segment (the crash policy:
-// docs/station.md). A cut segment with no whole frame is removed (listed in
+// docs/station.md). A cut segment with fewer than 2 whole frames is removed (listed in
 // Recovery::discarded); its lease is left to expire at the coordinator.
 //
 // Durability: the header record and every seal are fdatasync-ed; frames are synced per
@@ -139,7 +139,7 @@ class SpoolWriter {
 // What Recover() found.
 struct Recovery {
   std::vector<SealedSegment> ready;  // sealed (before or now), to upload
-  // Segments cut by a crash before one whole frame: removed; their leases are to be given
+  // Segments cut by a crash before their second whole frame: removed; their leases are to be given
   // back (lease id, round, station as recorded in the header).
   std::vector<SegmentHeader> discarded;
   uint64_t torn_bytes = 0;            // bytes cut off the ends of logs
