@@ -921,10 +921,11 @@ void StationHost::Impl::FinishRecording(Run& r, bool truncated, const std::strin
   if (!r.rec) return;
   // A cut segment's last frame repeats its own pose as its action (docs/dataset-format.md);
   // it is left out when it would leave a single frame in the lease (no segment could use
-  // it, and the site's share would never fill) and the segment has 2 frames without it.
-  // A segment cut before its second frame is dropped whole: its one frame was never
-  // written (it waited for its action) and a segment needs 2 frames.
-  const bool orphan = r.lease && r.lease->left() == 2 && r.rec->frames() >= 2;
+  // it, and the site's share would never fill). A segment left with fewer than 2 frames is
+  // dropped whole (below).
+  // With one frame written, leaving the last out drops the segment (fewer than 2 frames,
+  // below) and gives the lease its frames back: better than a lone frame in the lease.
+  const bool orphan = r.lease && r.lease->left() == 2 && r.rec->frames() >= 1;
   if (r.pending && !orphan && r.rec->frames() >= 1) {
     r.pending->action = r.pending->qpos;
     Status s = r.rec->Append(*r.pending);
@@ -938,8 +939,8 @@ void StationHost::Impl::FinishRecording(Run& r, bool truncated, const std::strin
     // Cut at its first frame (nothing written), or its second write failed (one frame): a
     // segment needs 2 frames (progress targets), so it is dropped, and said so.
     Event(r, msg::EVENT_WARNING,
-          "segment " + w->header().segment_id + " dropped: " + why +
-              " before its second frame (a segment needs 2 frames)");
+          "segment " + w->header().segment_id + " dropped: fewer than 2 frames kept (" + why +
+              "; a segment needs 2)");
     if (r.lease && w->frames() == 1) --r.lease->used;  // its frame counts for nothing
     std::error_code ec;
     const std::string dir = w->dir();
