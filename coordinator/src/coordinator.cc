@@ -1304,14 +1304,32 @@ Result<std::string> Coordinator::Impl::Admin(const std::string& verb, const std:
     dirty_ = true;
     return nlohmann::json{{"round", round}, {"phase", "planned"}}.dump();
   }
+  // round.training / round.done / round.ready are the trainer bridge's: it takes a ready
+  // round for training, reports it done once the new models are registered, or hands it back
+  // to ready when training failed (with the cause).
   if (verb == "round.start" || verb == "round.pause" || verb == "round.resume" ||
-      verb == "round.abort") {
+      verb == "round.abort" || verb == "round.training" || verb == "round.done" ||
+      verb == "round.ready") {
     HILUMI_ASSIGN_OR_RETURN(const uint32_t round, RoundArg(args));
-    const Phase to = verb == "round.pause"   ? Phase::kPaused
-                     : verb == "round.abort" ? Phase::kAborted
-                                             : Phase::kCollecting;
-    if (verb == "round.abort" && cause.empty()) {
-      return InvalidArgumentError("round.abort needs a cause");
+    const Phase to = verb == "round.pause"      ? Phase::kPaused
+                     : verb == "round.abort"    ? Phase::kAborted
+                     : verb == "round.training" ? Phase::kTraining
+                     : verb == "round.done"     ? Phase::kDone
+                     : verb == "round.ready"    ? Phase::kReady
+                                                : Phase::kCollecting;
+    if ((verb == "round.abort" || verb == "round.ready") && cause.empty()) {
+      return InvalidArgumentError(verb + " needs a cause");
+    }
+    if (verb == "round.ready") {
+      // Only a failed training goes back to ready this way: the coordinator itself makes a
+      // sealing round ready, after writing its manifests and unions.
+      std::lock_guard<std::mutex> lock(mutex_);
+      HILUMI_ASSIGN_OR_RETURN(RoundInfo info, ledger_->Round(round));
+      if (info.phase != Phase::kTraining && info.phase != Phase::kReady) {
+        return FailedPreconditionError("round " + std::to_string(round) + " is " +
+                                       std::string(PhaseName(info.phase)) +
+                                       "; round.ready only hands a training round back");
+      }
     }
     const std::string why = !cause.empty() ? cause : verb.substr(6) + " by " + who.name;
     HILUMI_RETURN_IF_ERROR(SetPhase(round, to, why, who));

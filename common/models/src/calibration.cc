@@ -96,6 +96,37 @@ Result<AdvantageCalibration> AdvantageCalibration::FromJson(const nlohmann::json
   return c;
 }
 
+Result<BaseLabelsByTask> LabelBaseByTask(
+    const std::vector<const EpisodeData*>& base,
+    const std::function<Result<std::vector<double>>(const EpisodeData&)>& scores, size_t horizon_k,
+    double eta) {
+  BaseLabelsByTask out;
+  std::map<std::string, std::vector<const EpisodeData*>> by_task;
+  for (const EpisodeData* e : base) by_task[e->meta.task].push_back(e);
+  for (const auto& [task, episodes] : by_task) {
+    std::vector<math::BaseEpisodeScores> task_scores;
+    for (const EpisodeData* e : episodes) {
+      HILUMI_ASSIGN_OR_RETURN(std::vector<double> s, scores(*e));
+      const size_t want = e->size() > horizon_k ? e->size() - horizon_k : 0;
+      if (s.size() != want) {
+        return InvalidArgumentError(e->file + ": " + std::to_string(s.size()) +
+                                    " advantage scores for " + std::to_string(e->size()) +
+                                    " frames and K = " + std::to_string(horizon_k) + "; expected " +
+                                    std::to_string(want));
+      }
+      task_scores.push_back({e->size(), std::move(s)});
+    }
+    auto labels =
+        math::LabelBaseEpisodes(task_scores, horizon_k, eta, math::UnscoredFrames::kInheritLast);
+    if (!labels.ok()) return labels.status().WithContext("ACBC labels of task '" + task + "'");
+    for (size_t i = 0; i < episodes.size(); ++i) out.labels[episodes[i]] = labels->labels[i];
+    out.kappa_by_task[task] = labels->kappa;
+    out.positives += labels->positives;
+    out.negatives += labels->negatives;
+  }
+  return out;
+}
+
 Result<AdvantageCalibration> CalibrateAdvantage(const AdvantageModel& f0,
                                                 const std::vector<const EpisodeData*>& episodes,
                                                 size_t horizon_k, double eta) {

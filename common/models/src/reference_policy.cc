@@ -116,20 +116,15 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   }
   std::map<const EpisodeData*, std::vector<math::AcbcLabel>> base_labels;
   if (!options.plain_bc && !base.empty()) {
-    // kappa_r is the top-eta cutoff of each task's own base scores (paper: the task's D_0).
-    std::map<std::string, std::vector<const EpisodeData*>> by_task;
-    for (const EpisodeData* e : base) by_task[e->meta.task].push_back(e);
-    for (const auto& [task, episodes] : by_task) {
-      std::vector<math::BaseEpisodeScores> scores;
-      for (const EpisodeData* e : episodes) {
-        scores.push_back({e->size(), KApartAdvantages(*labeler, *e, options.horizon_k)});
-      }
-      auto labels = math::LabelBaseEpisodes(scores, options.horizon_k, options.eta,
-                                            math::UnscoredFrames::kInheritLast);
-      if (!labels.ok()) return labels.status().WithContext("ACBC labels of task '" + task + "'");
-      for (size_t i = 0; i < episodes.size(); ++i) base_labels[episodes[i]] = labels->labels[i];
-      policy.stats_.kappa_by_task[task] = labels->kappa;
-    }
+    HILUMI_ASSIGN_OR_RETURN(BaseLabelsByTask labels,
+                            LabelBaseByTask(
+                                base,
+                                [&](const EpisodeData& e) -> Result<std::vector<double>> {
+                                  return KApartAdvantages(*labeler, e, options.horizon_k);
+                                },
+                                options.horizon_k, options.eta));
+    base_labels = std::move(labels.labels);
+    policy.stats_.kappa_by_task = std::move(labels.kappa_by_task);
   }
   auto make_samples = [&](const std::vector<const EpisodeData*>& eps) {
     std::vector<IndexedSample> out;

@@ -15,11 +15,13 @@
 #define HILUMI_MODELS_CALIBRATION_H_
 
 #include <functional>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
 #include "hilumi/base/status.h"
+#include "hilumi/math/advantage.h"
 #include "hilumi/math/energy_score.h"
 #include "hilumi/models/training_data.h"
 
@@ -60,6 +62,22 @@ struct AdvantageCalibration {
 Result<AdvantageCalibration> CalibrateAdvantage(const AdvantageModel& f0,
                                                 const std::vector<const EpisodeData*>& episodes,
                                                 size_t horizon_k, double eta);
+
+// ACBC labels of base episodes, task by task (SPEC.md, "Policy update"): kappa_r is the
+// top-eta cutoff of each task's own base scores A_{r,t} = f_psi_r(o_t, o_{t+K}, c), and
+// b = 1[A >= kappa_r]; frames with t + K >= L inherit the label of frame L - K - 1
+// (math::UnscoredFrames::kInheritLast). `scores(e)` gives A_t for t = 0..L-K-1 of episode
+// e (KApartAdvantages for a model in this process, or an external trainer's scores file);
+// a wrong count is an error naming the file.
+struct BaseLabelsByTask {
+  std::map<std::string, double> kappa_by_task;
+  std::map<const EpisodeData*, std::vector<math::AcbcLabel>> labels;  // per frame (size L)
+  size_t positives = 0, negatives = 0;
+};
+Result<BaseLabelsByTask> LabelBaseByTask(
+    const std::vector<const EpisodeData*>& base,
+    const std::function<Result<std::vector<double>>(const EpisodeData&)>& scores, size_t horizon_k,
+    double eta);
 
 // The policy trigger's threshold tau_P, calibrated from base data the policy was not
 // trained on (held-out base demonstrations: on its own training frames a nearest-neighbour

@@ -1,0 +1,78 @@
+// One training round, step by step, resumable (docs/trainer-bridge.md):
+//
+//   data       load D_0 and the round's unions; write advantage_mix.json, policy_mix.json
+//   advantage  train psi_r from psi_{r-1} (round 0: psi_0 on D_0, which calibrates tau_A
+//              per task: kappa_0 / 2)
+//   labels     score every base frame with psi_r: kappa_r per task, b per frame
+//   acbc       write the ACBC export (episodes + per-frame prompts c^b)
+//   policy     train theta_r from theta_{r-1} on it (round 0: theta_0 on D_0)
+//   tau_p      round 0 with held-out base data: tau_P per task (0.99 quantile of ES);
+//              later rounds carry theta_0's
+//   register   copy both models into the registry with their SHA-256 and lineage
+//
+// After each step `<work>/rounds/<r>/state.json` records what it made (paths, SHA-256,
+// figures), written atomically. A restarted bridge skips every step whose record is there
+// and whose files still hash the same, so a crash costs at most the step it interrupted.
+// Threading: one Run() at a time per work directory (the caller serialises).
+#ifndef HILUMI_TRAINER_BRIDGE_ROUND_RUNNER_H_
+#define HILUMI_TRAINER_BRIDGE_ROUND_RUNNER_H_
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "hilumi/base/status.h"
+#include "hilumi/trainer_bridge/config.h"
+
+namespace hilumi::trainer_bridge {
+
+// A registered model version (what hilumi/model_version announces).
+struct RegisteredModel {
+  std::string version;  // "<prefix>/r<r>/policy" or ".../advantage"
+  bool policy = true;
+  uint32_t round = 0;
+  std::string task;
+  std::string uri;     // absolute path in the registry
+  std::string sha256;  // of the file
+  double tau_p = 0;    // policy: tau_P of the task (0 if not calibrated)
+  double tau_a = 0;    // advantage: kappa_0 / 2 of the task
+};
+
+struct RoundResult {
+  uint32_t round = 0;
+  RegisteredModel policy, advantage;
+  std::vector<std::string> steps_run;      // in order
+  std::vector<std::string> steps_skipped;  // done before a restart
+  nlohmann::json state;                    // state.json as written
+};
+
+struct RunHooks {
+  // A line of progress ("advantage: step 1200/3000, loss 0.0021").
+  std::function<void(const std::string&)> progress = nullptr;
+  // Called after each step is recorded; returning an error stops the run there (tests
+  // use it to stand in for a crash).
+  std::function<Status(const std::string& step)> after_step = nullptr;
+};
+
+inline const std::vector<std::string>& RoundSteps() {
+  static const std::vector<std::string> steps = {"data",   "advantage", "labels",  "acbc",
+                                                 "policy", "tau_p",     "register"};
+  return steps;
+}
+
+// Runs (or resumes) round `round` of `config`.
+Result<RoundResult> RunRound(const BridgeConfig& config, uint32_t round, const RunHooks& hooks);
+
+// The registered models of a round, read back from the registry (lineage.json), e.g.
+// to plan the next round with them; NOT_FOUND if the round is not registered.
+Result<RoundResult> ReadRegistered(const BridgeConfig& config, uint32_t round);
+
+// The version id of a round's model: "<prefix>/r<r>/policy".
+std::string VersionId(const BridgeConfig& config, uint32_t round, bool policy);
+
+}  // namespace hilumi::trainer_bridge
+
+#endif  // HILUMI_TRAINER_BRIDGE_ROUND_RUNNER_H_
