@@ -10,9 +10,10 @@ target_link_libraries(hilumi_cli_lib
 hilumi_strict_warnings(hilumi_cli_lib)
 if(HILUMI_BUILD_TRANSPORT)
   target_sources(hilumi_cli_lib PRIVATE pool_commands.cc coordinator_commands.cc
-                                        station_commands.cc)
+                                        station_commands.cc bridge_commands.cc demo_command.cc
+                                        demo_report.cc)
   target_link_libraries(hilumi_cli_lib PUBLIC hilumi_inference hilumi_config hilumi_coordinator
-                                              hilumi_stations)
+                                              hilumi_stations hilumi_trainer_bridge)
   target_compile_definitions(hilumi_cli_lib PUBLIC HILUMI_WITH_TRANSPORT)
 endif()
 

@@ -46,6 +46,10 @@ void AddPoolCommands(CLI::App& root, Commands& out);
 void AddCoordinatorCommands(CLI::App& root, Commands& out);
 // station (built with the transport layer).
 void AddStationCommands(CLI::App& root, Commands& out);
+// trainer-bridge (built with the transport layer).
+void AddBridgeCommands(CLI::App& root, Commands& out);
+// demo (built with the transport layer).
+void AddDemoCommand(CLI::App& root, Commands& out);
 
 }  // namespace hilumi::cli
 

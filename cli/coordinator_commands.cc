@@ -17,6 +17,7 @@
 #include "hilumi/base/file_util.h"
 #include "hilumi/base/json.h"
 #include "hilumi/config/yaml.h"
+#include "hilumi/coordinator/admin_client.h"
 #include "hilumi/coordinator/coordinator.h"
 #include "hilumi/transport/request_reply.h"
 #include "hilumi/transport/topics.h"
@@ -215,27 +216,22 @@ class AdminSession {
       return InvalidArgumentError("no admin token: give --token or set HILUMI_ADMIN_TOKEN");
     }
     HILUMI_ASSIGN_OR_RETURN(session->participant_, JoinDomain(f.dds, "hilumi-admin"));
-    HILUMI_ASSIGN_OR_RETURN(session->requester_,
-                            (transport::Requester<msg::AdminCommand, msg::AdminReply>::Create(
-                                *session->participant_, {f.client, transport::topics::kAdminCommand,
-                                                         transport::topics::kAdminReply})));
+    HILUMI_ASSIGN_OR_RETURN(
+        session->client_,
+        co::AdminClient::Create(*session->participant_, f.client, f.coordinator, session->token_));
     return session;
   }
 
-  // Sends one verb and returns the result's JSON; waits at most --timeout-ms in all.
+  // Sends one verb and returns the result's JSON; waits at most --timeout-ms for the
+  // coordinator to be found and as long for its answer.
   Result<nlohmann::json> Call(const std::string& verb, nlohmann::json args) {
-    args["token"] = token_;
-    const auto budget = std::chrono::milliseconds(f_.timeout_ms);
-    if (!requester_->WaitForServer(f_.coordinator, budget)) {
-      return UnavailableError("no coordinator '" + f_.coordinator + "' answered within " +
-                              std::to_string(f_.timeout_ms) + " ms on " + f_.dds.dds + " domain " +
+    auto r = client_->Call(verb, std::move(args), std::chrono::milliseconds(f_.timeout_ms));
+    if (!r.ok() && r.status().code() == StatusCode::kUnavailable &&
+        r.status().message().rfind("no coordinator", 0) == 0) {
+      return UnavailableError(r.status().message() + " on " + f_.dds.dds + " domain " +
                               std::to_string(f_.dds.domain));
     }
-    msg::AdminCommand c;
-    c.verb(verb);
-    c.args_json(args.dump());
-    HILUMI_ASSIGN_OR_RETURN(msg::AdminReply reply, requester_->Call(c, f_.coordinator, budget));
-    return ParseJson(reply.result_json(), "the coordinator's reply");
+    return r;
   }
 
  private:
@@ -243,7 +239,7 @@ class AdminSession {
   const AdminFlags& f_;
   std::string token_;
   std::unique_ptr<transport::Participant> participant_;
-  std::unique_ptr<transport::Requester<msg::AdminCommand, msg::AdminReply>> requester_;
+  std::unique_ptr<co::AdminClient> client_;
 };
 
 // Sends one verb on a connection of its own.

@@ -24,10 +24,6 @@ struct Planned {
 // --help so the shape of the system is visible, and they refuse to run:
 // no placeholder output.
 const std::vector<Planned> kPlanned = {
-    {"demo", "run the local multi-site demo (stations, servers, coordinator, trainer bridge)",
-     "the demo issue"},
-    {"trainer-bridge", "turn a ready round into models: Mix, tau_A, kappa_r labels, ACBC",
-     "the trainer bridge issue"},
     {"loadtest", "many simulated stations against the server pool, with a results table",
      "the load-test issue"},
 };
@@ -105,6 +101,8 @@ int main(int argc, char** argv) {
   hilumi::cli::AddPoolCommands(app, commands);
   hilumi::cli::AddCoordinatorCommands(app, commands);
   hilumi::cli::AddStationCommands(app, commands);
+  hilumi::cli::AddBridgeCommands(app, commands);
+  hilumi::cli::AddDemoCommand(app, commands);
 #endif
 
   std::vector<CLI::App*> planned;

@@ -13,6 +13,7 @@
 #include "hilumi/models/reference_policy.h"
 #include "hilumi/sim/episodes.h"
 #include "progress.h"
+#include "reference_eval.h"
 
 namespace hilumi::cli {
 namespace {
@@ -260,15 +261,7 @@ int RunEval(const EvalArgs& a) {
   options.max_frames = a.max_frames;
   options.execute_steps = a.execute_steps;
   // Inference always uses the positive advantage tag (SPEC, ACBC).
-  sim::ChunkPolicy run =
-      [&](const sim::SimObservation& obs) -> Result<std::vector<dataset::PoseVector>> {
-    HILUMI_ASSIGN_OR_RETURN(Eigen::VectorXd f,
-                            models::ObservationFeatures(obs.wrist_jpeg, obs.third_jpeg, obs.qpos));
-    HILUMI_ASSIGN_OR_RETURN(
-        auto chunks, policy->Sample(f, obs.qpos, models::TaggedPromptText(obs.prompt, true), 1,
-                                    a.seed * 1000003u + static_cast<uint64_t>(obs.frame)));
-    return chunks.front();
-  };
+  const sim::ChunkPolicy run = ReferenceChunkPolicy(*policy, a.seed);
   Progress progress("sim eval", a.episodes, "episodes");
   size_t successes = 0;
   auto report = sim::EvaluatePolicy(run, options, [&](size_t i, const sim::EpisodeOutcome& o) {

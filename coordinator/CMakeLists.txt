@@ -15,7 +15,8 @@ hilumi_strict_warnings(hilumi_coordinator)
 
 if(HILUMI_BUILD_TRANSPORT)
   pkg_check_modules(CPP_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
-  target_sources(hilumi_coordinator PRIVATE src/coordinator.cc src/dashboard.cc src/fleet.cc)
+  target_sources(hilumi_coordinator PRIVATE src/coordinator.cc src/dashboard.cc src/fleet.cc
+                                            src/admin_client.cc)
   target_link_libraries(hilumi_coordinator PUBLIC hilumi_transport hilumi_msg
                         PRIVATE hilumi_inference hilumi_metrics nlohmann_json::nlohmann_json
                                 PkgConfig::CPP_HTTPLIB)

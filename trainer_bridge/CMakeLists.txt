@@ -11,6 +11,11 @@ target_link_libraries(hilumi_trainer_bridge
   PUBLIC hilumi_base hilumi_math hilumi_models nlohmann_json::nlohmann_json
   PRIVATE hilumi_config hilumi_dataset)
 hilumi_strict_warnings(hilumi_trainer_bridge)
+if(HILUMI_BUILD_TRANSPORT)
+  target_sources(hilumi_trainer_bridge PRIVATE src/service.cc)
+  target_link_libraries(hilumi_trainer_bridge PUBLIC hilumi_transport hilumi_msg
+                        PRIVATE hilumi_coordinator)
+endif()
 
 if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_trainer_bridge_test

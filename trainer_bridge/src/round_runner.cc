@@ -211,11 +211,18 @@ class Runner {
     HILUMI_ASSIGN_OR_RETURN(RoundState st, RoundState::Open(c_, round_));
     state_.emplace(std::move(st));
     if (round_ > 0) {
-      auto prev = ReadRegistered(c_, round_ - 1);
+      // theta_{r-1}, psi_{r-1}: the newest registered round below r (a round the admin
+      // aborted has no models; its data is not in the unions either).
+      Result<RoundResult> prev = NotFoundError("");
+      for (uint32_t j = round_; j-- > 0;) {
+        prev = ReadRegistered(c_, j);
+        if (prev.ok() || prev.status().code() != StatusCode::kNotFound) break;
+      }
       if (!prev.ok()) {
         return prev.status().WithContext("round " + std::to_string(round_) +
-                                         " continues from round " + std::to_string(round_ - 1));
+                                         " continues from the newest registered round");
       }
+      previous_round_ = prev->round;
       previous_.policy = prev->policy;
       previous_.advantage = prev->advantage;
       previous_.state_tau_a =
@@ -535,7 +542,7 @@ class Runner {
     std::string how;
     if (round_ > 0) {
       tau_p = previous_.state_tau_p;
-      how = "carried from round " + std::to_string(round_ - 1);
+      how = "carried from round " + std::to_string(previous_round_);
     } else if (c_.fixed_tau_p > 0) {
       tau_p[c_.task] = c_.fixed_tau_p;
       how = "fixed in the configuration";
@@ -604,7 +611,7 @@ class Runner {
           {"version", VersionId(c_, round_, policy)},
           {"uri", dst},
           {"sha256", sha},
-          {"parent_version", round_ == 0 ? "" : VersionId(c_, round_ - 1, policy)},
+          {"parent_version", round_ == 0 ? "" : VersionId(c_, previous_round_, policy)},
           {"parent_sha256",
            round_ == 0 ? "" : (policy ? previous_.policy.sha256 : previous_.advantage.sha256)}};
       if (policy) {
@@ -630,6 +637,7 @@ class Runner {
 
   const BridgeConfig& c_;
   const uint32_t round_;
+  uint32_t previous_round_ = 0;
   const RunHooks& hooks_;
   std::optional<RoundState> state_;
   std::unique_ptr<RoundData> data_;

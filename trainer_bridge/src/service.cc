@@ -5,7 +5,6 @@
 #include <thread>
 
 #include "hilumi/coordinator/admin_client.h"
-#include "hilumi/msg/status.h"
 #include "hilumi/transport/core.h"
 #include "hilumi/transport/topics.h"
 
@@ -139,11 +138,11 @@ class Service {
     if (o_.on_registered) o_.on_registered(*result);
     // Done is reported until the coordinator has it (it may be restarting).
     for (int attempt = 0; !stop_.load(); ++attempt) {
-      auto done = admin_->Call("round.done",
-                               {{"round", round},
-                                {"cause", "registered " + result->policy.version + " and " +
-                                              result->advantage.version}},
-                               o_.admin_budget);
+      auto done = admin_->Call(
+          "round.done",
+          {{"round", round},
+           {"cause", "registered " + result->policy.version + " and " + result->advantage.version}},
+          o_.admin_budget);
       if (done.ok()) {
         Log(tag + ": done");
         return;

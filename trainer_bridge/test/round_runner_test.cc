@@ -186,7 +186,7 @@ TEST_F(RoundRunnerTest, RoundOneNeedsRoundZeroRegistered) {
   auto r = RunRound(c_, 1, {});
   ASSERT_FALSE(r.ok());
   EXPECT_EQ(r.status().code(), StatusCode::kNotFound);
-  EXPECT_NE(r.status().message().find("round 0 is not registered"), std::string::npos);
+  EXPECT_NE(r.status().message().find("newest registered round"), std::string::npos);
 }
 
 // An external trainer: python stands in for openpi's scripts. The advantage command writes
