@@ -26,7 +26,7 @@ for group in score sim dataset train-reference query; do
       fail "the --help line of '$group' does not mention '$sub': $line"
   done
 done
-for sub in demo station trainer-bridge loadtest; do  # each needs arguments or is unbuilt
+for sub in station trainer-bridge loadtest; do  # each needs arguments or is unbuilt
   out=$("$bin" "$sub" 2>/dev/null); rc=$?
   [ $rc -eq 2 ] || fail "'hilumi $sub' exited $rc, expected 2"
   [ -z "$out" ] || fail "'hilumi $sub' printed on stdout: $out"

@@ -915,6 +915,27 @@ TEST_F(CoordinatorTest, AdminCommandsOverDdsNeedTheTokenAndDriveARound) {
   EXPECT_NE(unknown.status().message().find("unknown admin verb 'round.dance'"), std::string::npos);
   auto abort_no_cause = call("round.abort", {{"token", "s3cret"}, {"round", round}});
   EXPECT_FALSE(abort_no_cause.ok());
+  // The trainer bridge's verbs move only a ready round on (the demo's integration test runs
+  // ready -> training -> done): a paused round is refused, and round.ready needs a cause and
+  // a training round, never a way around the coordinator's own sealing.
+  auto training = call("round.training", {{"token", "s3cret"}, {"round", round}});
+  ASSERT_FALSE(training.ok());
+  EXPECT_NE(training.status().message().find("is paused; it cannot become training"),
+            std::string::npos)
+      << training.status().message();
+  auto done = call("round.done", {{"token", "s3cret"}, {"round", round}});
+  EXPECT_FALSE(done.ok());
+  auto ready_no_cause = call("round.ready", {{"token", "s3cret"}, {"round", round}});
+  ASSERT_FALSE(ready_no_cause.ok());
+  EXPECT_NE(ready_no_cause.status().message().find("needs a cause"), std::string::npos);
+  auto ready = call("round.ready", {{"token", "s3cret"}, {"round", round}, {"cause", "x"}});
+  ASSERT_FALSE(ready.ok());
+  EXPECT_NE(ready.status().message().find("round.ready only hands a training round back"),
+            std::string::npos)
+      << ready.status().message();
+  auto after = call("round.status", {{"token", "s3cret"}, {"round", round}});
+  ASSERT_TRUE(after.ok());
+  EXPECT_EQ((*after)["phase"], "paused");
 }
 
 }  // namespace

@@ -11,8 +11,8 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 targets=(hilumi_base_test hilumi_config_test hilumi_metrics_test hilumi_math_test
          hilumi_transport_test hilumi_dataset_test hilumi-episode-reader hilumi_inference_test
-         hilumi_coordinator_test hilumi_stations_test)
-labels='unit:hilumi_(base|config|metrics|math|transport|dataset|inference|coordinator|stations)_test'
+         hilumi_coordinator_test hilumi_stations_test hilumi_trainer_bridge_test)
+labels='unit:hilumi_(base|config|metrics|math|transport|dataset|inference|coordinator|stations|trainer_bridge)_test'
 supp="$PWD/tests/sanitizers/tsan.supp"
 for preset in "${@:-asan tsan}"; do
   for p in $preset; do
