@@ -366,10 +366,15 @@ Result<nlohmann::json> RunSeed(const DemoFlags& f, uint32_t seed, const std::str
   // ES as the stations report it (station_status, about once a second per station).
   std::mutex es_mutex;
   nlohmann::json es = nlohmann::json::array();
+  std::map<std::string, double> last_es;
   transport::SubscriberCallbacks<msg::StationStatus> cb;
   cb.on_sample = [&](const msg::StationStatus& s, const transport::SampleInfo&) {
     if (!std::isfinite(s.last_energy_score()) || s.round() == 0) return;
     std::lock_guard<std::mutex> lock(es_mutex);
+    // A station repeats its latest ES in every status; keep the new values only.
+    double& last = last_es[s.station_key()];
+    if (last == s.last_energy_score()) return;
+    last = s.last_energy_score();
     if (es.size() < 200000) {
       es.push_back({Since(t0), s.station_key(), s.round(), s.last_energy_score()});
     }

@@ -102,8 +102,8 @@ std::string Chart(const std::string& title, const std::string& xlabel, const std
   auto Y = [&](double y) { return h - b - (y - y0) / (y1 - y0) * (h - t - b); };
   std::string s = "<svg xmlns='http://www.w3.org/2000/svg' width='" + Fmt("%.0f", w) +
                   "' height='" + Fmt("%.0f", h) + "' font-family='sans-serif' font-size='11'>";
-  s += "<text x='" + Fmt("%.0f", w / 2 - 60) + "' y='18' font-size='13' font-weight='bold'>" +
-       Esc(title) + "</text>";
+  s += "<text x='" + Fmt("%.0f", l) + "' y='18' font-size='13' font-weight='bold'>" + Esc(title) +
+       "</text>";
   s += "<line x1='" + Fmt("%.1f", l) + "' y1='" + Fmt("%.1f", h - b) + "' x2='" +
        Fmt("%.1f", w - r) + "' y2='" + Fmt("%.1f", h - b) + "' stroke='black'/>";
   s += "<line x1='" + Fmt("%.1f", l) + "' y1='" + Fmt("%.1f", t) + "' x2='" + Fmt("%.1f", l) +
