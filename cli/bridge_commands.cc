@@ -61,7 +61,9 @@ int RunBridge(const BridgeFlags& f) {
       const timespec every{0, 200 * 1000000L};
       const int sig = sigtimedwait(&stop_signals, nullptr, &every);
       if (sig == SIGINT || sig == SIGTERM) {
-        LogLine("stopping (a round being trained stops with it and resumes at the next start)");
+        LogLine(
+            "stopping: a round being trained stops before its next step (an external "
+            "trainer's command is stopped) and resumes at the next start");
         stop = true;
       }
     }

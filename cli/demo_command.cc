@@ -5,7 +5,7 @@
 // every round's policy in closed loop and writes report.json and index.html.
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -37,8 +37,6 @@
 #include "hilumi/trainer_bridge/round_runner.h"
 #include "hilumi/transport/topics.h"
 #include "reference_eval.h"
-
-extern char** environ;
 
 namespace hilumi::cli {
 namespace {
@@ -88,30 +86,35 @@ class Processes {
   explicit Processes(std::string log_dir) : log_dir_(std::move(log_dir)) {}
   ~Processes() { StopAll(); }
 
+  // fork + exec rather than posix_spawn, so that each child gets PR_SET_PDEATHSIG: if the
+  // demo dies however it dies (SIGKILL included), its children get SIGTERM.
   Status Start(const std::string& name, const std::vector<std::string>& args) {
     const std::string log = log_dir_ + "/" + name + ".log";
-    posix_spawn_file_actions_t files;
-    posix_spawn_file_actions_init(&files);
-    posix_spawn_file_actions_addopen(&files, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
-    posix_spawn_file_actions_addopen(&files, STDOUT_FILENO, log.c_str(),
-                                     O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_adddup2(&files, STDOUT_FILENO, STDERR_FILENO);
-    posix_spawnattr_t attr;
-    posix_spawnattr_init(&attr);
-    sigset_t none;
-    sigemptyset(&none);
-    posix_spawnattr_setsigmask(&attr, &none);
-    posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK);
     std::vector<std::string> all = {self_};
     all.insert(all.end(), args.begin(), args.end());
     std::vector<char*> argv;
     for (auto& a : all) argv.push_back(a.data());
     argv.push_back(nullptr);
-    pid_t pid = -1;
-    const int rc = posix_spawn(&pid, self_.c_str(), &files, &attr, argv.data(), environ);
-    posix_spawn_file_actions_destroy(&files);
-    posix_spawnattr_destroy(&attr);
-    if (rc != 0) return ErrnoStatus(rc, "start " + name);
+    const pid_t parent = ::getpid();
+    const pid_t pid = ::fork();
+    if (pid < 0) return ErrnoStatus(errno, "start " + name);
+    if (pid == 0) {
+      ::prctl(PR_SET_PDEATHSIG, SIGTERM);
+      if (::getppid() != parent) ::_exit(127);  // the demo died before prctl
+      sigset_t none;
+      sigemptyset(&none);
+      ::sigprocmask(SIG_SETMASK, &none, nullptr);
+      ::signal(SIGINT, SIG_DFL);
+      ::signal(SIGTERM, SIG_DFL);
+      const int in = ::open("/dev/null", O_RDONLY);
+      const int out = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      if (in < 0 || out < 0) ::_exit(127);
+      ::dup2(in, STDIN_FILENO);
+      ::dup2(out, STDOUT_FILENO);
+      ::dup2(out, STDERR_FILENO);
+      ::execv(self_.c_str(), argv.data());
+      ::_exit(127);
+    }
     children_.push_back({name, pid, log});
     return Status::Ok();
   }
@@ -341,7 +344,9 @@ Result<nlohmann::json> RunSeed(const DemoFlags& f, uint32_t seed, const std::str
   bc.version_prefix = "demo";
 
   Processes procs(dir + "/logs");
-  const std::vector<std::string> dds = {"--dds", f.dds.dds, "--domain", std::to_string(domain)};
+  std::vector<std::string> dds = {"--dds", f.dds.dds, "--domain", std::to_string(domain)};
+  for (const auto& i : f.dds.interfaces) dds.insert(dds.end(), {"--interface", i});
+  for (const auto& p : f.dds.peers) dds.insert(dds.end(), {"--peer", p});
   auto with = [&](std::vector<std::string> a) {
     a.insert(a.end(), dds.begin(), dds.end());
     return a;
@@ -438,7 +443,10 @@ Result<nlohmann::json> RunSeed(const DemoFlags& f, uint32_t seed, const std::str
                            {"tau_a", prev.advantage.tau_a},
                            {"policy_version", prev.policy.version},
                            {"advantage_version", prev.advantage.version},
-                           {"lease_frames", std::max<uint32_t>(2, f.budget / 8)},
+                           // A quarter of B: two stations of a site can record at once,
+                           // and a lease (60 frames at B = 240) holds a segment up to the
+                           // end of its subtask more often than not.
+                           {"lease_frames", std::max<uint32_t>(2, f.budget / 4)},
                            {"lease_ttl_ms", 60000},
                            {"rebalance_after_ms", 20000}};
     HILUMI_ASSIGN_OR_RETURN(nlohmann::json planned, admin->Call("round.plan", plan, 10s));
@@ -574,7 +582,12 @@ int RunDemo(const DemoFlags& f) {
                            {"compare_sft", f.compare_sft},
                            {"seeds", nlohmann::json::array()}};
   for (uint32_t s = 1; s <= f.seeds; ++s) {
-    auto r = RunSeed(f, s, fs::absolute(f.out).string() + "/seed-" + std::to_string(s), domain);
+    Result<nlohmann::json> r = InternalError("not run");
+    try {
+      r = RunSeed(f, s, fs::absolute(f.out).string() + "/seed-" + std::to_string(s), domain);
+    } catch (const std::exception& e) {  // e.g. a report field of an unexpected type
+      r = InternalError(std::string("unexpected: ") + e.what());
+    }
     if (!r.ok()) {
       return Fail("demo", r.status().WithContext("seed " + std::to_string(s)));
     }
@@ -608,8 +621,12 @@ void AddDemoCommand(CLI::App& root, Commands& out) {
       "DIR/report.json and DIR/index.html.");
   app->add_option("--out,-o", f->out, "output directory (an earlier demo's is replaced)")
       ->capture_default_str();
-  app->add_option("--rounds", f->rounds, "rounds after round 0")->capture_default_str();
-  app->add_option("--budget", f->budget, "B: frames per stream and round")->capture_default_str();
+  app->add_option("--rounds", f->rounds, "rounds after round 0")
+      ->check(CLI::Range(1, 10))
+      ->capture_default_str();
+  app->add_option("--budget", f->budget, "B: frames per stream and round (>= 4)")
+      ->check(CLI::Range(4, 1000000))
+      ->capture_default_str();
   app->add_flag("--compare-sft", f->compare_sft,
                 "also run plain SFT collection (whole demonstrations, no triggers, no advantage "
                 "labels) with the same B per round, and compare");

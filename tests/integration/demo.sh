@@ -12,7 +12,7 @@ cd "$work"
   --domain 136 > demo.log 2>&1 || { tail -40 demo.log; for f in out/seed-1/logs/*.log; do echo "== $f"; tail -20 "$f"; done; exit 1; }
 tail -8 demo.log
 /usr/bin/python3 "$here/check_demo.py" out 1 60 1
-# A second run replaces the first demo's directory; any other directory is refused.
+# A directory that is not an earlier demo's is refused and left as it was.
 mkdir -p other && touch other/keep
 if "$bin" demo --out other --rounds 1 --budget 60 --domain 136 > refused.log 2>&1; then
   echo "FAIL: demo ran into a directory that is not a demo's"; exit 1

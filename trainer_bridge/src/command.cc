@@ -122,29 +122,44 @@ Result<CommandOutcome> RunCommand(const std::string& command, const std::string&
   const auto start = std::chrono::steady_clock::now();
   CommandOutcome out;
   int status = 0;
+  bool reaped = false;
   bool terminated = false;
   std::chrono::steady_clock::time_point term_at;
+  // Until the shell is reaped and nothing is left in its process group: a timeout or a
+  // cancel sends the group SIGTERM and, 10 s later, SIGKILL; whatever the command left
+  // running in its group when it exited is stopped the same way.
   while (true) {
-    const pid_t w = ::waitpid(pid, &status, WNOHANG);
-    if (w == pid) break;
-    if (w < 0 && errno != EINTR) {
-      ::close(log);
-      return ErrnoStatus(errno, "wait for the trainer command");
+    if (!reaped) {
+      const pid_t w = ::waitpid(pid, &status, WNOHANG);
+      if (w == pid) {
+        reaped = true;
+        out.seconds =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      } else if (w < 0 && errno != EINTR) {
+        ::close(log);
+        ::kill(-pid, SIGKILL);
+        return ErrnoStatus(errno, "wait for the trainer command");
+      }
     }
+    const bool group_left = ::kill(-pid, 0) == 0;
+    if (reaped && !group_left) break;
     const auto now = std::chrono::steady_clock::now();
+    // A member that is only a zombie nobody reaps (an orphan under a PID 1 that does not
+    // reap) still counts as present; 5 s after SIGKILL the group is taken for gone.
+    if (reaped && terminated && now - term_at >= std::chrono::seconds(15)) break;
     const bool stop =
         (cancel != nullptr && cancel->load()) || now - start >= std::chrono::seconds(time_limit_s);
-    if (stop && !terminated) {
-      out.timed_out = true;
+    if ((stop || reaped) && !terminated) {
+      out.timed_out = !reaped;
       terminated = true;
       term_at = now;
+      if (reaped) AppendLine(log, "# the command exited; stopping what it left running");
       ::kill(-pid, SIGTERM);
     } else if (terminated && now - term_at >= std::chrono::seconds(10)) {
       ::kill(-pid, SIGKILL);
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
-  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   if (WIFEXITED(status)) out.exit_code = WEXITSTATUS(status);
   if (WIFSIGNALED(status)) out.signal = WTERMSIG(status);
   char footer[160];

@@ -27,8 +27,8 @@ Status ValidateBridgeConfig(const BridgeConfig& c) {
     return InvalidArgumentError("training.alpha must be in [0, 1]");
   if (!(c.eta > 0.0 && c.eta <= 1.0)) return InvalidArgumentError("training.eta must be in (0, 1]");
   if (c.horizon_k < 1) return InvalidArgumentError("training.horizon_k must be >= 1");
-  if (!(c.tau_p_quantile > 0.0 && c.tau_p_quantile <= 1.0)) {
-    return InvalidArgumentError("training.tau_p_quantile must be in (0, 1]");
+  if (!(c.tau_p_quantile > 0.0 && c.tau_p_quantile < 1.0)) {
+    return InvalidArgumentError("training.tau_p_quantile must be in (0, 1)");
   }
   if (!(c.fixed_tau_p >= 0.0)) return InvalidArgumentError("training.tau_p must be >= 0");
   if (c.positive_tag.empty() || c.negative_tag.empty() || c.positive_tag == c.negative_tag) {
@@ -46,6 +46,12 @@ Status ValidateBridgeConfig(const BridgeConfig& c) {
   } else {
     if (c.command.advantage.empty() || c.command.policy.empty()) {
       return InvalidArgumentError("trainer.command needs both advantage and policy commands");
+    }
+    if (!(c.fixed_tau_p > 0.0)) {
+      return InvalidArgumentError(
+          "training.tau_p is required with trainer.kind command: the bridge cannot calibrate "
+          "tau_P without the policy in its process (use `hilumi score calibrate` or the "
+          "openpi server's ES on held-out base data)");
     }
     if (c.command.time_limit_s < 1) {
       return InvalidArgumentError("trainer.command.time_limit_s must be >= 1");

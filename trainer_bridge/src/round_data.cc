@@ -157,26 +157,6 @@ Result<nlohmann::json> MixManifest(const std::vector<const EpisodeData*>& fresh,
   return out;
 }
 
-Result<ManifestSampler> ManifestSampler::FromManifest(const nlohmann::json& manifest,
-                                                      uint64_t seed) {
-  std::vector<double> p;
-  for (const char* set : {"new", "history"}) {
-    if (!manifest.contains(set) || !manifest[set].contains("episodes")) {
-      return InvalidArgumentError(std::string("Mix manifest: no ") + set + ".episodes");
-    }
-    for (const auto& e : manifest[set]["episodes"]) p.push_back(e.at("probability").get<double>());
-  }
-  double total = 0;
-  for (double x : p) total += x;
-  if (p.empty() || !(std::abs(total - 1.0) < 1e-9)) {
-    return InvalidArgumentError("Mix manifest: probabilities sum to " + std::to_string(total));
-  }
-  ManifestSampler s;
-  s.dist_ = std::discrete_distribution<size_t>(p.begin(), p.end());
-  s.engine_.seed(seed);
-  return s;
-}
-
 std::string PromptWithTag(const std::string& instruction, const std::string& tag) {
   return instruction + " " + tag;
 }

@@ -105,6 +105,19 @@ class RoundState {
   }
   const nlohmann::json& Step(const std::string& step) const { return state_["steps"][step]; }
 
+  // Records the run's inputs; a different record from an earlier run forgets every step.
+  // Returns whether the steps were forgotten.
+  Result<bool> SetInputs(const nlohmann::json& inputs) {
+    const bool changed =
+        state_.contains("inputs") && state_["inputs"] != inputs && !state_["steps"].empty();
+    if (changed) state_["steps"] = nlohmann::json::object();
+    if (!state_.contains("inputs") || state_["inputs"] != inputs) {
+      state_["inputs"] = inputs;
+      HILUMI_RETURN_IF_ERROR(WriteFileAtomically(path_, state_.dump(2) + "\n"));
+    }
+    return changed;
+  }
+
   // Records `step` with `record` (its "files": {path: sha256} are checked on resume) and
   // forgets every later step, whose inputs this one just made again.
   Status Record(const std::string& step, nlohmann::json record) {
@@ -213,11 +226,7 @@ class Runner {
     if (round_ > 0) {
       // theta_{r-1}, psi_{r-1}: the newest registered round below r (a round the admin
       // aborted has no models; its data is not in the unions either).
-      Result<RoundResult> prev = NotFoundError("");
-      for (uint32_t j = round_; j-- > 0;) {
-        prev = ReadRegistered(c_, j);
-        if (prev.ok() || prev.status().code() != StatusCode::kNotFound) break;
-      }
+      auto prev = NewestRegistered(c_, round_);
       if (!prev.ok()) {
         return prev.status().WithContext("round " + std::to_string(round_) +
                                          " continues from the newest registered round");
@@ -230,10 +239,20 @@ class Runner {
       previous_.state_tau_p =
           prev->state["policy"].value("tau_p_by_task", nlohmann::json::object());
     }
+    HILUMI_ASSIGN_OR_RETURN(const nlohmann::json inputs, Inputs());
+    HILUMI_ASSIGN_OR_RETURN(const bool changed, state_->SetInputs(inputs));
+    if (changed) {
+      Say("inputs changed since the recorded run (configuration, data or parent models): "
+          "starting the round over");
+    }
     RoundResult result;
     result.round = round_;
     bool redo = false;  // once one step runs again, every later one does
     for (const std::string& step : RoundSteps()) {
+      if (hooks_.cancel != nullptr && hooks_.cancel->load()) {
+        return UnavailableError("round " + std::to_string(round_) + " stopped before step " + step +
+                                "; it resumes at the next run");
+      }
       if (!redo && state_->Done(step)) {
         result.steps_skipped.push_back(step);
         continue;
@@ -257,6 +276,44 @@ class Runner {
  private:
   void Say(const std::string& line) {
     if (hooks_.progress) hooks_.progress("round " + std::to_string(round_) + " " + line);
+  }
+
+  // What the steps' results depend on besides their own files (see the header).
+  Result<nlohmann::json> Inputs() const {
+    auto sha_or_empty = [](const std::string& path) -> std::string {
+      if (path.empty() || !fs::exists(path)) return "";
+      auto sha = Sha256File(path);
+      return sha.ok() ? *sha : "";
+    };
+    nlohmann::json j = {
+        {"task", c_.task},
+        {"alpha", c_.alpha},
+        {"eta", c_.eta},
+        {"horizon_k", c_.horizon_k},
+        {"seed", c_.seed},
+        {"plain_bc", c_.plain_bc},
+        {"tags", {c_.positive_tag, c_.negative_tag}},
+        {"tau_p", {c_.fixed_tau_p, c_.tau_p_quantile}},
+        {"kind", c_.kind == TrainerKind::kCommand ? "command" : "reference"},
+        {"advantage",
+         {c_.advantage.steps, c_.advantage.batch, c_.advantage.learning_rate,
+          c_.advantage.weight_decay, c_.advantage.hidden}},
+        {"policy",
+         {c_.policy.chunk_length, c_.policy.max_index, c_.policy.neighbours,
+          c_.policy.other_label_weight, c_.policy.colour_weight, c_.policy.thumbnail_weight,
+          c_.policy.proprio_weight}},
+        {"command",
+         {c_.command.advantage, c_.command.policy, c_.command.policy_lr, c_.command.advantage_lr,
+          c_.command.warmup_steps, c_.command.batch, c_.command.weight_decay, c_.command.steps}},
+        {"base_manifest", sha_or_empty(c_.base_data + "/manifest.json")},
+        {"heldout_manifest",
+         c_.heldout_data.empty() ? "" : sha_or_empty(c_.heldout_data + "/manifest.json")},
+        {"round_json", round_ == 0 ? ""
+                                   : sha_or_empty((fs::path(c_.coordinator_data) / "rounds" /
+                                                   std::to_string(round_) / "round.json")
+                                                      .string())},
+        {"parent", {previous_.policy.sha256, previous_.advantage.sha256}}};
+    return j;
   }
 
   Status EnsureData() {
@@ -320,7 +377,8 @@ class Runner {
     HILUMI_ASSIGN_OR_RETURN(std::string cmd, ExpandTemplate(tmpl, Values(policy)));
     const std::string log = state_->File(policy ? "policy.log" : "advantage.log");
     Say(std::string(policy ? "policy" : "advantage") + ": running the trainer command, log " + log);
-    HILUMI_ASSIGN_OR_RETURN(CommandOutcome o, RunCommand(cmd, log, c_.command.time_limit_s));
+    HILUMI_ASSIGN_OR_RETURN(CommandOutcome o,
+                            RunCommand(cmd, log, c_.command.time_limit_s, hooks_.cancel));
     return nlohmann::json{{"command", cmd}, {"log", log}, {"command_seconds", o.seconds}};
   }
 
@@ -573,10 +631,13 @@ class Runner {
                       t.task.c_str(), t.tau_p, c_.tau_p_quantile, t.frames, t.episodes, t.median);
         Say(line);
       }
-      how = "the " + std::to_string(c_.tau_p_quantile) + " quantile of ES over held-out base data";
+      char q[32];
+      std::snprintf(q, sizeof q, "%g", c_.tau_p_quantile);
+      how = std::string("the ") + q + " quantile of ES over held-out base data (" +
+            c_.heldout_data + ")";
       return nlohmann::json{{"tau_p_by_task", tau_p}, {"how", how}, {"detail", detail}};
     } else {
-      how = "not calibrated (no heldout_data, no tau_p in the configuration)";
+      how = "not calibrated (no heldout_data and no training.tau_p)";
     }
     return nlohmann::json{{"tau_p_by_task", tau_p}, {"how", how}};
   }
@@ -600,12 +661,21 @@ class Runner {
       const std::string src = step["model"].get<std::string>();
       const std::string ext = fs::path(src).extension().string();
       const std::string dst = dir + "/" + (policy ? "policy" : "advantage") + ext;
-      HILUMI_ASSIGN_OR_RETURN(std::string bytes, ReadFileBytes(src, size_t{4} << 30));
-      const std::string sha = Sha256Hex(bytes);
+      if (!fs::is_regular_file(src)) {
+        return FailedPreconditionError(src +
+                                       " is not a file: the trainer's {out} must be one "
+                                       "file (pack a checkpoint directory, e.g. with tar)");
+      }
+      // Copied (not read into memory: checkpoints run to gigabytes), checked, then renamed.
+      const std::string tmp = dst + ".partial";
+      fs::copy_file(src, tmp, fs::copy_options::overwrite_existing, ec);
+      if (ec) return UnavailableError("cannot copy " + src + " to " + tmp + ": " + ec.message());
+      HILUMI_ASSIGN_OR_RETURN(const std::string sha, Sha256File(tmp));
       if (sha != step["files"][src].get<std::string>()) {
+        fs::remove(tmp, ec);
         return DataLossError(src + " changed since it was trained (SHA-256 differs)");
       }
-      HILUMI_RETURN_IF_ERROR(WriteFileAtomically(dst, bytes));
+      HILUMI_RETURN_IF_ERROR(CommitFile(tmp, dst));
       files[dst] = sha;
       nlohmann::json m = {
           {"version", VersionId(c_, round_, policy)},
@@ -681,6 +751,35 @@ Result<RoundResult> ReadRegistered(const BridgeConfig& config, uint32_t round) {
   }
   r.state = j;
   return r;
+}
+
+Result<RoundResult> NewestRegistered(const BridgeConfig& config, uint32_t below) {
+  const fs::path dir = fs::path(RegistryDir(config, 0)).parent_path();
+  std::error_code ec;
+  int64_t best = -1;
+  for (const auto& entry : fs::directory_iterator(dir, ec)) {
+    const std::string name = entry.path().filename().string();
+    if (name.size() < 2 || name[0] != 'r' ||
+        name.find_first_not_of("0123456789", 1) != std::string::npos || name.size() > 10) {
+      continue;
+    }
+    const int64_t r = std::stoll(name.substr(1));
+    if (r < below && r > best && fs::exists(entry.path() / "lineage.json")) best = r;
+  }
+  if (best < 0) {
+    return NotFoundError("no round below " + std::to_string(below) + " is registered in " +
+                         dir.string() + " (round 0 is not registered)");
+  }
+  return ReadRegistered(config, static_cast<uint32_t>(best));
+}
+
+Status WithdrawRegistered(const BridgeConfig& config, uint32_t round, const std::string& why) {
+  const std::string dir = RegistryDir(config, round);
+  HILUMI_RETURN_IF_ERROR(WriteFileAtomically(dir + "/withdrawn.txt", why + "\n"));
+  std::error_code ec;
+  fs::rename(dir + "/lineage.json", dir + "/lineage.withdrawn.json", ec);
+  if (ec) return UnavailableError("cannot withdraw " + dir + ": " + ec.message());
+  return Status::Ok();
 }
 
 Result<RoundResult> RunRound(const BridgeConfig& config, uint32_t round, const RunHooks& hooks) {

@@ -1,5 +1,6 @@
 #include "hilumi/trainer_bridge/service.h"
 
+#include <cstdint>
 #include <cstdio>
 #include <map>
 #include <thread>
@@ -46,17 +47,13 @@ class Service {
       Log("round 0: training psi_0 and theta_0 on D_0 (" + c_.base_data + ")");
       RunHooks hooks;
       hooks.progress = o_.log;
+      hooks.cancel = &stop_;
       r0 = RunRound(c_, 0, hooks);
       if (!r0.ok()) return r0.status().WithContext("round 0");
       if (o_.on_registered) o_.on_registered(*r0);
     }
     // Announce the newest registered round (late servers learn it from the history).
-    RoundResult newest = *r0;
-    for (uint32_t r = 1;; ++r) {
-      auto next = ReadRegistered(c_, r);
-      if (!next.ok()) break;
-      newest = *next;
-    }
+    HILUMI_ASSIGN_OR_RETURN(RoundResult newest, NewestRegistered(c_, UINT32_MAX));
     HILUMI_RETURN_IF_ERROR(Announce(newest));
     while (!stop_.load()) {
       Poll();
@@ -118,7 +115,13 @@ class Service {
     }
     RunHooks hooks;
     hooks.progress = o_.log;
+    hooks.cancel = &stop_;
     auto result = RunRound(c_, round, hooks);
+    if (!result.ok() && stop_.load()) {
+      Log(tag + ": stopped; it stays training and resumes at the next start (" +
+          result.status().message() + ")");
+      return;
+    }
     if (!result.ok()) {
       const std::string cause = "training failed: " + result.status().message();
       Log(tag + ": " + cause + "; handing it back, next try in " +
@@ -134,10 +137,20 @@ class Service {
       for (const auto& s : result->steps_skipped) skipped += (skipped.empty() ? "" : ", ") + s;
       Log(tag + ": resumed; steps already done: " + skipped);
     }
+    // An admin may have aborted the round while it was trained: its models are withdrawn,
+    // never announced, and no later round continues from them.
+    auto now = admin_->Call("round.status", {{"round", round}}, o_.admin_budget);
+    if (now.ok() && now->value("phase", "") == "aborted") {
+      const Status w = WithdrawRegistered(c_, round, "round aborted while it was trained");
+      Log(tag + ": was aborted while it was trained; its models are withdrawn" +
+          (w.ok() ? "" : " (" + w.message() + ")"));
+      return;
+    }
     if (Status s = Announce(*result); !s.ok()) Log(tag + ": announce: " + s.message());
     if (o_.on_registered) o_.on_registered(*result);
-    // Done is reported until the coordinator has it (it may be restarting).
-    for (int attempt = 0; !stop_.load(); ++attempt) {
+    // Done is reported until the coordinator has it (it may be restarting); when the bridge
+    // is stopping, 10 more tries.
+    for (int attempt = 0, stopping = 0; !stop_.load() || stopping++ < 10; ++attempt) {
       auto done = admin_->Call(
           "round.done",
           {{"round", round},
@@ -150,7 +163,10 @@ class Service {
       if (attempt % 10 == 0) Log(tag + ": round.done: " + done.status().message());
       if (done.status().code() != StatusCode::kUnavailable &&
           done.status().code() != StatusCode::kDeadlineExceeded) {
-        return;  // refused (e.g. aborted meanwhile): nothing to retry
+        // Refused (aborted meanwhile, a changed token): not again before retry_after.
+        retry_at_[round] = Clock::now() + o_.retry_after;
+        Log(tag + ": round.done refused: " + done.status().message());
+        return;
       }
       std::this_thread::sleep_for(std::chrono::seconds(1));
     }

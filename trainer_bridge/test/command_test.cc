@@ -67,5 +67,26 @@ TEST(RunCommand, TheTimeLimitStopsTheCommandAndWhatItStarted) {
   EXPECT_TRUE(stat.empty() || stat.find(") Z ") != std::string::npos) << stat;
 }
 
+// A child that ignores SIGTERM gets SIGKILL 10 s later, also when the shell itself ended at
+// the SIGTERM; and a command that exits leaves nothing running in its group.
+TEST(RunCommand, AChildIgnoringSigtermIsKilledAndNothingOutlivesTheCommand) {
+  const std::string dir = testing::FreshTempDir("cmd-stubborn");
+  auto r = RunCommand("(trap '' TERM; exec sleep 60) & echo $! > " + dir + "/child; wait",
+                      dir + "/log", 1);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kDeadlineExceeded);
+  auto gone = [](const std::string& pid_file) {
+    const std::string pid = Read(pid_file);
+    if (pid.empty()) return false;
+    const std::string stat = Read("/proc/" + std::to_string(std::stoi(pid)) + "/stat");
+    return stat.empty() || stat.find(") Z ") != std::string::npos;
+  };
+  EXPECT_TRUE(gone(dir + "/child"));
+  auto ok = RunCommand("sleep 60 & echo $! > " + dir + "/bg; exit 0", dir + "/log2", 30);
+  ASSERT_TRUE(ok.ok()) << ok.status().ToString();
+  EXPECT_TRUE(gone(dir + "/bg"));
+  EXPECT_NE(Read(dir + "/log2").find("stopping what it left running"), std::string::npos);
+}
+
 }  // namespace
 }  // namespace hilumi::trainer_bridge

@@ -8,6 +8,7 @@
 #include <fstream>
 
 #include "hilumi/math/advantage.h"
+#include "hilumi/math/mix.h"
 #include "hilumi/models/calibration.h"
 #include "hilumi/testing/temp_dir.h"
 
@@ -65,10 +66,12 @@ TEST(MixManifest, WithoutHistoryEveryDrawIsNewAndAnEmptyNewSetIsRefused) {
   EXPECT_FALSE(MixManifest({&b1}, {}, 1.5, 0.0).ok());
 }
 
-// Draws from a manifest land on each episode in proportion to alpha and its frames: a
-// chi-square test over 200,000 draws (6 episodes, 5 degrees of freedom) and the share of
-// new draws within 5 standard deviations of alpha.
-TEST(MixManifest, DrawsMatchTheMixProportionsStatistically) {
+// The manifest's probabilities are what the reference trainers draw: math::MixSampler picks
+// the set (alpha) and a frame uniformly inside it (AdvantageModel::Train, ReferencePolicy's
+// index). 200,000 such draws, mapped to their episodes, against the manifest: a chi-square
+// test (6 episodes, 5 degrees of freedom) and the share of new draws within 5 standard
+// deviations of alpha.
+TEST(MixManifest, TheReferenceTrainersDrawsMatchTheManifestStatistically) {
   std::vector<EpisodeData> eps;
   eps.push_back(Episode("/d/n1.hdf5", 20, dataset::EpisodeStream::kPolicy, "stack", 2));
   eps.push_back(Episode("/d/n2.hdf5", 60, dataset::EpisodeStream::kPolicy, "stack", 2));
@@ -79,19 +82,29 @@ TEST(MixManifest, DrawsMatchTheMixProportionsStatistically) {
   const double alpha = 0.3;
   auto m = MixManifest({&eps[0], &eps[1]}, {&eps[2], &eps[3], &eps[4], &eps[5]}, alpha, 0.0);
   ASSERT_TRUE(m.ok());
-  auto sampler = ManifestSampler::FromManifest(*m, 7);
-  ASSERT_TRUE(sampler.ok()) << sampler.status().ToString();
-  ASSERT_EQ(sampler->size(), 6u);
+  std::vector<double> p;
+  for (const char* set : {"new", "history"}) {
+    for (const auto& e : (*m)[set]["episodes"]) p.push_back(e["probability"].get<double>());
+  }
+  ASSERT_EQ(p.size(), 6u);
+  auto mix = math::MixSampler::Create(80, 300, alpha, 7);  // frames of the new / old set
+  ASSERT_TRUE(mix.ok());
+  const std::vector<size_t> new_len = {20, 60}, old_len = {120, 130, 40, 10};
+  auto episode_of = [](const std::vector<size_t>& lengths, size_t frame) {
+    size_t i = 0;
+    while (frame >= lengths[i]) frame -= lengths[i++];
+    return i;
+  };
   const size_t n = 200000;
   std::vector<double> count(6, 0.0);
-  for (size_t i = 0; i < n; ++i) count[sampler->Draw()] += 1;
-  // Expected by the Mix formula, computed here from the frame counts, not the manifest.
-  const std::vector<double> expect = {alpha * 20 / 80,         alpha * 60 / 80,
-                                      (1 - alpha) * 120 / 300, (1 - alpha) * 130 / 300,
-                                      (1 - alpha) * 40 / 300,  (1 - alpha) * 10 / 300};
+  for (size_t i = 0; i < n; ++i) {
+    const math::MixDraw d = mix->Draw();
+    count[d.source == math::MixSource::kNew ? episode_of(new_len, d.index)
+                                            : 2 + episode_of(old_len, d.index)] += 1;
+  }
   double chi2 = 0;
   for (size_t i = 0; i < 6; ++i) {
-    const double e = expect[i] * n;
+    const double e = p[i] * n;
     chi2 += (count[i] - e) * (count[i] - e) / e;
   }
   EXPECT_LT(chi2, 20.5) << "chi-square " << chi2 << " with 5 dof (p < 0.001 above 20.5)";

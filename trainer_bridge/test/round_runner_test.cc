@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -147,7 +149,7 @@ TEST_F(RoundRunnerTest, RoundZeroCalibratesPerTaskAndRoundOneContinuesFromIt) {
     }
   }
   EXPECT_GT(negatives, 0u);  // some base frames fall below kappa_1
-  // The served policy answers the positive prompt.
+  // The registered policy's index was labelled with the labels step's kappa_1.
   auto pol = models::ReferencePolicy::Load(r1->policy.uri);
   ASSERT_TRUE(pol.ok());
   EXPECT_EQ(pol->label_stats().kappa_by_task.at(sim::kTaskPrompt),
@@ -180,6 +182,20 @@ TEST_F(RoundRunnerTest, ARunStoppedAfterAStepResumesWithoutRedoingFinishedSteps)
   ASSERT_TRUE(redone.ok()) << redone.status().ToString();
   EXPECT_EQ(redone->steps_run,
             (std::vector<std::string>{"labels", "acbc", "policy", "tau_p", "register"}));
+  // Changed inputs start the round over: here a training setting of the configuration.
+  c_.eta = 0.5;
+  auto changed = RunRound(c_, 1, {});
+  ASSERT_TRUE(changed.ok()) << changed.status().ToString();
+  EXPECT_EQ(changed->steps_run, RoundSteps());
+  EXPECT_TRUE(changed->steps_skipped.empty());
+  // A cancel stops the run before its next step.
+  std::atomic<bool> cancel{true};
+  RunHooks stop;
+  stop.cancel = &cancel;
+  c_.eta = 0.4;
+  auto cancelled = RunRound(c_, 1, stop);
+  ASSERT_FALSE(cancelled.ok());
+  EXPECT_NE(cancelled.status().message().find("stopped before step data"), std::string::npos);
 }
 
 TEST_F(RoundRunnerTest, RoundOneNeedsRoundZeroRegistered) {
@@ -224,9 +240,18 @@ else:
                       "{weight_decay}";
   auto r0 = RunRound(c_, 0, {});
   ASSERT_TRUE(r0.ok()) << r0.status().ToString();
-  // Scores 0..L-K-1 per episode: kappa_0 is the top-30 % cutoff of the pooled indices.
+  // Scores 0..L-K-1 per episode: kappa_0 is the top-30 % cutoff of the pooled indices,
+  // computed here from the episode lengths (k = ceil(0.3 n), the k-th largest).
+  std::vector<double> pooled;
+  auto d0 = dataset::ReadManifest(dir_ + "/D0");
+  ASSERT_TRUE(d0.ok());
+  for (const auto& e : d0->episodes) {
+    for (size_t t = 0; t + c_.horizon_k < e.frames; ++t) pooled.push_back(static_cast<double>(t));
+  }
+  std::sort(pooled.rbegin(), pooled.rend());
+  const size_t k = static_cast<size_t>(std::ceil(0.3 * static_cast<double>(pooled.size()) - 1e-9));
   const double kappa = r0->state["steps"]["labels"]["kappa_by_task"][sim::kTaskPrompt];
-  EXPECT_GT(kappa, 10.0);
+  EXPECT_DOUBLE_EQ(kappa, pooled[k - 1]);
   EXPECT_DOUBLE_EQ(r0->advantage.tau_a, kappa / 2);
   EXPECT_DOUBLE_EQ(r0->policy.tau_p, 0.2);
   EXPECT_EQ(*ReadFileBytes(r0->advantage.uri, 100), "advantage model of round 0");

@@ -1,7 +1,9 @@
 // Running an external trainer (`trainer: {kind: command}`): a command template whose
 // {name} placeholders are replaced by shell-quoted values, run with /bin/sh -c in its own
-// process group, stdout and stderr appended to a log file, killed (SIGTERM, then SIGKILL
-// after 10 s) when its time limit passes.
+// process group, stdout and stderr appended to a log file. When its time limit passes (or
+// `cancel` is set) the group gets SIGTERM and, 10 s later, SIGKILL; whatever the command
+// leaves running in its group when it exits is stopped the same way, so no trainer
+// outlives its step.
 // Threading: free functions; RunCommand blocks the calling thread.
 #ifndef HILUMI_TRAINER_BRIDGE_COMMAND_H_
 #define HILUMI_TRAINER_BRIDGE_COMMAND_H_

@@ -19,7 +19,6 @@
 #include <cstdint>
 #include <map>
 #include <nlohmann/json.hpp>
-#include <random>
 #include <string>
 #include <vector>
 
@@ -52,20 +51,6 @@ Result<RoundData> LoadRoundData(
 Result<nlohmann::json> MixManifest(const std::vector<const models::EpisodeData*>& fresh,
                                    const std::vector<const models::EpisodeData*>& history,
                                    double alpha, double mean_base_length);
-
-// Draws episode indices from a Mix manifest's probabilities: index i < new.size() is the
-// i-th new episode, the rest the history's in order. For checking and for trainers that
-// sample episodes themselves.
-class ManifestSampler {
- public:
-  static Result<ManifestSampler> FromManifest(const nlohmann::json& manifest, uint64_t seed);
-  size_t Draw() { return dist_(engine_); }
-  size_t size() const { return dist_.probabilities().size(); }
-
- private:
-  std::discrete_distribution<size_t> dist_;
-  std::mt19937_64 engine_;
-};
 
 // Mean length of the base episodes (Lbar_0).
 Result<double> MeanBaseLength(const std::vector<const models::EpisodeData*>& base);

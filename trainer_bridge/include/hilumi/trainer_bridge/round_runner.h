@@ -13,10 +13,14 @@
 // After each step `<work>/rounds/<r>/state.json` records what it made (paths, SHA-256,
 // figures), written atomically. A restarted bridge skips every step whose record is there
 // and whose files still hash the same, so a crash costs at most the step it interrupted.
+// The state also records the round's inputs (the training settings of the configuration,
+// the SHA-256 of D_0's, the held-out data's and round.json's manifests, the parent models'
+// SHA-256): when any differs at the next run, the round starts over from its first step.
 // Threading: one Run() at a time per work directory (the caller serialises).
 #ifndef HILUMI_TRAINER_BRIDGE_ROUND_RUNNER_H_
 #define HILUMI_TRAINER_BRIDGE_ROUND_RUNNER_H_
 
+#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -55,6 +59,9 @@ struct RunHooks {
   // Called after each step is recorded; returning an error stops the run there (tests
   // use it to stand in for a crash).
   std::function<Status(const std::string& step)> after_step = nullptr;
+  // When set, the run stops before its next step and an external trainer's command is
+  // stopped (SIGTERM, then SIGKILL); the round resumes at the next run.
+  const std::atomic<bool>* cancel = nullptr;
 };
 
 inline const std::vector<std::string>& RoundSteps() {
@@ -69,6 +76,15 @@ Result<RoundResult> RunRound(const BridgeConfig& config, uint32_t round, const R
 // The registered models of a round, read back from the registry (lineage.json), e.g.
 // to plan the next round with them; NOT_FOUND if the round is not registered.
 Result<RoundResult> ReadRegistered(const BridgeConfig& config, uint32_t round);
+
+// The newest registered round below `below` (all rounds when UINT32_MAX), scanning the
+// registry's r<N> directories; NOT_FOUND if there is none.
+Result<RoundResult> NewestRegistered(const BridgeConfig& config, uint32_t below);
+
+// Takes a registered round out of the registry (lineage.json becomes lineage.withdrawn.json,
+// the model files stay): for a round aborted while it was trained, so that no later round
+// continues from its models.
+Status WithdrawRegistered(const BridgeConfig& config, uint32_t round, const std::string& why);
 
 // The version id of a round's model: "<prefix>/r<r>/policy".
 std::string VersionId(const BridgeConfig& config, uint32_t round, bool policy);
