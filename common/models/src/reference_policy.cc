@@ -141,17 +141,38 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   const std::vector<IndexedSample> fresh_samples = make_samples(fresh);
   const std::vector<IndexedSample> hist_samples = make_samples(history);
   std::vector<const IndexedSample*> chosen;
+  std::vector<double> mix_weight;  // per chosen sample; empty: all 1
   if (hist_samples.empty()) {
     for (const IndexedSample& s : fresh_samples) chosen.push_back(&s);
   } else {
-    HILUMI_ASSIGN_OR_RETURN(math::MixSampler mix,
-                            math::MixSampler::Create(fresh_samples.size(), hist_samples.size(),
-                                                     options.alpha, options.seed));
-    const size_t m = std::min(options.max_index, fresh_samples.size() + hist_samples.size());
-    for (size_t i = 0; i < m; ++i) {
-      const math::MixDraw d = mix.Draw();
-      chosen.push_back(d.source == math::MixSource::kNew ? &fresh_samples[d.index]
-                                                         : &hist_samples[d.index]);
+    // Mix as sample weights, every sample once: a new sample weighs alpha / |new|, an old one
+    // (1 - alpha) / |hist| (scaled so the weights average 1). Drawing the index from Mix with
+    // replacement instead left out about 60 % of D_0's frames in round 1 (as many draws as
+    // samples, half of them from the few new frames) and repeated each new frame about 8
+    // times among the k neighbours (docs/reference-models.md).
+    // Mix's own checks: alpha in [0, 1], a set that can be chosen is not empty.
+    HILUMI_RETURN_IF_ERROR(math::MixSampler::Create(fresh_samples.size(), hist_samples.size(),
+                                                    options.alpha, options.seed)
+                               .status());
+    std::vector<const IndexedSample*> old;
+    for (const IndexedSample& s : hist_samples) old.push_back(&s);
+    const size_t room =
+        options.max_index > fresh_samples.size() ? options.max_index - fresh_samples.size() : 0;
+    if (old.size() > room) {  // a uniform subset of the history, the same for a seed
+      std::mt19937_64 rng(options.seed);
+      std::shuffle(old.begin(), old.end(), rng);
+      old.resize(room);
+    }
+    if (options.alpha > 0.0) {
+      for (const IndexedSample& s : fresh_samples) chosen.push_back(&s);
+    }
+    if (options.alpha < 1.0) chosen.insert(chosen.end(), old.begin(), old.end());
+    const double total = static_cast<double>(chosen.size());
+    const double w_new = options.alpha * total / static_cast<double>(fresh_samples.size());
+    const double w_old =
+        old.empty() ? 0.0 : (1.0 - options.alpha) * total / static_cast<double>(old.size());
+    for (size_t i = 0; i < chosen.size(); ++i) {
+      mix_weight.push_back(options.alpha > 0.0 && i < fresh_samples.size() ? w_new : w_old);
     }
   }
   for (const IndexedSample* s : chosen) {
@@ -181,6 +202,7 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
     const IndexedSample& s = *chosen[i];
     policy.chunks_.row(i) = RelativeChunk(*s.episode, s.frame, options.chunk_length);
     policy.labels_.push_back(s.positive ? 1 : 0);
+    policy.mix_weight_.push_back(mix_weight.empty() ? 1.0 : mix_weight[static_cast<size_t>(i)]);
     auto [it, added] =
         task_ids.emplace(s.episode->meta.task, static_cast<uint32_t>(task_ids.size()));
     if (added) policy.tasks_.push_back(s.episode->meta.task);
@@ -227,7 +249,8 @@ Result<std::vector<PoseChunk>> ReferencePolicy::Sample(const Eigen::VectorXd& fe
   for (const auto& c : candidates) {
     const bool match = (labels_[c.second] == 1) == tagged.positive;
     weights.push_back(std::exp(-(c.first - candidates[0].first) / bandwidth) *
-                      (match || hard ? 1.0 : other_label_weight_));
+                      (match || hard ? 1.0 : other_label_weight_) *
+                      mix_weight_[static_cast<size_t>(c.second)]);
   }
   std::mt19937_64 rng(seed);
   std::discrete_distribution<size_t> pick(weights.begin(), weights.end());
@@ -276,6 +299,10 @@ Status ReferencePolicy::Save(const std::string& path, const nlohmann::json& prov
     meta(static_cast<Eigen::Index>(i), 1) = task_of_[i];
   }
   file.tensors["label_task"] = meta;
+  Matrix mix(static_cast<Eigen::Index>(mix_weight_.size()), 1);
+  for (size_t i = 0; i < mix_weight_.size(); ++i)
+    mix(static_cast<Eigen::Index>(i), 0) = mix_weight_[i];
+  file.tensors["mix_weight"] = mix;
   HILUMI_RETURN_IF_ERROR(WriteModelFile(path, file));
   sha256_ = file.sha256;
   return Status::Ok();
@@ -321,6 +348,17 @@ Result<ReferencePolicy> ReferencePolicy::Load(const std::string& path) {
       return DataLossError(path + ": sample task id out of range");
     }
     p.task_of_.push_back(static_cast<uint32_t>(task));
+  }
+  if (file.tensors.count("mix_weight") == 0) {
+    p.mix_weight_.assign(static_cast<size_t>(m), 1.0);  // files from before Mix weights
+  } else {
+    HILUMI_ASSIGN_OR_RETURN(Matrix mix, take("mix_weight", m, 1));
+    for (Eigen::Index i = 0; i < m; ++i) {
+      if (!(mix(i, 0) >= 0.0 && std::isfinite(mix(i, 0)))) {
+        return DataLossError(path + ": a Mix weight is negative or not finite");
+      }
+      p.mix_weight_.push_back(mix(i, 0));
+    }
   }
   p.sha256_ = file.sha256;
   return p;

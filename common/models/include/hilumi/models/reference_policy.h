@@ -85,11 +85,12 @@ class ReferencePolicy {
 
  private:
   FeatureScaling scaling_;
-  Eigen::VectorXd weights_;        // per-feature distance weights
-  Matrix index_;                   // M x D standardised, weighted features
-  Matrix chunks_;                  // M x (T * 8): dp(3), q_rel(4), g(1) per step
-  std::vector<uint8_t> labels_;    // M
-  std::vector<uint32_t> task_of_;  // M, index into tasks_
+  Eigen::VectorXd weights_;         // per-feature distance weights
+  Matrix index_;                    // M x D standardised, weighted features
+  Matrix chunks_;                   // M x (T * 8): dp(3), q_rel(4), g(1) per step
+  std::vector<uint8_t> labels_;     // M
+  std::vector<double> mix_weight_;  // M, a sample's Mix weight (1 without history)
+  std::vector<uint32_t> task_of_;   // M, index into tasks_
   std::vector<std::string> tasks_;
   size_t chunk_length_ = 20;
   size_t neighbours_ = 4;
