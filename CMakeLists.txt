@@ -62,13 +62,17 @@ endif()
 # one library's (as the sanitizer runs in .ci/run do). (gtest_discover_tests
 # cannot give a test two labels: it splits the list into property names.)
 function(hilumi_add_gtest name)
-  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(ARG "" "TIMEOUT" "SOURCES;LIBS" ${ARGN})
+  if(NOT ARG_TIMEOUT)
+    set(ARG_TIMEOUT 120)
+  endif()
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gtest_main)
   # hilumi/testing/temp_dir.h: per-process temporary paths (ctest runs cases in parallel).
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/common/base/testing)
   hilumi_strict_warnings(${name})
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS "unit:${name}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${ARG_TIMEOUT}
+                       LABELS "unit:${name}")
 endfunction()
 
 add_subdirectory(common/base)

@@ -18,7 +18,8 @@ if(HILUMI_BUILD_TRANSPORT)
 endif()
 
 if(HILUMI_BUILD_TESTS)
-  hilumi_add_gtest(hilumi_trainer_bridge_test
+  # The round tests train real (small) models: about 10 s each here, 40-60 s under ASan.
+  hilumi_add_gtest(hilumi_trainer_bridge_test TIMEOUT 600
     SOURCES test/round_data_test.cc test/command_test.cc test/round_runner_test.cc
     LIBS hilumi_trainer_bridge hilumi_sim hilumi_dataset hilumi_config)
 endif()

@@ -23,10 +23,14 @@ for preset in "${@:-asan tsan}"; do
     echo "==> $p: running (label $labels)"
     # halt_on_error: the first report ends the test process with an error, so
     # ctest shows it as a failure with the report in its output.
+    # Under TSan the trainer bridge's RoundRunnerTest cases (one thread, training models for
+    # minutes at TSan's speed) are left out; ASan + UBSan run them, TSan the bridge's others.
+    exclude=()
+    [ "$p" = tsan ] && exclude=(-E '^RoundRunnerTest\.')
     ASAN_OPTIONS="new_delete_type_mismatch=0:detect_leaks=1:halt_on_error=1" \
       UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1" \
       TSAN_OPTIONS="suppressions=$supp:halt_on_error=1:second_deadlock_stack=1" \
-      ctest --test-dir "build-$p" -L "$labels" -j2 --timeout 600 --output-on-failure
+      ctest --test-dir "build-$p" -L "$labels" "${exclude[@]}" -j2 --timeout 600 --output-on-failure
     echo "==> $p: clean in $(($(date +%s) - start)) s"
   done
 done
