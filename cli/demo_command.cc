@@ -61,7 +61,6 @@ struct DemoFlags {
   double ood_share = 0.5;
   int round_timeout_s = 300;
   DdsFlags dds;
-  bool keep = false;
 };
 
 std::atomic<bool> g_interrupted{false};
@@ -187,6 +186,17 @@ Status WriteDemos(const std::string& dir, uint32_t count, uint64_t seed, const s
   return Status::Ok();
 }
 
+// Keeps the first `frames` frames of `e` and marks it truncated.
+void CutEpisode(dataset::Episode& e, size_t frames) {
+  e.qpos.resize(frames);
+  e.action.resize(frames);
+  e.timestamp.resize(frames);
+  e.frame_id.resize(frames);
+  e.wrist.resize(frames);
+  e.third.resize(frames);
+  e.meta.truncated = true;
+}
+
 // SFT collection of round r: whole demonstrations (no trigger, no advantage label) of scenes
 // drawn like the stations' (a share ood_share off the base data), B frames in all.
 Status WriteSftRound(const std::string& dir, uint32_t round, uint32_t budget, uint64_t seed,
@@ -209,26 +219,11 @@ Status WriteSftRound(const std::string& dir, uint32_t round, uint32_t budget, ui
     e.meta.round = round;
     uint32_t keep = std::min<uint32_t>(static_cast<uint32_t>(e.size()), budget - frames);
     if (keep < 2) {  // a 1-frame tail cannot be an episode: take it from the one before
-      dataset::Episode& prev = eps.back();
-      prev.qpos.pop_back();
-      prev.action.pop_back();
-      prev.timestamp.pop_back();
-      prev.frame_id.pop_back();
-      prev.wrist.pop_back();
-      prev.third.pop_back();
-      prev.meta.truncated = true;
+      CutEpisode(eps.back(), eps.back().size() - 1);
       --frames;
       keep = 2;
     }
-    if (keep < e.size()) {
-      e.qpos.resize(keep);
-      e.action.resize(keep);
-      e.timestamp.resize(keep);
-      e.frame_id.resize(keep);
-      e.wrist.resize(keep);
-      e.third.resize(keep);
-      e.meta.truncated = true;
-    }
+    if (keep < e.size()) CutEpisode(e, keep);
     frames += keep;
     eps.push_back(std::move(e));
   }
