@@ -325,7 +325,8 @@ struct StationHost::Impl::Run {
   std::vector<std::function<void(Run&)>> inbox;
 
   mutable std::mutex view_mu;
-  StationView view;
+  StationView view;       // updated as things happen, some from other threads
+  StationView published;  // `view` as the last step left it: what Views() returns
 };
 
 Status StationHost::Impl::Init(std::vector<StationConfig> configs) {
@@ -366,6 +367,7 @@ Status StationHost::Impl::Init(std::vector<StationConfig> configs) {
     po.samples = r->cfg.num_samples;
     r->policy = std::make_unique<PolicyDetector>(po);
     r->view.last_es = r->view.last_advantage = kNan;
+    r->published = r->view;
     r->advantage = std::make_unique<AdvantageDetector>(
         AdvantageDetector::Options{r->cfg.advantage_stride, r->cfg.horizon_k, 0.0});
     char boot[16];
@@ -1265,6 +1267,9 @@ void StationHost::Impl::PublishStatus(Run& r, int64_t now_ns) {
     v.lease_left = r.lease ? r.lease->left() : 0;
     v.frames_spooled = spooled;
     v.segments_unsealed = r.unsealed.size();
+    // Views() shows whole steps only: a segment sealed mid-step is never shown next to
+    // the state it was sealed from.
+    r.published = v;
   }
   if (!r.status_dirty &&
       now - r.last_status < std::chrono::milliseconds(options_.status_every_ms)) {
@@ -1331,7 +1336,7 @@ std::vector<StationView> StationHost::Impl::Views() const {
   std::vector<StationView> out;
   for (const auto& r : runs_) {
     std::lock_guard<std::mutex> lock(r->view_mu);
-    out.push_back(r->view);
+    out.push_back(r->published);
   }
   return out;
 }

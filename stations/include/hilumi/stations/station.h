@@ -144,6 +144,8 @@ class StationHost {
   // segment being recorded ends at the next frame. NOT_FOUND for an unknown key.
   Status MarkDone(const std::string& key);
 
+  // One view per station, each as its last frame step left it: state and counters are of
+  // the same moment (a segment sealed by a frame is never shown with the state before it).
   std::vector<StationView> Views() const;
   HostStats stats() const;
   // Whether every sealed segment was acknowledged (nothing waits in any spool).
