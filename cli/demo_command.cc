@@ -207,11 +207,8 @@ Status WriteSftRound(const std::string& dir, uint32_t round, uint32_t budget, ui
   std::vector<dataset::Episode> eps;
   for (uint64_t i = 0; frames < budget; ++i) {
     const uint64_t scene = sim::EpisodeSeed(seed * 7919 + round, i, sim::SeedSalt::kDemos);
-    std::mt19937_64 rng(scene);
     sim::DemoOptions o;
-    if (std::uniform_real_distribution<double>(0, 1)(rng) < ood_share) {
-      o.situations.perturbed_start = o.situations.distractor = o.situations.drop = true;
-    }
+    o.situations = sim::DrawSceneSituations(scene, ood_share);
     char id[40];
     std::snprintf(id, sizeof id, "sft-r%u-%04llu", round, static_cast<unsigned long long>(i));
     HILUMI_ASSIGN_OR_RETURN(dataset::Episode e, sim::RecordDemonstration(scene, o, id));
@@ -240,27 +237,34 @@ Status WriteSftRound(const std::string& dir, uint32_t round, uint32_t budget, ui
   return Status::Ok();
 }
 
-// Closed-loop evaluation on base scenes and on scenes with every off-base situation.
+// Closed-loop evaluation on base scenes and on scenes of each off-base situation, the same
+// scenes for every round and arm of a seed. "ood" is the mean over the three situations;
+// "tps" and "success" weigh base and off-base scenes equally, as the stations see them.
 Result<nlohmann::json> Evaluate(const std::string& policy_file, uint32_t episodes, uint64_t seed) {
   HILUMI_ASSIGN_OR_RETURN(models::ReferencePolicy policy,
                           models::ReferencePolicy::Load(policy_file));
   const sim::ChunkPolicy run = ReferenceChunkPolicy(policy, seed);
   nlohmann::json out = nlohmann::json::object();
-  double tps = 0, success = 0;
-  for (const char* name : {"base", "ood"}) {
+  nlohmann::json ood = {{"success", 0.0}, {"tps", 0.0}, {"episodes", 3 * episodes}};
+  for (const char* name : {"base", "perturbed", "distractor", "drop"}) {
     sim::EvalOptions o;
     o.episodes = episodes;
-    o.seed = 1000 + seed;  // the same scenes for every round and arm of a seed
-    if (std::string(name) == "ood") {
-      o.situations.perturbed_start = o.situations.distractor = o.situations.drop = true;
-    }
+    o.seed = 1000 + seed;
+    HILUMI_ASSIGN_OR_RETURN(o.situations, sim::ParseSituations(name));
     HILUMI_ASSIGN_OR_RETURN(sim::EvalReport r, sim::EvaluatePolicy(run, o));
-    out[name] = {{"success", r.success_rate}, {"tps", r.mean_progress}, {"episodes", episodes}};
-    tps += r.mean_progress / 2;
-    success += r.success_rate / 2;
+    const nlohmann::json kind = {
+        {"success", r.success_rate}, {"tps", r.mean_progress}, {"episodes", episodes}};
+    if (std::string(name) == "base") {
+      out["base"] = kind;
+    } else {
+      ood["by_situation"][name] = kind;
+      ood["success"] = ood["success"].get<double>() + r.success_rate / 3;
+      ood["tps"] = ood["tps"].get<double>() + r.mean_progress / 3;
+    }
   }
-  out["tps"] = tps;
-  out["success"] = success;
+  out["ood"] = ood;
+  out["tps"] = (out["base"]["tps"].get<double>() + ood["tps"].get<double>()) / 2;
+  out["success"] = (out["base"]["success"].get<double>() + ood["success"].get<double>()) / 2;
   return out;
 }
 

@@ -166,13 +166,15 @@ void SummariseDemo(nlohmann::json& report) {
     for (const auto& seed : report["seeds"]) {
       if (r >= seed["rounds"].size()) continue;
       const auto& row = seed["rounds"][r];
-      v["hil_tps"].push_back(row["eval"]["tps"].get<double>());
-      v["hil_success"].push_back(row["eval"]["success"].get<double>());
+      const auto take = [&v](const std::string& arm, const nlohmann::json& e) {
+        v[arm + "_tps"].push_back(e["tps"].get<double>());
+        v[arm + "_success"].push_back(e["success"].get<double>());
+        v[arm + "_base_tps"].push_back(e["base"]["tps"].get<double>());
+        v[arm + "_ood_tps"].push_back(e["ood"]["tps"].get<double>());
+      };
+      take("hil", row["eval"]);
       const auto& sft = r == 0 ? row["eval"] : row.value("sft_eval", nlohmann::json());
-      if (!sft.is_null()) {
-        v["sft_tps"].push_back(sft["tps"].get<double>());
-        v["sft_success"].push_back(sft["success"].get<double>());
-      }
+      if (!sft.is_null()) take("sft", sft);
       if (r > 0) {
         budgets = budgets && row.value("advantage_frames", 0u) == budget &&
                   row.value("policy_frames", 0u) == budget;
@@ -188,13 +190,15 @@ void SummariseDemo(nlohmann::json& report) {
       }
     }
     equal = equal && budgets;
-    nlohmann::json row = {{"round", r},
-                          {"hil_tps", ToJson(Of(v["hil_tps"]))},
-                          {"hil_success", ToJson(Of(v["hil_success"]))}};
+    nlohmann::json row = {{"round", r}};
+    for (const char* key : {"tps", "success", "base_tps", "ood_tps"}) {
+      row[std::string("hil_") + key] = ToJson(Of(v[std::string("hil_") + key]));
+    }
     if (r > 0) row["budgets_equal"] = budgets;
     if (!v["sft_tps"].empty() && report.value("compare_sft", false)) {
-      row["sft_tps"] = ToJson(Of(v["sft_tps"]));
-      row["sft_success"] = ToJson(Of(v["sft_success"]));
+      for (const char* key : {"tps", "success", "base_tps", "ood_tps"}) {
+        row[std::string("sft_") + key] = ToJson(Of(v[std::string("sft_") + key]));
+      }
     }
     rows.push_back(std::move(row));
   }
@@ -203,31 +207,32 @@ void SummariseDemo(nlohmann::json& report) {
 
 std::string DemoTable(const nlohmann::json& report) {
   const bool sft = report.value("compare_sft", false);
-  std::string out = "round  HIL-UMI TPS (mean +- sd, min..max)   success";
-  if (sft) out += "   SFT TPS (mean +- sd, min..max)   success";
+  std::string out = "round  HIL-UMI TPS (mean +- sd, min..max)  base/off  success";
+  if (sft) out += "   SFT TPS (mean +- sd, min..max)  base/off  success";
   out += "   |D^A|=|D^P|=B, equal sites\n";
+  const auto arm = [](const nlohmann::json& r, const std::string& a) {
+    const auto& t = r[a + "_tps"];
+    char cell[160];
+    std::snprintf(cell, sizeof cell, "%.2f +- %.2f (%.2f..%.2f)     %.2f/%.2f %.2f",
+                  t["mean"].get<double>(), t["sd"].get<double>(), t["min"].get<double>(),
+                  t["max"].get<double>(), r[a + "_base_tps"]["mean"].get<double>(),
+                  r[a + "_ood_tps"]["mean"].get<double>(), r[a + "_success"]["mean"].get<double>());
+    return std::string(cell);
+  };
   for (const auto& r : report["summary"]["rounds"]) {
-    char line[400];
-    const auto& h = r["hil_tps"];
-    int n = std::snprintf(line, sizeof line, "%-6u %.2f +- %.2f (%.2f..%.2f)             %.2f",
-                          r["round"].get<unsigned>(), h["mean"].get<double>(),
-                          h["sd"].get<double>(), h["min"].get<double>(), h["max"].get<double>(),
-                          r["hil_success"]["mean"].get<double>());
-    if (sft && r.contains("sft_tps")) {
-      const auto& s = r["sft_tps"];
-      n += std::snprintf(line + n, sizeof line - n, "      %.2f +- %.2f (%.2f..%.2f)        %.2f",
-                         s["mean"].get<double>(), s["sd"].get<double>(), s["min"].get<double>(),
-                         s["max"].get<double>(), r["sft_success"]["mean"].get<double>());
-    }
-    std::snprintf(
-        line + n, sizeof line - n, "   %s\n",
-        r.contains("budgets_equal") ? (r["budgets_equal"].get<bool>() ? "yes" : "NO") : "-");
-    out += line;
+    char head[16];
+    std::snprintf(head, sizeof head, "%-6u ", r["round"].get<unsigned>());
+    out += head + arm(r, "hil");
+    if (sft && r.contains("sft_tps")) out += "      " + arm(r, "sft");
+    out += std::string("    ") +
+           (r.contains("budgets_equal") ? (r["budgets_equal"].get<bool>() ? "yes" : "NO") : "-") +
+           "\n";
   }
-  char tail[200];
+  char tail[300];
   std::snprintf(tail, sizeof tail,
-                "seeds: %zu; TPS = task progress score in closed loop (half base scenes, half "
-                "with every off-base situation), %u episodes each",
+                "seeds: %zu; TPS = task progress score in closed loop, the mean of base scenes "
+                "and off-base scenes (perturbed start, distractor, drop: a third each); base/off "
+                "= the two means; %u episodes per kind",
                 report["seeds"].size(), report.value("eval_episodes", 0u));
   return out + tail;
 }

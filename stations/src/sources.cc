@@ -19,7 +19,6 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
-#include <random>
 #include <thread>
 #include <tuple>
 
@@ -69,12 +68,7 @@ class SimSource final : public FrameSource {
  private:
   void NewScene() {
     const uint64_t seed = sim::EpisodeSeed(options_.seed, scene_++, sim::SeedSalt::kEval);
-    std::mt19937_64 rng(seed);
-    sim::Situations situations;
-    if (std::uniform_real_distribution<double>(0, 1)(rng) < options_.ood_share) {
-      situations.perturbed_start = situations.distractor = situations.drop = true;
-    }
-    world_.Reset(seed, situations);
+    world_.Reset(seed, sim::DrawSceneSituations(seed, options_.ood_share));
     sim::OperatorOptions op;
     op.noise = options_.noise;
     op.skill = options_.skill;

@@ -57,8 +57,19 @@ for seed in report["seeds"]:
             check(m["parent_version"] == "demo/r%d/%s" % (r - 1, kind), "round %d %s parent" % (r, kind))
         check(row["policy_version"] == "demo/r%d/policy" % r, "version in the report")
         check(0 <= row["eval"]["tps"] <= 1, "eval in [0, 1]")
+        evals = [("HIL-UMI", row["eval"])]
         if compare:
             check("sft_eval" in row, "round %d: SFT evaluated" % r)
+            evals.append(("SFT", row["sft_eval"]))
+        # off-base = the mean of its three situations; TPS = the mean of base and off-base
+        for arm, e in evals:
+            by = e["ood"]["by_situation"]
+            check(sorted(by) == ["distractor", "drop", "perturbed"], "%s round %d situations" % (arm, r))
+            check(all(by[s]["episodes"] == report["eval_episodes"] for s in by), "%s episodes per situation" % arm)
+            ood = sum(by[s]["tps"] for s in by) / 3
+            check(abs(e["ood"]["tps"] - ood) < 1e-9, "%s round %d off-base TPS %.4f, mean of situations %.4f" % (arm, r, e["ood"]["tps"], ood))
+            check(abs(e["tps"] - (e["base"]["tps"] + ood) / 2) < 1e-9, "%s round %d TPS is the mean of base and off-base" % (arm, r))
+        if compare:
             sft = os.path.join(d, "sft/r%d" % r)
             n = 0
             for f in glob.glob(os.path.join(sft, "episode_*.hdf5")):

@@ -64,6 +64,23 @@ std::string SituationsName(const Situations& s) {
   return out.empty() ? "base" : out;
 }
 
+Situations DrawSceneSituations(uint64_t scene_seed, double ood_share) {
+  std::mt19937_64 rng(scene_seed);
+  Situations s;
+  if (std::uniform_real_distribution<double>(0, 1)(rng) >= ood_share) return s;
+  switch (std::uniform_int_distribution<int>(0, 2)(rng)) {
+    case 0:
+      s.perturbed_start = true;
+      break;
+    case 1:
+      s.distractor = true;
+      break;
+    default:
+      s.drop = true;
+  }
+  return s;
+}
+
 double YawOf(const Eigen::Quaterniond& q) {
   const Eigen::Vector3d x = q * Eigen::Vector3d::UnitX();
   return std::atan2(x.y(), x.x());

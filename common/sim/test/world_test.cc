@@ -2,8 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <map>
 #include <numbers>
+#include <string>
 
+#include "hilumi/sim/episodes.h"
 #include "hilumi/sim/renderer.h"
 #include "hilumi/sim/scripted_operator.h"
 
@@ -125,6 +129,33 @@ TEST(Situations, ParsesNamesAndRejectsUnknown) {
   EXPECT_TRUE(s->distractor && s->drop && !s->perturbed_start);
   EXPECT_EQ(SituationsName(*ParseSituations("ood")), "perturbed,distractor,drop");
   EXPECT_FALSE(ParseSituations("lava").ok());
+}
+
+// 30,000 scenes at ood_share 0.4: each scene is base or has exactly one situation; the
+// counts are within 4 standard deviations of 0.6 base and 0.4 / 3 per situation; the same
+// seed gives the same draw.
+TEST(Situations, AFleetSceneIsBaseOrOffBaseInExactlyOneWay) {
+  constexpr int kScenes = 30000;
+  std::map<std::string, int> count;
+  for (uint64_t i = 0; i < kScenes; ++i) {
+    const uint64_t seed = EpisodeSeed(9, i, SeedSalt::kEval);
+    const Situations s = DrawSceneSituations(seed, 0.4);
+    ASSERT_LE(int{s.perturbed_start} + int{s.distractor} + int{s.drop}, 1);
+    ++count[SituationsName(s)];
+    ASSERT_EQ(SituationsName(DrawSceneSituations(seed, 0.4)), SituationsName(s));
+  }
+  const auto near = [](int n, double p) {
+    return std::abs(n - kScenes * p) <= 4 * std::sqrt(kScenes * p * (1 - p));
+  };
+  EXPECT_TRUE(near(count["base"], 0.6)) << count["base"];
+  for (const char* name : {"perturbed", "distractor", "drop"}) {
+    EXPECT_TRUE(near(count[name], 0.4 / 3)) << name << " " << count[name];
+  }
+  EXPECT_EQ(count.size(), 4u);
+  for (uint64_t i = 0; i < 100; ++i) {
+    EXPECT_FALSE(DrawSceneSituations(i, 0.0).any());
+    EXPECT_TRUE(DrawSceneSituations(i, 1.0).any());
+  }
 }
 
 TEST(Renderer, ViewsAre224AndSeeTheCubes) {

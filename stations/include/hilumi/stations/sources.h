@@ -42,7 +42,7 @@ class FrameSource {
 
 struct SimSourceOptions {
   uint64_t seed = 1;
-  double ood_share = 0.5;  // share of scenes with perturbed start, distractor and drop
+  double ood_share = 0.5;  // share of scenes off the base data (sim::DrawSceneSituations)
   double noise = 0.3;      // operator noise (sim::OperatorOptions)
   double skill = 0.8;
   int jpeg_quality = 90;

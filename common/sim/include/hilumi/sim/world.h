@@ -47,6 +47,10 @@ struct Situations {
 // Parses "base" (none) or a comma list of perturbed,distractor,drop; "ood" = all three.
 Result<Situations> ParseSituations(const std::string& text);
 std::string SituationsName(const Situations& s);
+// The situations of a scene drawn for a fleet of simulated stations: base with probability
+// 1 - ood_share, otherwise one of perturbed, distractor and drop (each a third of them), so
+// every off-base scene differs from the base data in one way that more data can teach.
+Situations DrawSceneSituations(uint64_t scene_seed, double ood_share);
 
 enum class BlockRole : uint8_t { kPick = 0, kTarget = 1, kDistractor = 2 };
 
