@@ -211,15 +211,17 @@ int RunPolicy(PolicyArgs& a) {
                             {"kappa_by_task", s.kappa_by_task},
                             {"positives", s.positives},
                             {"negatives", s.negatives},
-                            {"segment_samples", s.segment_samples}};
+                            {"segment_samples", s.segment_samples},
+                            {"incomplete_chunks", s.incomplete_chunks}};
   if (a.common.json) {
     std::cout << summary.dump(2) << "\n";
   } else {
     std::printf(
         "wrote policy %s (sha256 %.12s): %zu samples indexed; base labels: %zu positive, "
-        "%zu negative; %zu policy-segment samples\n",
+        "%zu negative; %zu policy-segment samples; %zu frames without a whole chunk after "
+        "them left out\n",
         a.common.out.c_str(), policy->sha256().c_str(), policy->index_size(), s.positives,
-        s.negatives, s.segment_samples);
+        s.negatives, s.segment_samples, s.incomplete_chunks);
     for (const auto& [task, kappa] : s.kappa_by_task) {
       std::printf("kappa_r of task '%s': %.4f\n", task.c_str(), kappa);
     }

@@ -129,7 +129,12 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   auto make_samples = [&](const std::vector<const EpisodeData*>& eps) {
     std::vector<IndexedSample> out;
     for (const EpisodeData* e : eps) {
-      for (size_t t = 0; t < e->size(); ++t) {
+      const bool ends_done = e->meta.stream == dataset::EpisodeStream::kBase && !e->meta.truncated;
+      const size_t whole =
+          e->size() >= options.chunk_length ? e->size() - options.chunk_length + 1 : 0;
+      const size_t usable = ends_done ? e->size() : whole;
+      policy.stats_.incomplete_chunks += e->size() - usable;
+      for (size_t t = 0; t < usable; ++t) {
         bool positive = true;
         auto it = base_labels.find(e);
         if (it != base_labels.end()) positive = it->second[t] == math::AcbcLabel::kPositive;
@@ -140,10 +145,17 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   };
   const std::vector<IndexedSample> fresh_samples = make_samples(fresh);
   const std::vector<IndexedSample> hist_samples = make_samples(history);
+  if (fresh_samples.empty() && hist_samples.empty()) {
+    return InvalidArgumentError("no frame to index: every episode is shorter than a chunk (T = " +
+                                std::to_string(options.chunk_length) + ") and ends mid-task");
+  }
   std::vector<const IndexedSample*> chosen;
   std::vector<double> mix_weight;  // per chosen sample; empty: all 1
-  if (hist_samples.empty()) {
-    for (const IndexedSample& s : fresh_samples) chosen.push_back(&s);
+  if (hist_samples.empty() || fresh_samples.empty()) {
+    // One side only (no history, or new data too short to hold a whole chunk): no mixing.
+    for (const auto* set : {&fresh_samples, &hist_samples}) {
+      for (const IndexedSample& s : *set) chosen.push_back(&s);
+    }
   } else {
     // Mix as sample weights, every sample once: a new sample weighs alpha / |new|, an old one
     // (1 - alpha) / |hist| (scaled so the weights average 1). Drawing the index from Mix with
@@ -287,7 +299,8 @@ Status ReferencePolicy::Save(const std::string& path, const nlohmann::json& prov
   file.header["labels"] = {{"kappa_by_task", stats_.kappa_by_task},
                            {"positives", stats_.positives},
                            {"negatives", stats_.negatives},
-                           {"segment_samples", stats_.segment_samples}};
+                           {"segment_samples", stats_.segment_samples},
+                           {"incomplete_chunks", stats_.incomplete_chunks}};
   file.tensors["mean"] = scaling_.mean.transpose();
   file.tensors["scale"] = scaling_.scale.transpose();
   file.tensors["weights"] = weights_.transpose();
@@ -321,6 +334,7 @@ Result<ReferencePolicy> ReferencePolicy::Load(const std::string& path) {
     p.stats_.positives = labels.at("positives").get<size_t>();
     p.stats_.negatives = labels.at("negatives").get<size_t>();
     p.stats_.segment_samples = labels.at("segment_samples").get<size_t>();
+    p.stats_.incomplete_chunks = labels.value("incomplete_chunks", size_t{0});  // older files
   } catch (const nlohmann::json::exception& e) {
     return DataLossError(path + ": policy header: " + e.what());
   }

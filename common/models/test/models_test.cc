@@ -155,6 +155,58 @@ TEST(ReferencePolicy, SaveLoadSamplesTheSame) {
   EXPECT_NE(wrong.status().message().find("expected an advantage model"), std::string::npos);
 }
 
+// The first `frames` frames of `e` as a segment of `stream`, ended mid-task.
+EpisodeData Cut(const EpisodeData& e, size_t frames, dataset::EpisodeStream stream) {
+  EpisodeData c = e;
+  c.meta.stream = stream;
+  c.meta.truncated = true;
+  c.features.conservativeResize(static_cast<Eigen::Index>(frames), Eigen::NoChange);
+  c.qpos.resize(frames);
+  c.action.resize(frames);
+  return c;
+}
+
+TEST(ReferencePolicy, FramesWithoutAWholeChunkAfterThemAreLeftOutUnlessTheDemoEndsDone) {
+  const Trained& t = Shared();
+  PolicyTrainOptions o;
+  o.plain_bc = true;
+  o.chunk_length = 20;
+  size_t base_frames = 0;
+  for (const auto& e : t.train) {
+    ASSERT_FALSE(e.meta.truncated);
+    base_frames += e.size();
+  }
+  // Whole base demonstrations: every frame, the last ones' chunks ending at the final pose.
+  auto whole = ReferencePolicy::Train(Ptrs(t.train), {}, nullptr, o, nullptr);
+  ASSERT_TRUE(whole.ok()) << whole.status().ToString();
+  EXPECT_EQ(whole->index_size(), base_frames);
+  EXPECT_EQ(whole->label_stats().incomplete_chunks, 0u);
+  // A 25-frame policy segment holds 6 frames with 20 actions after them (t = 0..5), a
+  // 12-frame one none, a base demonstration cut at 30 frames 11.
+  std::vector<EpisodeData> fresh = {Cut(t.held_out[0], 25, dataset::EpisodeStream::kPolicy),
+                                    Cut(t.held_out[1], 12, dataset::EpisodeStream::kPolicy),
+                                    Cut(t.held_out[2], 30, dataset::EpisodeStream::kBase)};
+  auto mixed = ReferencePolicy::Train(Ptrs(fresh), Ptrs(t.train), nullptr, o, nullptr);
+  ASSERT_TRUE(mixed.ok()) << mixed.status().ToString();
+  EXPECT_EQ(mixed->index_size(), base_frames + 6 + 11);
+  EXPECT_EQ(mixed->label_stats().incomplete_chunks, (25u - 6) + 12 + (30 - 11));
+  EXPECT_EQ(mixed->label_stats().segment_samples, 6u);
+  // The count survives a save and load.
+  const std::string path = TempPath("cut.hlm");
+  ASSERT_TRUE(mixed->Save(path, {}).ok());
+  auto back = ReferencePolicy::Load(path);
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  EXPECT_EQ(back->label_stats().incomplete_chunks, mixed->label_stats().incomplete_chunks);
+  // New data too short for any chunk: the history alone is indexed; nothing at all: refused.
+  std::vector<EpisodeData> tiny = {Cut(t.held_out[1], 12, dataset::EpisodeStream::kPolicy)};
+  auto history_only = ReferencePolicy::Train(Ptrs(tiny), Ptrs(t.train), nullptr, o, nullptr);
+  ASSERT_TRUE(history_only.ok()) << history_only.status().ToString();
+  EXPECT_EQ(history_only->index_size(), base_frames);
+  auto none = ReferencePolicy::Train(Ptrs(tiny), {}, nullptr, o, nullptr);
+  ASSERT_FALSE(none.ok());
+  EXPECT_NE(none.status().message().find("shorter than a chunk"), std::string::npos);
+}
+
 TEST(ReferencePolicy, AcbcWithoutLabelerIsRefused) {
   EXPECT_FALSE(ReferencePolicy::Train(Ptrs(Shared().train), {}, nullptr, {}, nullptr).ok());
 }

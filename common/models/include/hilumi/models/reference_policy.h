@@ -8,9 +8,13 @@
 // A >= kappa_r (the top-eta cutoff of the base scores of the same task); frames with t + K >= L
 // inherit the label of frame L - K - 1 (math::UnscoredFrames::kInheritLast:
 // the end of a successful demonstration is as good as what led to it).
-// Policy segments (D^P_r, r >= 1) are always b = 1. With history, the index
-// holds draws from Mix(new, history) so Mix's weights become neighbour
-// frequencies.
+// Policy segments (D^P_r, r >= 1) are always b = 1. With history, every
+// sample is indexed once and Mix(new, history) gives its kernel weight.
+// A frame is indexed only with a whole chunk of T actions after it, except in
+// a base demonstration that ends with the task done (its last frames' chunks
+// hold the final pose: staying there is right). A segment ends at a subtask
+// or a lease, a cut demonstration mid-task: what follows is unknown, and a
+// chunk padded with the last action would say "stop here".
 // Sampling: the k nearest samples with the prompt's label and instruction
 // (standardised features, per-block weights) are weighted by a Gaussian
 // kernel whose bandwidth is their median distance; N chunks are drawn from
@@ -57,7 +61,11 @@ struct PolicyTrainOptions {
 // Label statistics of one training run, also stored in the model header.
 struct LabelStats {
   std::map<std::string, double> kappa_by_task;  // kappa_r of each task (empty for plain BC)
-  size_t positives = 0, negatives = 0, dropped = 0, segment_samples = 0;
+  size_t positives = 0, negatives = 0, segment_samples = 0;
+  // Frames not indexed because their chunk of T actions runs past the end of an episode
+  // that does not end with the task done (a segment, or a cut demonstration): padding it
+  // with the last action would teach the policy to stop there.
+  size_t incomplete_chunks = 0;
 };
 
 class ReferencePolicy {
