@@ -57,7 +57,7 @@ struct DemoFlags {
   uint32_t seeds = 1;
   uint32_t base_demos = 30;
   uint32_t heldout_demos = 8;
-  uint32_t eval_episodes = 16;
+  uint32_t eval_episodes = 10;
   double ood_share = 0.5;
   int round_timeout_s = 300;
   DdsFlags dds;
@@ -636,7 +636,7 @@ void AddDemoCommand(CLI::App& root, Commands& out) {
       ->check(CLI::Range(4, 500))
       ->capture_default_str();
   app->add_option("--eval-episodes", f->eval_episodes,
-                  "closed-loop episodes per round and scene kind (base, off-base)")
+                  "closed-loop episodes per round and scene kind (base, perturbed, distractor, drop)")
       ->check(CLI::Range(1, 200))
       ->capture_default_str();
   app->add_option("--ood-share", f->ood_share, "share of the stations' scenes off the base data")
