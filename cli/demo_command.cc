@@ -237,9 +237,13 @@ Status WriteSftRound(const std::string& dir, uint32_t round, uint32_t budget, ui
   return Status::Ok();
 }
 
+// Far from every station's scene seed (seed * 1000 + site * 100 + 1 + station, seed <= 10).
+constexpr uint64_t kEvalSeedBase = 1'000'000;
+
 // Closed-loop evaluation on base scenes and on scenes of each off-base situation, the same
-// scenes for every round and arm of a seed. "ood" is the mean over the three situations;
-// "tps" and "success" weigh base and off-base scenes equally, as the stations see them.
+// scenes for every round and arm of a seed, and none that a station of the demo collects on
+// (their scene seeds are seed * 1000 + 1..203). "ood" is the mean over the three
+// situations; "tps" and "success" weigh base and off-base scenes equally.
 Result<nlohmann::json> Evaluate(const std::string& policy_file, uint32_t episodes, uint64_t seed) {
   HILUMI_ASSIGN_OR_RETURN(models::ReferencePolicy policy,
                           models::ReferencePolicy::Load(policy_file));
@@ -249,7 +253,7 @@ Result<nlohmann::json> Evaluate(const std::string& policy_file, uint32_t episode
   for (const char* name : {"base", "perturbed", "distractor", "drop"}) {
     sim::EvalOptions o;
     o.episodes = episodes;
-    o.seed = 1000 + seed;
+    o.seed = kEvalSeedBase + seed;
     HILUMI_ASSIGN_OR_RETURN(o.situations, sim::ParseSituations(name));
     HILUMI_ASSIGN_OR_RETURN(sim::EvalReport r, sim::EvaluatePolicy(run, o));
     const nlohmann::json kind = {
@@ -635,8 +639,9 @@ void AddDemoCommand(CLI::App& root, Commands& out) {
   app->add_option("--base-demos", f->base_demos, "base demonstrations in D_0")
       ->check(CLI::Range(4, 500))
       ->capture_default_str();
-  app->add_option("--eval-episodes", f->eval_episodes,
-                  "closed-loop episodes per round and scene kind (base, perturbed, distractor, drop)")
+  app->add_option(
+         "--eval-episodes", f->eval_episodes,
+         "closed-loop episodes per round and scene kind (base, perturbed, distractor, drop)")
       ->check(CLI::Range(1, 200))
       ->capture_default_str();
   app->add_option("--ood-share", f->ood_share, "share of the stations' scenes off the base data")

@@ -80,6 +80,9 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   if (fresh.empty()) return InvalidArgumentError("no training episodes in the new data");
   if (options.chunk_length == 0) return InvalidArgumentError("chunk length T must be >= 1");
   if (options.neighbours == 0) return InvalidArgumentError("neighbours must be >= 1");
+  if (!(options.alpha >= 0 && options.alpha <= 1)) {
+    return InvalidArgumentError("alpha must be in [0, 1]");
+  }
   if (!(options.other_label_weight >= 0 && options.other_label_weight <= 1)) {
     return InvalidArgumentError("other-label weight must be in [0, 1]");
   }
@@ -129,7 +132,9 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   auto make_samples = [&](const std::vector<const EpisodeData*>& eps) {
     std::vector<IndexedSample> out;
     for (const EpisodeData* e : eps) {
-      const bool ends_done = e->meta.stream == dataset::EpisodeStream::kBase && !e->meta.truncated;
+      // A whole demonstration (no trigger: base data, or an SFT demo stored as policy data)
+      // that was not cut ends with the task done.
+      const bool ends_done = e->meta.trigger.kind == "none" && !e->meta.truncated;
       const size_t whole =
           e->size() >= options.chunk_length ? e->size() - options.chunk_length + 1 : 0;
       const size_t usable = ends_done ? e->size() : whole;
@@ -151,10 +156,16 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   }
   std::vector<const IndexedSample*> chosen;
   std::vector<double> mix_weight;  // per chosen sample; empty: all 1
-  if (hist_samples.empty() || fresh_samples.empty()) {
-    // One side only (no history, or new data too short to hold a whole chunk): no mixing.
-    for (const auto* set : {&fresh_samples, &hist_samples}) {
-      for (const IndexedSample& s : *set) chosen.push_back(&s);
+  if (hist_samples.empty()) {
+    for (const IndexedSample& s : fresh_samples) chosen.push_back(&s);
+  } else if (fresh_samples.empty()) {
+    // No new frame has a whole chunk after it: the history alone, up to max_index of it
+    // (a uniform subset, the same for a seed), with no Mix weights.
+    for (const IndexedSample& s : hist_samples) chosen.push_back(&s);
+    if (chosen.size() > options.max_index) {
+      std::mt19937_64 rng(options.seed);
+      std::shuffle(chosen.begin(), chosen.end(), rng);
+      chosen.resize(options.max_index);
     }
   } else {
     // Mix as sample weights, every sample once: a new sample weighs alpha / |new|, an old one

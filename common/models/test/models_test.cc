@@ -155,17 +155,21 @@ TEST(ReferencePolicy, SaveLoadSamplesTheSame) {
   EXPECT_NE(wrong.status().message().find("expected an advantage model"), std::string::npos);
 }
 
-// The first `frames` frames of `e` as a segment of `stream`, ended mid-task.
-EpisodeData Cut(const EpisodeData& e, size_t frames, dataset::EpisodeStream stream) {
+// The first `frames` frames of `e`, as a segment of `stream` (triggered, ended at the end of
+// its subtask unless `truncated`) or, for kBase, as a demonstration cut there.
+EpisodeData Cut(const EpisodeData& e, size_t frames, dataset::EpisodeStream stream,
+                bool truncated = true) {
   EpisodeData c = e;
   c.meta.stream = stream;
-  c.meta.truncated = true;
+  c.meta.truncated = truncated;
+  if (stream != dataset::EpisodeStream::kBase) c.meta.trigger.kind = "policy_ood";
   c.features.conservativeResize(static_cast<Eigen::Index>(frames), Eigen::NoChange);
   c.qpos.resize(frames);
   c.action.resize(frames);
   return c;
 }
 
+// Counts only: how many frames are indexed and how many are reported left out.
 TEST(ReferencePolicy, FramesWithoutAWholeChunkAfterThemAreLeftOutUnlessTheDemoEndsDone) {
   const Trained& t = Shared();
   PolicyTrainOptions o;
@@ -174,37 +178,53 @@ TEST(ReferencePolicy, FramesWithoutAWholeChunkAfterThemAreLeftOutUnlessTheDemoEn
   size_t base_frames = 0;
   for (const auto& e : t.train) {
     ASSERT_FALSE(e.meta.truncated);
+    ASSERT_EQ(e.meta.trigger.kind, "none");
     base_frames += e.size();
   }
-  // Whole base demonstrations: every frame, the last ones' chunks ending at the final pose.
+  // Whole base demonstrations: every frame is indexed.
   auto whole = ReferencePolicy::Train(Ptrs(t.train), {}, nullptr, o, nullptr);
   ASSERT_TRUE(whole.ok()) << whole.status().ToString();
   EXPECT_EQ(whole->index_size(), base_frames);
   EXPECT_EQ(whole->label_stats().incomplete_chunks, 0u);
-  // A 25-frame policy segment holds 6 frames with 20 actions after them (t = 0..5), a
-  // 12-frame one none, a base demonstration cut at 30 frames 11.
-  std::vector<EpisodeData> fresh = {Cut(t.held_out[0], 25, dataset::EpisodeStream::kPolicy),
-                                    Cut(t.held_out[1], 12, dataset::EpisodeStream::kPolicy),
-                                    Cut(t.held_out[2], 30, dataset::EpisodeStream::kBase)};
+  // A whole demonstration stored as policy data (the demo's SFT arm) keeps every frame too;
+  // a 25-frame truncated policy segment keeps 25 - 19 = 6, a 12-frame one none, a 40-frame
+  // segment that ended at its subtask (not truncated, but not the task's end) 21, and a base
+  // demonstration cut at 30 frames 11.
+  EpisodeData sft = t.held_out[0];
+  sft.meta.stream = dataset::EpisodeStream::kPolicy;
+  std::vector<EpisodeData> fresh = {
+      sft, Cut(t.held_out[0], 25, dataset::EpisodeStream::kPolicy),
+      Cut(t.held_out[1], 12, dataset::EpisodeStream::kPolicy),
+      Cut(t.held_out[1], 40, dataset::EpisodeStream::kPolicy, /*truncated=*/false),
+      Cut(t.held_out[2], 30, dataset::EpisodeStream::kBase)};
   auto mixed = ReferencePolicy::Train(Ptrs(fresh), Ptrs(t.train), nullptr, o, nullptr);
   ASSERT_TRUE(mixed.ok()) << mixed.status().ToString();
-  EXPECT_EQ(mixed->index_size(), base_frames + 6 + 11);
-  EXPECT_EQ(mixed->label_stats().incomplete_chunks, (25u - 6) + 12 + (30 - 11));
-  EXPECT_EQ(mixed->label_stats().segment_samples, 6u);
+  EXPECT_EQ(mixed->index_size(), base_frames + sft.size() + 6 + 21 + 11);
+  EXPECT_EQ(mixed->label_stats().incomplete_chunks, 19u + 12 + 19 + 19);
+  EXPECT_EQ(mixed->label_stats().segment_samples, sft.size() + 6 + 21);
   // The count survives a save and load.
   const std::string path = TempPath("cut.hlm");
   ASSERT_TRUE(mixed->Save(path, {}).ok());
   auto back = ReferencePolicy::Load(path);
   ASSERT_TRUE(back.ok()) << back.status().ToString();
   EXPECT_EQ(back->label_stats().incomplete_chunks, mixed->label_stats().incomplete_chunks);
-  // New data too short for any chunk: the history alone is indexed; nothing at all: refused.
+  // New data too short for any chunk: the history alone, capped at max_index; nothing at
+  // all: refused.
   std::vector<EpisodeData> tiny = {Cut(t.held_out[1], 12, dataset::EpisodeStream::kPolicy)};
   auto history_only = ReferencePolicy::Train(Ptrs(tiny), Ptrs(t.train), nullptr, o, nullptr);
   ASSERT_TRUE(history_only.ok()) << history_only.status().ToString();
   EXPECT_EQ(history_only->index_size(), base_frames);
+  PolicyTrainOptions capped = o;
+  capped.max_index = 100;
+  auto small = ReferencePolicy::Train(Ptrs(tiny), Ptrs(t.train), nullptr, capped, nullptr);
+  ASSERT_TRUE(small.ok()) << small.status().ToString();
+  EXPECT_EQ(small->index_size(), 100u);
   auto none = ReferencePolicy::Train(Ptrs(tiny), {}, nullptr, o, nullptr);
   ASSERT_FALSE(none.ok());
   EXPECT_NE(none.status().message().find("shorter than a chunk"), std::string::npos);
+  PolicyTrainOptions bad_alpha = o;
+  bad_alpha.alpha = 1.5;
+  EXPECT_FALSE(ReferencePolicy::Train(Ptrs(tiny), Ptrs(t.train), nullptr, bad_alpha, nullptr).ok());
 }
 
 TEST(ReferencePolicy, AcbcWithoutLabelerIsRefused) {

@@ -11,10 +11,12 @@
 // Policy segments (D^P_r, r >= 1) are always b = 1. With history, every
 // sample is indexed once and Mix(new, history) gives its kernel weight.
 // A frame is indexed only with a whole chunk of T actions after it, except in
-// a base demonstration that ends with the task done (its last frames' chunks
-// hold the final pose: staying there is right). A segment ends at a subtask
-// or a lease, a cut demonstration mid-task: what follows is unknown, and a
-// chunk padded with the last action would say "stop here".
+// a whole demonstration (no trigger, not cut: base data or an SFT demo) that
+// ends with the task done (its last frames' chunks hold the final pose:
+// staying there is right). A segment ends at a subtask or a lease, a cut
+// demonstration mid-task: what follows is unknown, and a chunk padded with the
+// last action would say "stop here". If no new frame has a whole chunk, the
+// history alone is indexed (up to max_index, without Mix weights).
 // Sampling: the k nearest samples with the prompt's label and instruction
 // (standardised features, per-block weights) are weighted by a Gaussian
 // kernel whose bandwidth is their median distance; N chunks are drawn from
@@ -62,9 +64,10 @@ struct PolicyTrainOptions {
 struct LabelStats {
   std::map<std::string, double> kappa_by_task;  // kappa_r of each task (empty for plain BC)
   size_t positives = 0, negatives = 0, segment_samples = 0;
-  // Frames not indexed because their chunk of T actions runs past the end of an episode
-  // that does not end with the task done (a segment, or a cut demonstration): padding it
-  // with the last action would teach the policy to stop there.
+  // Frames of the given data (new and history) not indexed because their chunk of T actions
+  // runs past the end of an episode that does not end with the task done (a segment, or a
+  // cut demonstration): padding it with the last action would teach the policy to stop
+  // there. 0 in model files written before this was counted.
   size_t incomplete_chunks = 0;
 };
 
