@@ -591,8 +591,14 @@ class Runner {
                              {"acbc", state_->File("acbc/acbc.json")}};
     HILUMI_RETURN_IF_ERROR(policy->Save(out, header));
     HILUMI_ASSIGN_OR_RETURN(nlohmann::json files, Files({out}));
-    Say("policy: " + std::to_string(policy->index_size()) + " samples indexed");
-    return nlohmann::json{{"files", files}, {"model", out}, {"index_size", policy->index_size()}};
+    const size_t left_out = policy->label_stats().incomplete_chunks;
+    Say("policy: " + std::to_string(policy->index_size()) + " samples indexed, " +
+        std::to_string(left_out) +
+        " frames left out (no whole chunk of T actions after them before their episode ends)");
+    return nlohmann::json{{"files", files},
+                          {"model", out},
+                          {"index_size", policy->index_size()},
+                          {"incomplete_chunks", left_out}};
   }
 
   Result<nlohmann::json> StepTauP() {
