@@ -325,7 +325,7 @@ struct StationHost::Impl::Run {
   std::vector<std::function<void(Run&)>> inbox;
 
   mutable std::mutex view_mu;
-  StationView view;       // updated as things happen, some from other threads
+  StationView view;       // updated as things happen within a step
   StationView published;  // `view` as the last step left it: what Views() returns
 };
 

@@ -214,6 +214,27 @@ class NoScriptDone final : public FrameSource {
   std::unique_ptr<FrameSource> inner_;
 };
 
+// The simulator's scenes as one endless scene (no episode start after the first frame), so
+// a segment lasts until something else ends it; the jump at each scene's reset must then be
+// allowed (max_pose_jump_m).
+class OneLongScene final : public FrameSource {
+ public:
+  explicit OneLongScene(std::unique_ptr<FrameSource> inner) : inner_(std::move(inner)) {}
+  Result<CapturedFrame> Next() override {
+    auto f = inner_->Next();
+    if (f.ok()) {
+      f->episode_start = first_;
+      first_ = false;
+    }
+    return f;
+  }
+  std::string Describe() const override { return "simulator, one endless scene"; }
+
+ private:
+  std::unique_ptr<FrameSource> inner_;
+  bool first_ = true;
+};
+
 class FaultySource final : public FrameSource {
  public:
   // `spoiled`, when given, is set to the frame index t (counted the way the station counts,
@@ -508,8 +529,9 @@ TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncated) {
   EXPECT_LT(stored[0].size(), 100u);
 }
 
-// The station's spool on a 4 MiB tmpfs (root only): a segment of one simulated scene fits
-// in the log, but its seal (the HDF5 copy needs as much room again) does not. The failed
+// The station's spool on a 4 MiB tmpfs (root only): a segment over endless scenes grows in
+// the log until the disk is nearly full, and its seal (the HDF5 copy needs as much room
+// again) does not fit. The failed
 // seal is warned about with the frames kept, shown in the station's status, and the frames
 // stay counted as spooled (not drained). Once the disk is bigger the station seals that
 // segment on its own and uploads it; the stored file is the same bytes and holds every
@@ -536,13 +558,15 @@ TEST_F(StationEndToEnd, AFailedSealOnAFullSpoolDiskIsReportedAndRetriedUntilTheS
   c.station = "pol";
   c.stream = "policy";
   c.lease_frames = 2000;
-  c.max_segment_frames = 2000;  // the end of the scene ends the segment
+  c.max_segment_frames = 2000;  // the full disk ends the segment, not its length
+  c.max_pose_jump_m = 10.0;     // scenes follow each other within one (OneLongScene)
   c.spool.dir = work + "/spool";
   c.spool.min_free_bytes = 1 << 20;
   c.spool.keep_acked = true;
   c.make_source = []() -> Result<std::unique_ptr<FrameSource>> {
     HILUMI_ASSIGN_OR_RETURN(auto inner, MakeSimSource(SimSourceOptions{}));
-    return std::unique_ptr<FrameSource>(new NoScriptDone(std::move(inner)));
+    return std::unique_ptr<FrameSource>(
+        new NoScriptDone(std::make_unique<OneLongScene>(std::move(inner))));
   };
   std::mutex mu;
   std::vector<std::string> events;

@@ -66,6 +66,11 @@ for seed in report["seeds"]:
             by = e["ood"]["by_situation"]
             check(sorted(by) == ["distractor", "drop", "perturbed"], "%s round %d situations" % (arm, r))
             check(all(by[s]["episodes"] == report["eval_episodes"] for s in by), "%s episodes per situation" % arm)
+            check(e["base"]["episodes"] == report["eval_episodes"], "%s base episodes" % arm)
+            check(e["ood"]["episodes"] == 3 * report["eval_episodes"], "%s off-base episodes" % arm)
+            succ = sum(by[s]["success"] for s in by) / 3
+            check(abs(e["ood"]["success"] - succ) < 1e-9, "%s round %d off-base success" % (arm, r))
+            check(abs(e["success"] - (e["base"]["success"] + succ) / 2) < 1e-9, "%s round %d success" % (arm, r))
             ood = sum(by[s]["tps"] for s in by) / 3
             check(abs(e["ood"]["tps"] - ood) < 1e-9, "%s round %d off-base TPS %.4f, mean of situations %.4f" % (arm, r, e["ood"]["tps"], ood))
             check(abs(e["tps"] - (e["base"]["tps"] + ood) / 2) < 1e-9, "%s round %d TPS is the mean of base and off-base" % (arm, r))
@@ -78,6 +83,17 @@ for seed in report["seeds"]:
             check(n == budget, "SFT round %d holds %d frames, B = %d" % (r, n, budget))
     check(len(seed["energy_scores"]) > 0, "ES samples recorded")
 check(report["summary"]["budgets_equal_every_round"] is True, "summary says budgets equal")
+# the summary's per-kind means are the means over the seeds of each round's figures
+for row in report["summary"]["rounds"]:
+    r = row["round"]
+    for kind, key in (("base_tps", "base"), ("ood_tps", "ood")):
+        values = [s["rounds"][r]["eval"][key]["tps"] for s in report["seeds"]]
+        mean = sum(values) / len(values)
+        check(abs(row["hil_" + kind]["mean"] - mean) < 1e-9, "summary round %d hil_%s" % (r, kind))
+        if compare and r > 0:
+            values = [s["rounds"][r]["sft_eval"][key]["tps"] for s in report["seeds"]]
+            check(abs(row["sft_" + kind]["mean"] - sum(values) / len(values)) < 1e-9,
+                  "summary round %d sft_%s" % (r, kind))
 html = open(os.path.join(out, "index.html")).read()
 check(html.count("<svg") == 4, "index.html has 4 plots")
 check("tau_P" in html, "the ES plot has the tau_P line")
