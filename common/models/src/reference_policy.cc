@@ -55,6 +55,20 @@ struct IndexedSample {
   bool positive;
 };
 
+// Pointers to every sample of `samples`, or a uniform subset of `limit` of them (the same
+// for a seed) when there are more.
+std::vector<const IndexedSample*> UniformSubset(const std::vector<IndexedSample>& samples,
+                                                size_t limit, uint64_t seed) {
+  std::vector<const IndexedSample*> out;
+  for (const IndexedSample& s : samples) out.push_back(&s);
+  if (out.size() > limit) {
+    std::mt19937_64 rng(seed);
+    std::shuffle(out.begin(), out.end(), rng);
+    out.resize(limit);
+  }
+  return out;
+}
+
 }  // namespace
 
 std::string TaggedPromptText(const std::string& instruction, bool positive) {
@@ -161,12 +175,7 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   } else if (fresh_samples.empty()) {
     // No new frame has a whole chunk after it: the history alone, up to max_index of it
     // (a uniform subset, the same for a seed), with no Mix weights.
-    for (const IndexedSample& s : hist_samples) chosen.push_back(&s);
-    if (chosen.size() > options.max_index) {
-      std::mt19937_64 rng(options.seed);
-      std::shuffle(chosen.begin(), chosen.end(), rng);
-      chosen.resize(options.max_index);
-    }
+    chosen = UniformSubset(hist_samples, options.max_index, options.seed);
   } else {
     // Mix as sample weights, every sample once: a new sample weighs alpha / |new|, an old one
     // (1 - alpha) / |hist| (scaled so the weights average 1). Drawing the index from Mix with
@@ -177,15 +186,9 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
     HILUMI_RETURN_IF_ERROR(math::MixSampler::Create(fresh_samples.size(), hist_samples.size(),
                                                     options.alpha, options.seed)
                                .status());
-    std::vector<const IndexedSample*> old;
-    for (const IndexedSample& s : hist_samples) old.push_back(&s);
     const size_t room =
         options.max_index > fresh_samples.size() ? options.max_index - fresh_samples.size() : 0;
-    if (old.size() > room) {  // a uniform subset of the history, the same for a seed
-      std::mt19937_64 rng(options.seed);
-      std::shuffle(old.begin(), old.end(), rng);
-      old.resize(room);
-    }
+    const std::vector<const IndexedSample*> old = UniformSubset(hist_samples, room, options.seed);
     if (options.alpha > 0.0) {
       for (const IndexedSample& s : fresh_samples) chosen.push_back(&s);
     }
