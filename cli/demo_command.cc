@@ -249,7 +249,8 @@ Result<nlohmann::json> Evaluate(const std::string& policy_file, uint32_t episode
                           models::ReferencePolicy::Load(policy_file));
   const sim::ChunkPolicy run = ReferenceChunkPolicy(policy, seed);
   nlohmann::json out = nlohmann::json::object();
-  nlohmann::json ood = {{"success", 0.0}, {"tps", 0.0}, {"episodes", 3 * episodes}};
+  nlohmann::json by_situation = nlohmann::json::object();
+  double ood_tps = 0, ood_success = 0;
   for (const char* name : {"base", "perturbed", "distractor", "drop"}) {
     sim::EvalOptions o;
     o.episodes = episodes;
@@ -261,14 +262,17 @@ Result<nlohmann::json> Evaluate(const std::string& policy_file, uint32_t episode
     if (std::string(name) == "base") {
       out["base"] = kind;
     } else {
-      ood["by_situation"][name] = kind;
-      ood["success"] = ood["success"].get<double>() + r.success_rate / 3;
-      ood["tps"] = ood["tps"].get<double>() + r.mean_progress / 3;
+      by_situation[name] = kind;
+      ood_tps += r.mean_progress / 3;
+      ood_success += r.success_rate / 3;
     }
   }
-  out["ood"] = ood;
-  out["tps"] = (out["base"]["tps"].get<double>() + ood["tps"].get<double>()) / 2;
-  out["success"] = (out["base"]["success"].get<double>() + ood["success"].get<double>()) / 2;
+  out["ood"] = {{"success", ood_success},
+                {"tps", ood_tps},
+                {"episodes", 3 * episodes},
+                {"by_situation", by_situation}};
+  out["tps"] = (out["base"]["tps"].get<double>() + ood_tps) / 2;
+  out["success"] = (out["base"]["success"].get<double>() + ood_success) / 2;
   return out;
 }
 

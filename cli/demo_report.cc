@@ -191,15 +191,14 @@ void SummariseDemo(nlohmann::json& report) {
     }
     equal = equal && budgets;
     nlohmann::json row = {{"round", r}};
-    for (const char* key : {"tps", "success", "base_tps", "ood_tps"}) {
-      row[std::string("hil_") + key] = ToJson(Of(v[std::string("hil_") + key]));
-    }
-    if (r > 0) row["budgets_equal"] = budgets;
-    if (!v["sft_tps"].empty() && report.value("compare_sft", false)) {
-      for (const char* key : {"tps", "success", "base_tps", "ood_tps"}) {
-        row[std::string("sft_") + key] = ToJson(Of(v[std::string("sft_") + key]));
+    const auto put = [&row, &v](const std::string& arm) {
+      for (const char* key : {"_tps", "_success", "_base_tps", "_ood_tps"}) {
+        row[arm + key] = ToJson(Of(v[arm + key]));
       }
-    }
+    };
+    put("hil");
+    if (r > 0) row["budgets_equal"] = budgets;
+    if (!v["sft_tps"].empty() && report.value("compare_sft", false)) put("sft");
     rows.push_back(std::move(row));
   }
   report["summary"] = {{"rounds", rows}, {"budgets_equal_every_round", equal}};
