@@ -41,6 +41,8 @@ int RunBridge(const BridgeFlags& f) {
   auto config = tb::LoadBridgeConfig(f.config);
   if (!config.ok()) return Fail("trainer-bridge", config.status());
   if (f.round >= 0) {
+    auto lock = tb::LockWorkDir(*config);  // not beside a running service on the same work_dir
+    if (!lock.ok()) return Fail("trainer-bridge --round", lock.status());
     tb::RunHooks hooks;
     hooks.progress = LogLine;
     auto r = tb::RunRound(*config, static_cast<uint32_t>(f.round), hooks);

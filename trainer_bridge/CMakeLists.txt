@@ -22,4 +22,6 @@ if(HILUMI_BUILD_TESTS)
   hilumi_add_gtest(hilumi_trainer_bridge_test TIMEOUT 600
     SOURCES test/round_data_test.cc test/command_test.cc test/round_runner_test.cc
     LIBS hilumi_trainer_bridge hilumi_sim hilumi_dataset hilumi_config)
+  target_compile_definitions(hilumi_trainer_bridge_test
+                             PRIVATE HILUMI_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()

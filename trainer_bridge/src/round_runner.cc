@@ -726,6 +726,19 @@ class Runner {
 
 }  // namespace
 
+Result<FileLock> LockWorkDir(const BridgeConfig& config) {
+  std::error_code ec;
+  fs::create_directories(config.work_dir, ec);
+  if (ec) return UnavailableError("cannot create " + config.work_dir + ": " + ec.message());
+  auto lock = FileLock::Acquire((fs::path(config.work_dir) / "bridge.lock").string());
+  if (!lock.ok() && lock.status().code() == StatusCode::kFailedPrecondition) {
+    return FailedPreconditionError("another trainer bridge uses work_dir " + config.work_dir +
+                                   " (" + lock.status().message() +
+                                   "); stop it, or give this one its own work_dir");
+  }
+  return lock;
+}
+
 std::string VersionId(const BridgeConfig& config, uint32_t round, bool policy) {
   return Prefix(config) + "/r" + std::to_string(round) + (policy ? "/policy" : "/advantage");
 }

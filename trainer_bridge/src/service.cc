@@ -190,6 +190,7 @@ Status RunBridgeService(transport::Participant& participant, const BridgeConfig&
   if (config.admin_token.empty()) {
     return InvalidArgumentError("the bridge needs the admin token (bridge.admin_token_file)");
   }
+  HILUMI_ASSIGN_OR_RETURN(FileLock lock, LockWorkDir(config));  // held until the service ends
   Service s(participant, config, options, stop);
   return s.Run();
 }

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <unistd.h>
 
 #include "hilumi/base/file_util.h"
 #include "hilumi/base/json.h"
@@ -266,6 +267,49 @@ else:
   ASSERT_FALSE(r1.ok());
   EXPECT_NE(r1.status().message().find("out of memory"), std::string::npos);
   EXPECT_EQ(ReadRegistered(c_, 1).status().code(), StatusCode::kNotFound);
+}
+
+TEST_F(RoundRunnerTest, AWorkDirIsLockedByOneBridgeAtATime) {
+  auto first = LockWorkDir(c_);
+  ASSERT_TRUE(first.ok()) << first.status().ToString();
+  EXPECT_TRUE(fs::exists(c_.work_dir + "/bridge.lock"));
+  auto second = LockWorkDir(c_);
+  ASSERT_FALSE(second.ok());
+  EXPECT_EQ(second.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(second.status().message().find(c_.work_dir), std::string::npos);
+  EXPECT_NE(second.status().message().find(std::to_string(::getpid())), std::string::npos);
+  // Another work_dir is not affected, and the lock is free again once its holder lets go.
+  BridgeConfig other = c_;
+  other.work_dir = dir_ + "/work-2";
+  EXPECT_TRUE(LockWorkDir(other).ok());
+  first = InvalidArgumentError("released");
+  EXPECT_TRUE(LockWorkDir(c_).ok());
+}
+
+TEST(BridgeConfig, TheDeployExampleLoadsWithWhatItSays) {
+  // deploy/bridge.example.yaml as shipped, but with its token file redirected to a temp file.
+  const std::string dir = hilumi::testing::FreshTempDir("bridge-example");
+  auto text = ReadFileBytes(std::string(HILUMI_SOURCE_DIR) + "/deploy/bridge.example.yaml",
+                            1u << 20);
+  ASSERT_TRUE(text.ok()) << text.status().ToString();
+  const std::string token_path = "/etc/hilumi/admin-token";
+  const size_t at = text->find(token_path);
+  ASSERT_NE(at, std::string::npos);
+  text->replace(at, token_path.size(), dir + "/token");
+  std::ofstream(dir + "/token") << "an-admin-token-of-the-lab\n";
+  std::ofstream(dir + "/bridge.yaml") << *text;
+  auto c = LoadBridgeConfig(dir + "/bridge.yaml");
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  EXPECT_EQ(c->task, sim::kTaskPrompt);
+  EXPECT_EQ(c->id, "trainer-bridge");
+  EXPECT_EQ(c->coordinator_id, "coordinator");
+  EXPECT_EQ(c->work_dir, "/srv/hilumi/bridge");
+  EXPECT_EQ(c->admin_token, "an-admin-token-of-the-lab");
+  EXPECT_EQ(c->kind, TrainerKind::kReference);
+  EXPECT_DOUBLE_EQ(c->alpha, 0.5);
+  EXPECT_DOUBLE_EQ(c->eta, 0.3);
+  EXPECT_EQ(c->horizon_k, 50u);
+  EXPECT_EQ(c->advantage.steps, 3000u);
 }
 
 TEST(BridgeConfig, ReadsRelativePathsAndRefusesWhatCannotWork) {

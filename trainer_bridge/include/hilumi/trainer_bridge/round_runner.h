@@ -28,6 +28,7 @@
 #include <string>
 #include <vector>
 
+#include "hilumi/base/file_util.h"
 #include "hilumi/base/status.h"
 #include "hilumi/trainer_bridge/config.h"
 
@@ -69,6 +70,12 @@ inline const std::vector<std::string>& RoundSteps() {
                                                  "policy", "tau_p",     "register"};
   return steps;
 }
+
+// Takes <work_dir>/bridge.lock (creating work_dir): one bridge process per work_dir, so two
+// bridges (or a service and a `--round` run) never prepare or resume the same round at once.
+// Held while the returned lock lives; FAILED_PRECONDITION, naming the holder's process id,
+// when another holds it. The kernel releases it when the holder exits, however it ends.
+Result<FileLock> LockWorkDir(const BridgeConfig& config);
 
 // Runs (or resumes) round `round` of `config`.
 Result<RoundResult> RunRound(const BridgeConfig& config, uint32_t round, const RunHooks& hooks);
