@@ -3,13 +3,13 @@
 #include "hilumi/trainer_bridge/round_runner.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <unistd.h>
 
 #include "hilumi/base/file_util.h"
 #include "hilumi/base/json.h"
@@ -289,8 +289,8 @@ TEST_F(RoundRunnerTest, AWorkDirIsLockedByOneBridgeAtATime) {
 TEST(BridgeConfig, TheDeployExampleLoadsWithWhatItSays) {
   // deploy/bridge.example.yaml as shipped, but with its token file redirected to a temp file.
   const std::string dir = hilumi::testing::FreshTempDir("bridge-example");
-  auto text = ReadFileBytes(std::string(HILUMI_SOURCE_DIR) + "/deploy/bridge.example.yaml",
-                            1u << 20);
+  auto text =
+      ReadFileBytes(std::string(HILUMI_SOURCE_DIR) + "/deploy/bridge.example.yaml", 1u << 20);
   ASSERT_TRUE(text.ok()) << text.status().ToString();
   const std::string token_path = "/etc/hilumi/admin-token";
   const size_t at = text->find(token_path);
