@@ -111,17 +111,6 @@ Status ReadCoordinatorConfig(const std::string& path, co::CoordinatorOptions& o,
   return Status::Ok();
 }
 
-Result<std::string> ReadToken(const std::string& file) {
-  HILUMI_ASSIGN_OR_RETURN(std::string text, ReadFileBytes(file, 4096));
-  while (!text.empty() && (text.back() == '\n' || text.back() == '\r' || text.back() == ' ')) {
-    text.pop_back();
-  }
-  if (text.size() < 8) {
-    return InvalidArgumentError("admin token file " + file + " holds fewer than 8 characters");
-  }
-  return text;
-}
-
 int RunCoordinator(const CoordinatorFlags& f) {
   co::CoordinatorOptions o;
   o.http_port = f.http_port;  // the flag's default; a config's coordinator.http_port overrides it
@@ -138,7 +127,7 @@ int RunCoordinator(const CoordinatorFlags& f) {
   o.ledger_path = f.db;
   o.data_dir = f.data;
   if (!token_file.empty()) {
-    auto token = ReadToken(token_file);
+    auto token = ReadTokenFile(token_file);
     if (!token.ok()) return Fail("coordinator", token.status());
     o.admin_token = *token;
   } else if (const char* env = std::getenv("HILUMI_ADMIN_TOKEN"); env != nullptr) {

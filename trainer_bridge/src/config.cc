@@ -92,12 +92,7 @@ Result<BridgeConfig> LoadBridgeConfig(const std::string& path) {
   c.work_dir = Resolve(base, c.work_dir);
   c.registry = Resolve(base, c.registry);
   if (!token_file.empty()) {
-    HILUMI_ASSIGN_OR_RETURN(std::string token, ReadFileBytes(Resolve(base, token_file), 4096));
-    while (!token.empty() &&
-           (token.back() == '\n' || token.back() == '\r' || token.back() == ' ')) {
-      token.pop_back();
-    }
-    c.admin_token = token;
+    HILUMI_ASSIGN_OR_RETURN(c.admin_token, ReadTokenFile(Resolve(base, token_file)));
   }
 
   const YAML::Node t = root["training"];

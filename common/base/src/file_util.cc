@@ -96,6 +96,17 @@ Status ErrnoStatus(int err, const std::string& context) {
   }
 }
 
+Result<std::string> ReadTokenFile(const std::string& path) {
+  HILUMI_ASSIGN_OR_RETURN(std::string text, ReadFileBytes(path, 4096));
+  while (!text.empty() && (text.back() == '\n' || text.back() == '\r' || text.back() == ' ')) {
+    text.pop_back();
+  }
+  if (text.size() < 8) {
+    return InvalidArgumentError("token file " + path + " holds fewer than 8 characters");
+  }
+  return text;
+}
+
 Result<std::string> ReadFileBytes(const std::string& path, size_t max_bytes) {
   Fd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
   if (fd.get() < 0) return ErrnoStatus(errno, path + ": cannot open");

@@ -90,6 +90,24 @@ TEST(ReadFileBytes, PermissionDeniedIsNotReportedAsNotFound) {
   EXPECT_EQ(WEXITSTATUS(status), static_cast<int>(StatusCode::kFailedPrecondition));
 }
 
+TEST(ReadTokenFile, DropsTrailingLineEndsAndRefusesShortOnes) {
+  const std::string dir = FreshDir("token");
+  std::ofstream(dir + "/ok") << "s3cret-token \r\n\n";
+  auto ok = ReadTokenFile(dir + "/ok");
+  ASSERT_TRUE(ok.ok()) << ok.status().ToString();
+  EXPECT_EQ(*ok, "s3cret-token");
+  std::ofstream(dir + "/short") << "1234567\n";  // 7 characters once the newline is gone
+  auto short_token = ReadTokenFile(dir + "/short");
+  ASSERT_FALSE(short_token.ok());
+  EXPECT_EQ(short_token.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(short_token.status().message().find(dir + "/short"), std::string::npos);
+  std::ofstream(dir + "/eight") << "12345678";
+  EXPECT_TRUE(ReadTokenFile(dir + "/eight").ok());
+  std::ofstream(dir + "/big") << std::string(5000, 'x');
+  EXPECT_FALSE(ReadTokenFile(dir + "/big").ok());
+  EXPECT_EQ(ReadTokenFile(dir + "/missing").status().code(), StatusCode::kNotFound);
+}
+
 TEST(ErrnoStatus, MapsErrnoToTheDocumentedCodes) {
   EXPECT_EQ(ErrnoStatus(ENOENT, "p").code(), StatusCode::kNotFound);
   EXPECT_EQ(ErrnoStatus(ENOTDIR, "p").code(), StatusCode::kNotFound);

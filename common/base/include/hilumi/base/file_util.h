@@ -34,6 +34,11 @@ Status ErrnoStatus(int err, const std::string& context);
 // at most `max_bytes`. A directory is INVALID_ARGUMENT, so is a file longer than max_bytes.
 Result<std::string> ReadFileBytes(const std::string& path, size_t max_bytes);
 
+// A shared secret kept in a file (the coordinator's admin token): the file's text without
+// its trailing newlines, carriage returns and spaces. A file of more than 4096 bytes, or
+// with fewer than 8 characters left, is refused (INVALID_ARGUMENT naming the file).
+Result<std::string> ReadTokenFile(const std::string& path);
+
 // Reads standard input to its end, at most `max_bytes`; `name` labels errors.
 Result<std::string> ReadStdinBytes(size_t max_bytes, const std::string& name = "standard input");
 
