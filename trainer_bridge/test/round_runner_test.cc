@@ -303,13 +303,23 @@ TEST(BridgeConfig, TheDeployExampleLoadsWithWhatItSays) {
   EXPECT_EQ(c->task, sim::kTaskPrompt);
   EXPECT_EQ(c->id, "trainer-bridge");
   EXPECT_EQ(c->coordinator_id, "coordinator");
+  EXPECT_EQ(c->coordinator_data, "/srv/hilumi/data");
+  EXPECT_EQ(c->base_data, "/srv/hilumi/D0");
+  EXPECT_EQ(c->heldout_data, "/srv/hilumi/D0_heldout");
   EXPECT_EQ(c->work_dir, "/srv/hilumi/bridge");
+  EXPECT_EQ(c->registry, "/srv/hilumi/models");
+  EXPECT_EQ(c->version_prefix, "stack");
+  EXPECT_EQ(c->backend, "reference");
   EXPECT_EQ(c->admin_token, "an-admin-token-of-the-lab");
   EXPECT_EQ(c->kind, TrainerKind::kReference);
   EXPECT_DOUBLE_EQ(c->alpha, 0.5);
   EXPECT_DOUBLE_EQ(c->eta, 0.3);
   EXPECT_EQ(c->horizon_k, 50u);
   EXPECT_EQ(c->advantage.steps, 3000u);
+  EXPECT_EQ(c->advantage.batch, 64u);
+  EXPECT_DOUBLE_EQ(c->advantage.learning_rate, 0.001);
+  EXPECT_EQ(c->seed, 1u);
+  EXPECT_DOUBLE_EQ(c->tau_p_quantile, 0.99);
 }
 
 TEST(BridgeConfig, ReadsRelativePathsAndRefusesWhatCannotWork) {
@@ -324,6 +334,12 @@ TEST(BridgeConfig, ReadsRelativePathsAndRefusesWhatCannotWork) {
   ASSERT_TRUE(ok.ok()) << ok.status().ToString();
   EXPECT_EQ(ok->base_data, dir + "/D0");
   EXPECT_EQ(ok->admin_token, "a-long-admin-token");
+  std::ofstream(dir + "/short-token") << "1234567\n";
+  auto short_token = write(
+      "bridge: {task: stack, base_data: D0, work_dir: w, registry: m, admin_token_file: "
+      "short-token}\n");
+  ASSERT_FALSE(short_token.ok());
+  EXPECT_NE(short_token.status().message().find("fewer than 8 characters"), std::string::npos);
   auto typo =
       write("bridge: {task: stack, base_data: D0, work_dir: w, registry: m, regsitry: x}\n");
   ASSERT_FALSE(typo.ok());

@@ -102,7 +102,7 @@ Result<std::string> ReadTokenFile(const std::string& path) {
     text.pop_back();
   }
   if (text.size() < 8) {
-    return InvalidArgumentError("token file " + path + " holds fewer than 8 characters");
+    return InvalidArgumentError("admin token file " + path + " holds fewer than 8 characters");
   }
   return text;
 }
