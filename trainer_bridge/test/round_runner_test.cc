@@ -269,21 +269,25 @@ else:
   EXPECT_EQ(ReadRegistered(c_, 1).status().code(), StatusCode::kNotFound);
 }
 
-TEST_F(RoundRunnerTest, AWorkDirIsLockedByOneBridgeAtATime) {
-  auto first = LockWorkDir(c_);
+TEST(BridgeWorkDir, IsLockedByOneBridgeAtATime) {
+  // Only the work_dir matters to the lock: no D_0 or round data is written for it.
+  const std::string dir = hilumi::testing::FreshTempDir("bridge-lock");
+  BridgeConfig c;
+  c.work_dir = dir + "/work";
+  auto first = LockWorkDir(c);
   ASSERT_TRUE(first.ok()) << first.status().ToString();
-  EXPECT_TRUE(fs::exists(c_.work_dir + "/bridge.lock"));
-  auto second = LockWorkDir(c_);
+  EXPECT_TRUE(fs::exists(c.work_dir + "/bridge.lock"));
+  auto second = LockWorkDir(c);
   ASSERT_FALSE(second.ok());
   EXPECT_EQ(second.status().code(), StatusCode::kFailedPrecondition);
-  EXPECT_NE(second.status().message().find(c_.work_dir), std::string::npos);
+  EXPECT_NE(second.status().message().find(c.work_dir), std::string::npos);
   EXPECT_NE(second.status().message().find(std::to_string(::getpid())), std::string::npos);
   // Another work_dir is not affected, and the lock is free again once its holder lets go.
-  BridgeConfig other = c_;
-  other.work_dir = dir_ + "/work-2";
+  BridgeConfig other = c;
+  other.work_dir = dir + "/work-2";
   EXPECT_TRUE(LockWorkDir(other).ok());
   first = InvalidArgumentError("released");
-  EXPECT_TRUE(LockWorkDir(c_).ok());
+  EXPECT_TRUE(LockWorkDir(c).ok());
 }
 
 TEST(BridgeConfig, TheDeployExampleLoadsWithWhatItSays) {
