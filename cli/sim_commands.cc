@@ -122,7 +122,6 @@ int RunDemos(const DemosArgs& a) {
   size_t frames = 0, truncated = 0;
   for (size_t i = 0; i < a.count; ++i) {
     const uint64_t scene = sim::EpisodeSeed(a.seed, i, sim::SeedSalt::kDemos);
-    options.operator_options.seed = scene;
     // Each episode starts a minute after the previous one, on a fixed clock.
     options.start_time = 1.8e9 + 60.0 * static_cast<double>(i);
     char id[32];
@@ -191,7 +190,6 @@ int RunSegments(SegmentsArgs& s) {
   size_t frames = 0;
   for (size_t i = 0; i < a.count; ++i) {
     const uint64_t scene = sim::EpisodeSeed(a.seed, i, sim::SeedSalt::kDemos);
-    options.operator_options.seed = scene;
     options.start_time = 1.8e9 + 60.0 * static_cast<double>(i);
     sim::SegmentSpec spec;
     spec.stream = *stream;

@@ -32,6 +32,14 @@ bool DemonstrationDone(const World& w) {
   return s.stacked && s.gripper_position.z() > 0.14 && s.gripper_opening > 0.95;
 }
 
+// The scripted human of scene `seed`: the caller's noise and skill, its noise stream seeded by
+// the scene (as a simulated station does), so no two scenes share one hand wobble.
+OperatorOptions SceneOperator(uint64_t seed, const DemoOptions& options) {
+  OperatorOptions op = options.operator_options;
+  op.seed = seed;
+  return op;
+}
+
 // Where a recording ends: a whole demonstration ends once the cube is stacked and the hand
 // has retreated; a segment once the subtask in progress at its first frame is complete.
 enum class StopRule { kDemonstrationDone, kSubtaskDone };
@@ -43,7 +51,7 @@ Result<dataset::Episode> Record(uint64_t seed, const DemoOptions& options, int64
   if (options.max_frames < 2) return InvalidArgumentError("max_frames must be at least 2");
   World world;
   world.Reset(seed, options.situations);
-  ScriptedOperator human(options.operator_options);
+  ScriptedOperator human(SceneOperator(seed, options));
   // Unrecorded lead-in (segments): the operator keeps demonstrating up to the trigger.
   while (world.state().frame < first_frame) {
     if (world.Success()) {
@@ -96,7 +104,7 @@ Result<int64_t> TaskCompletionFrame(uint64_t seed, const DemoOptions& options) {
   HILUMI_RETURN_IF_ERROR(ValidateOperatorOptions(options.operator_options));
   World world;
   world.Reset(seed, options.situations);
-  ScriptedOperator human(options.operator_options);
+  ScriptedOperator human(SceneOperator(seed, options));
   while (static_cast<size_t>(world.state().frame) < options.max_frames && !world.Success()) {
     HILUMI_RETURN_IF_ERROR(world.Step(human.NextAction(world.state())));
   }

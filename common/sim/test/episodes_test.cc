@@ -2,6 +2,13 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+
+#include "hilumi/sim/scripted_operator.h"
+#include "hilumi/sim/world.h"
+
 namespace hilumi::sim {
 namespace {
 
@@ -32,6 +39,36 @@ TEST(Demonstrations, SameSeedSameEpisode) {
   EXPECT_EQ(a->third, b->third);
   auto c = RecordDemonstration(10, {}, "x");
   EXPECT_NE(a->qpos, c->qpos);
+}
+
+// The demonstration of scene S is what ScriptedOperator seeded with S does there, whatever
+// seed the options carry; so two scenes' hands tilt differently at the same frame.
+TEST(Demonstrations, TheOperatorOfASceneIsSeededByTheScene) {
+  DemoOptions options;
+  options.operator_options.seed = 1;  // ignored
+  auto e = RecordDemonstration(21, options, "x");
+  ASSERT_TRUE(e.ok());
+  World world;
+  world.Reset(21, {});
+  ScriptedOperator human({options.operator_options.noise, options.operator_options.skill, 21});
+  for (size_t t = 0; t + 1 < e->size() && t < 40; ++t) {
+    ASSERT_TRUE(world.Step(human.NextAction(world.state())).ok());
+    ASSERT_EQ(world.Pose(), e->action[t]) << "frame " << t;
+  }
+  auto other = RecordDemonstration(22, options, "y");
+  ASSERT_TRUE(other.ok());
+  // How far the hand leans from upright (independent of its yaw), frames 0..29: the same in
+  // every scene when all scenes shared one seed; now it differs.
+  auto lean = [](const dataset::PoseVector& p) {
+    const Eigen::Vector3d z =
+        Eigen::Quaterniond(p[3], p[4], p[5], p[6]).normalized().toRotationMatrix().col(2);
+    return std::hypot(z.x(), z.y());
+  };
+  double most = 0;
+  for (size_t t = 0; t < 30; ++t) {
+    most = std::max(most, std::abs(lean(e->qpos[t]) - lean(other->qpos[t])));
+  }
+  EXPECT_GT(most, 1e-3);
 }
 
 TEST(Demonstrations, OperatorRecoversFromADrop) {
