@@ -42,23 +42,25 @@ TEST(Demonstrations, SameSeedSameEpisode) {
 }
 
 // The demonstration of scene S is what ScriptedOperator seeded with S does there, whatever
-// seed the options carry; so two scenes' hands tilt differently at the same frame.
+// seed the options carry; so two scenes' hands lean differently. Scene seeds as `sim demos`
+// and `hilumi demo` draw them (EpisodeSeed).
 TEST(Demonstrations, TheOperatorOfASceneIsSeededByTheScene) {
+  const uint64_t scene = EpisodeSeed(1, 0, SeedSalt::kDemos);
   DemoOptions options;
-  options.operator_options.seed = 1;  // ignored
-  auto e = RecordDemonstration(21, options, "x");
+  options.operator_options.seed = 12345;  // not used
+  auto e = RecordDemonstration(scene, options, "x");
   ASSERT_TRUE(e.ok());
   World world;
-  world.Reset(21, {});
-  ScriptedOperator human({options.operator_options.noise, options.operator_options.skill, 21});
+  world.Reset(scene, {});
+  ScriptedOperator human({options.operator_options.noise, options.operator_options.skill, scene});
   for (size_t t = 0; t + 1 < e->size() && t < 40; ++t) {
     ASSERT_TRUE(world.Step(human.NextAction(world.state())).ok());
     ASSERT_EQ(world.Pose(), e->action[t]) << "frame " << t;
   }
-  auto other = RecordDemonstration(22, options, "y");
+  auto other = RecordDemonstration(EpisodeSeed(1, 1, SeedSalt::kDemos), options, "y");
   ASSERT_TRUE(other.ok());
-  // How far the hand leans from upright (independent of its yaw), frames 0..29: the same in
-  // every scene when all scenes shared one seed; now it differs.
+  // How far the hand leans from upright (independent of its yaw), frames 0..29: identical in
+  // every scene when one seed served all scenes; with per-scene seeds the roll part differs.
   auto lean = [](const dataset::PoseVector& p) {
     const Eigen::Vector3d z =
         Eigen::Quaterniond(p[3], p[4], p[5], p[6]).normalized().toRotationMatrix().col(2);

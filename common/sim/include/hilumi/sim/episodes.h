@@ -32,9 +32,10 @@ uint64_t EpisodeSeed(uint64_t base_seed, uint64_t index, SeedSalt salt);
 struct DemoOptions {
   Situations situations;  // base demonstrations: none
   // Noise and skill of the scripted human. Its seed is not used: the operator of scene S
-  // always draws its noise from S, as at a simulated station (stations/), so every scene has
-  // its own wobble. A seed shared by all scenes made the hand's tilt the same function of the
-  // frame number in every demonstration, a clock the reference policy learned to read.
+  // is always seeded with S, as at a simulated station (stations/), so every scene has its
+  // own wobble, hesitations and roll offset. With one seed for all scenes, the hand's roll
+  // was the same function of the frame number in every demonstration (a clock) and the
+  // stations' data did not share it (docs/reference-models.md).
   OperatorOptions operator_options;
   size_t max_frames = 900;  // 30 s; a longer demonstration is cut and marked truncated
   int jpeg_quality = 90;
