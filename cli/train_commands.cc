@@ -198,6 +198,8 @@ int RunPolicy(PolicyArgs& a) {
       {"plain_bc", a.options.plain_bc},
       {"neighbours", a.options.neighbours},
       {"other_label_weight", a.options.other_label_weight},
+      {"local_neighbours", a.options.local_neighbours},
+      {"local_ridge", a.options.local_ridge},
       {"block_weights",
        {a.options.colour_weight, a.options.thumbnail_weight, a.options.proprio_weight}},
       {"seed", a.options.seed}};
@@ -276,6 +278,13 @@ void AddTrainCommands(CLI::App& root, Commands& out) {
   p->add_option("--horizon-k", pol->options.horizon_k, "K")->capture_default_str();
   p->add_option("--eta", pol->options.eta, "top fraction labelled positive")->capture_default_str();
   p->add_option("--neighbours", pol->options.neighbours, "k nearest samples")
+      ->capture_default_str();
+  p->add_option("--local-neighbours", pol->options.local_neighbours,
+                "L nearest samples whose ridge fit of chunk on features moves each drawn chunk "
+                "to the query (0 = chunks as recorded)")
+      ->capture_default_str();
+  p->add_option("--local-ridge", pol->options.local_ridge,
+                "ridge of that fit, relative to the mean squared feature offset of the L")
       ->capture_default_str();
   p->add_option("--other-label-weight", pol->options.other_label_weight,
                 "kernel weight of neighbours with the other ACBC label (0 = hard conditioning)")

@@ -1,6 +1,7 @@
 // Cost of producing one station frame in the simulator: render both 224x224
 // views and JPEG-encode them (what a simulated camera source does at 30 Hz),
-// plus the feature extraction the reference models run on such a frame.
+// plus the feature extraction the reference models run on such a frame, and the
+// reference policy's Sample() with and without its local correction.
 //
 // Machines here are shared and noisy, so compare within one run:
 // BM_JpegEncodeOnly (encoding two prerendered views) is the baseline, and
@@ -8,6 +9,9 @@
 #include <benchmark/benchmark.h>
 
 #include "hilumi/models/features.h"
+#include "hilumi/models/reference_policy.h"
+#include "hilumi/models/training_data.h"
+#include "hilumi/sim/episodes.h"
 #include "hilumi/sim/renderer.h"
 #include "hilumi/sim/world.h"
 
@@ -75,6 +79,49 @@ void BM_ObservationFeatures(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_ObservationFeatures)->Unit(benchmark::kMicrosecond);
+
+// Policy inference, N = 10 chunks from an index of 30 base demonstrations (about 3,700
+// samples, D_0's size in the demo): Arg = L, the local correction's neighbours; L = 0 (the
+// chunks as recorded) is the baseline, and BM_PolicySample/128 / BM_PolicySample/0 is the
+// figure to track.
+const std::vector<hilumi::models::EpisodeData>& ThirtyDemos() {
+  static const auto* demos = [] {
+    auto* out = new std::vector<hilumi::models::EpisodeData>();
+    for (size_t i = 0; i < 30; ++i) {
+      auto e = hilumi::sim::RecordDemonstration(
+          hilumi::sim::EpisodeSeed(5, i, hilumi::sim::SeedSalt::kDemos), {},
+          "b" + std::to_string(i));
+      out->push_back(*hilumi::models::ComputeEpisodeData(*e, "mem"));
+    }
+    return out;
+  }();
+  return *demos;
+}
+
+void BM_PolicySample(benchmark::State& state) {
+  std::vector<const hilumi::models::EpisodeData*> train;
+  for (const auto& e : ThirtyDemos()) train.push_back(&e);
+  hilumi::models::PolicyTrainOptions o;
+  o.plain_bc = true;
+  o.local_neighbours = static_cast<size_t>(state.range(0));
+  auto policy = hilumi::models::ReferencePolicy::Train(train, {}, nullptr, o, nullptr);
+  if (!policy.ok()) {
+    state.SkipWithError(policy.status().ToString().c_str());
+    return;
+  }
+  // A query off the index: a held-out demonstration's frame 40.
+  auto held = hilumi::sim::RecordDemonstration(
+      hilumi::sim::EpisodeSeed(6, 0, hilumi::sim::SeedSalt::kDemos), {}, "q");
+  const auto q = *hilumi::models::ComputeEpisodeData(*held, "mem");
+  const Eigen::VectorXd f = q.features.row(40).transpose();
+  uint64_t seed = 0;
+  for (auto _ : state) {
+    auto chunks = policy->Sample(f, q.qpos[40], q.meta.task, 10, ++seed);
+    benchmark::DoNotOptimize(chunks);
+  }
+  state.counters["index"] = static_cast<double>(policy->index_size());
+}
+BENCHMARK(BM_PolicySample)->Arg(0)->Arg(128)->Arg(256)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 

@@ -1,5 +1,6 @@
 #include "hilumi/trainer_bridge/config.h"
 
+#include <cmath>
 #include <filesystem>
 
 #include "hilumi/base/file_util.h"
@@ -43,6 +44,9 @@ Status ValidateBridgeConfig(const BridgeConfig& c) {
           "'); other tags are for an external trainer (kind: command)");
     }
     HILUMI_RETURN_IF_ERROR(models::ValidateAdvantageTrainOptions(c.advantage));
+    if (!(c.policy.local_ridge > 0.0) || !std::isfinite(c.policy.local_ridge)) {
+      return InvalidArgumentError("trainer.reference.local_ridge must be finite and > 0");
+    }
   } else {
     if (c.command.advantage.empty() || c.command.policy.empty()) {
       return InvalidArgumentError("trainer.command needs both advantage and policy commands");
@@ -118,9 +122,10 @@ Result<BridgeConfig> LoadBridgeConfig(const std::string& path) {
     return InvalidArgumentError("trainer.kind must be reference or command, got '" + kind + "'");
   }
   const YAML::Node r = tr ? tr["reference"] : YAML::Node();
-  HILUMI_RETURN_IF_ERROR(config::OnlyKeys(r, "trainer.reference",
-                                          {"advantage_steps", "advantage_batch", "advantage_lr",
-                                           "hidden", "neighbours", "other_label_weight"}));
+  HILUMI_RETURN_IF_ERROR(
+      config::OnlyKeys(r, "trainer.reference",
+                       {"advantage_steps", "advantage_batch", "advantage_lr", "hidden",
+                        "neighbours", "other_label_weight", "local_neighbours", "local_ridge"}));
   HILUMI_RETURN_IF_ERROR(
       config::Get(r, "advantage_steps", &c.advantage.steps, "trainer.reference"));
   HILUMI_RETURN_IF_ERROR(
@@ -131,6 +136,9 @@ Result<BridgeConfig> LoadBridgeConfig(const std::string& path) {
   HILUMI_RETURN_IF_ERROR(config::Get(r, "neighbours", &c.policy.neighbours, "trainer.reference"));
   HILUMI_RETURN_IF_ERROR(
       config::Get(r, "other_label_weight", &c.policy.other_label_weight, "trainer.reference"));
+  HILUMI_RETURN_IF_ERROR(
+      config::Get(r, "local_neighbours", &c.policy.local_neighbours, "trainer.reference"));
+  HILUMI_RETURN_IF_ERROR(config::Get(r, "local_ridge", &c.policy.local_ridge, "trainer.reference"));
   const YAML::Node cm = tr ? tr["command"] : YAML::Node();
   HILUMI_RETURN_IF_ERROR(
       config::OnlyKeys(cm, "trainer.command",

@@ -301,7 +301,7 @@ class Runner {
         {"policy",
          {c_.policy.chunk_length, c_.policy.max_index, c_.policy.neighbours,
           c_.policy.other_label_weight, c_.policy.colour_weight, c_.policy.thumbnail_weight,
-          c_.policy.proprio_weight}},
+          c_.policy.proprio_weight, c_.policy.local_neighbours, c_.policy.local_ridge}},
         {"command",
          {c_.command.advantage, c_.command.policy, c_.command.policy_lr, c_.command.advantage_lr,
           c_.command.warmup_steps, c_.command.batch, c_.command.weight_decay, c_.command.steps}},

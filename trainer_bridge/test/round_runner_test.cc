@@ -355,6 +355,20 @@ TEST(BridgeConfig, ReadsRelativePathsAndRefusesWhatCannotWork) {
   EXPECT_FALSE(write("bridge: {task: stack, base_data: D0, work_dir: w, registry: m}\n"
                      "trainer: {kind: command, command: {advantage: x}}\n")
                    .ok());
+  // The policy's local correction: on by default, its two settings read, a ridge <= 0 refused.
+  EXPECT_EQ(ok->policy.local_neighbours, 128u);
+  EXPECT_DOUBLE_EQ(ok->policy.local_ridge, 0.1);
+  auto local = write(
+      "bridge: {task: stack, base_data: D0, work_dir: w, registry: m, admin_token_file: token}\n"
+      "trainer: {reference: {local_neighbours: 0, local_ridge: 0.5}}\n");
+  ASSERT_TRUE(local.ok()) << local.status().ToString();
+  EXPECT_EQ(local->policy.local_neighbours, 0u);
+  EXPECT_DOUBLE_EQ(local->policy.local_ridge, 0.5);
+  auto no_ridge = write(
+      "bridge: {task: stack, base_data: D0, work_dir: w, registry: m, admin_token_file: token}\n"
+      "trainer: {reference: {local_ridge: 0}}\n");
+  ASSERT_FALSE(no_ridge.ok());
+  EXPECT_NE(no_ridge.status().message().find("local_ridge"), std::string::npos);
   EXPECT_FALSE(write("bridge: {base_data: D0, work_dir: w, registry: m}\n").ok());
   EXPECT_FALSE(write("bridge: {task: s, base_data: D0, work_dir: w, registry: m}\n"
                      "training: {alpha: 2}\n")

@@ -105,6 +105,9 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
       return InvalidArgumentError("feature block weights must be finite and >= 0");
     }
   }
+  if (!(options.local_ridge > 0) || !std::isfinite(options.local_ridge)) {
+    return InvalidArgumentError("the local ridge must be finite and > 0");
+  }
   if (!options.plain_bc && labeler == nullptr) {
     return InvalidArgumentError(
         "ACBC needs an advantage model to label base samples (or choose plain BC)");
@@ -118,6 +121,8 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
   policy.chunk_length_ = options.chunk_length;
   policy.neighbours_ = options.neighbours;
   policy.other_label_weight_ = options.other_label_weight;
+  policy.local_neighbours_ = options.local_neighbours;
+  policy.local_ridge_ = options.local_ridge;
 
   // Labels: base episodes scored by the advantage model, segments positive.
   std::vector<const EpisodeData*> base;
@@ -267,39 +272,88 @@ Result<std::vector<PoseChunk>> ReferencePolicy::Sample(const Eigen::VectorXd& fe
     }
   }
   const size_t k = std::min(neighbours_, candidates.size());
-  std::partial_sort(candidates.begin(), candidates.begin() + static_cast<long>(k),
+  const size_t local = std::min(local_neighbours_, candidates.size());
+  const size_t keep = std::max(k, local);
+  std::partial_sort(candidates.begin(), candidates.begin() + static_cast<long>(keep),
                     candidates.end());
-  candidates.resize(k);
-  const double bandwidth = std::max(candidates[k / 2].first, 1e-9);
-  std::vector<double> weights;
-  for (const auto& c : candidates) {
-    const bool match = (labels_[c.second] == 1) == tagged.positive;
-    weights.push_back(std::exp(-(c.first - candidates[0].first) / bandwidth) *
-                      (match || hard ? 1.0 : other_label_weight_) *
-                      mix_weight_[static_cast<size_t>(c.second)]);
-  }
+  candidates.resize(keep);
+  // Kernel weights of the first `count` candidates: Gaussian in the squared distance with the
+  // median of them as bandwidth, times the label factor and the Mix weight.
+  auto kernel = [&](size_t count) {
+    const double bandwidth = std::max(candidates[count / 2].first, 1e-9);
+    std::vector<double> w;
+    for (size_t i = 0; i < count; ++i) {
+      const auto& c = candidates[i];
+      const bool match = (labels_[c.second] == 1) == tagged.positive;
+      w.push_back(std::exp(-(c.first - candidates[0].first) / bandwidth) *
+                  (match || hard ? 1.0 : other_label_weight_) *
+                  mix_weight_[static_cast<size_t>(c.second)]);
+    }
+    return w;
+  };
+  const std::vector<double> weights = kernel(k);
+  const Matrix correction =
+      local >= 2 ? LocalCorrection(candidates, kernel(local), k, query) : Matrix();
   std::mt19937_64 rng(seed);
   std::discrete_distribution<size_t> pick(weights.begin(), weights.end());
   const Eigen::Vector3d p0(qpos[0], qpos[1], qpos[2]);
   const Eigen::Quaterniond q0 = QuatOf(qpos);
   std::vector<PoseChunk> out(n);
   for (size_t s = 0; s < n; ++s) {
-    const Eigen::Index row = candidates[pick(rng)].second;
+    const size_t drawn = pick(rng);
+    Eigen::RowVectorXd chunk = chunks_.row(candidates[drawn].second);
+    if (correction.rows() > 0) chunk += correction.row(static_cast<Eigen::Index>(drawn));
     out[s].resize(chunk_length_);
     for (size_t j = 0; j < chunk_length_; ++j) {
       const Eigen::Index o = static_cast<Eigen::Index>(j * kStep);
-      const Eigen::Vector3d p = p0 + chunks_.row(row).segment<3>(o).transpose();
-      const Eigen::Quaterniond rel(chunks_(row, o + 3), chunks_(row, o + 4), chunks_(row, o + 5),
-                                   chunks_(row, o + 6));
+      const Eigen::Vector3d p = p0 + chunk.segment<3>(o).transpose();
+      const Eigen::Quaterniond rel(chunk(o + 3), chunk(o + 4), chunk(o + 5), chunk(o + 6));
       const Eigen::Quaterniond q = (q0 * rel).normalized();
       out[s][j] = {
           static_cast<float>(p.x()), static_cast<float>(p.y()),
           static_cast<float>(p.z()), static_cast<float>(q.w()),
           static_cast<float>(q.x()), static_cast<float>(q.y()),
-          static_cast<float>(q.z()), static_cast<float>(std::clamp(chunks_(row, o + 7), 0.0, 1.0))};
+          static_cast<float>(q.z()), static_cast<float>(std::clamp(chunk(o + 7), 0.0, 1.0))};
     }
   }
   return out;
+}
+
+Matrix ReferencePolicy::LocalCorrection(
+    const std::vector<std::pair<double, Eigen::Index>>& candidates,
+    const std::vector<double>& weights, size_t drawn, const Eigen::RowVectorXd& query) const {
+  const Eigen::Index l = static_cast<Eigen::Index>(weights.size());
+  if (l < 2) return Matrix();
+  // Offsets from the query (X) and chunks (Y) of the L samples, centred on their weighted
+  // means and scaled by sqrt(weight): the weighted ridge fit Y ~ X B of the slope B.
+  const Eigen::Index d = index_.cols(), c = chunks_.cols();
+  Matrix x(l, d), y(l, c);
+  for (Eigen::Index i = 0; i < l; ++i) {
+    x.row(i) = index_.row(candidates[static_cast<size_t>(i)].second) - query;
+    y.row(i) = chunks_.row(candidates[static_cast<size_t>(i)].second);
+  }
+  const Eigen::Map<const Eigen::VectorXd> w(weights.data(), l);
+  const double total = w.sum();
+  if (!(total > 0)) return Matrix();
+  const Eigen::RowVectorXd x_mean = (w.transpose() * x) / total;
+  const Eigen::RowVectorXd y_mean = (w.transpose() * y) / total;
+  const Eigen::VectorXd root = w.cwiseSqrt();
+  const Matrix xc = root.asDiagonal() * (x.rowwise() - x_mean);
+  const Matrix yc = root.asDiagonal() * (y.rowwise() - y_mean);
+  // Dual form, L x L: B = Xc^T (Xc Xc^T + lambda I)^-1 Yc, lambda relative to the mean
+  // squared (weighted) offset so the ridge means the same at any feature scale.
+  Matrix gram = xc * xc.transpose();
+  const double lambda = local_ridge_ * gram.trace() / static_cast<double>(l);
+  if (!(lambda > 0)) return Matrix();  // all L samples at one point: no slope to fit
+  gram.diagonal().array() += lambda;
+  // A drawn sample j moves by (query - f_j) B = -(x_j Xc^T) (Xc Xc^T + lambda I)^-1 Yc: solve
+  // for the k drawn offsets rather than for every chunk column.
+  Matrix drawn_x(static_cast<Eigen::Index>(drawn), d);
+  for (size_t j = 0; j < drawn; ++j) {
+    drawn_x.row(static_cast<Eigen::Index>(j)) = index_.row(candidates[j].second) - query;
+  }
+  const Matrix z = gram.ldlt().solve(xc * drawn_x.transpose());  // L x k
+  return -(z.transpose() * yc);
 }
 
 Status ReferencePolicy::Save(const std::string& path, const nlohmann::json& provenance) {
@@ -309,6 +363,8 @@ Status ReferencePolicy::Save(const std::string& path, const nlohmann::json& prov
   file.header["chunk_length"] = chunk_length_;
   file.header["neighbours"] = neighbours_;
   file.header["other_label_weight"] = other_label_weight_;
+  file.header["local_neighbours"] = local_neighbours_;
+  file.header["local_ridge"] = local_ridge_;
   file.header["tasks"] = tasks_;
   file.header["labels"] = {{"kappa_by_task", stats_.kappa_by_task},
                            {"positives", stats_.positives},
@@ -342,6 +398,9 @@ Result<ReferencePolicy> ReferencePolicy::Load(const std::string& path) {
     p.chunk_length_ = file.header.at("chunk_length").get<size_t>();
     p.neighbours_ = file.header.at("neighbours").get<size_t>();
     p.other_label_weight_ = file.header.at("other_label_weight").get<double>();
+    // Files written before the local correction: off.
+    p.local_neighbours_ = file.header.value("local_neighbours", size_t{0});
+    p.local_ridge_ = file.header.value("local_ridge", 1.0);
     p.tasks_ = file.header.at("tasks").get<std::vector<std::string>>();
     const auto& labels = file.header.at("labels");
     p.stats_.kappa_by_task = labels.at("kappa_by_task").get<std::map<std::string, double>>();
@@ -352,7 +411,10 @@ Result<ReferencePolicy> ReferencePolicy::Load(const std::string& path) {
   } catch (const nlohmann::json::exception& e) {
     return DataLossError(path + ": policy header: " + e.what());
   }
-  if (p.chunk_length_ == 0 || p.neighbours_ == 0) return DataLossError(path + ": bad header");
+  if (p.chunk_length_ == 0 || p.neighbours_ == 0 || !(p.local_ridge_ > 0) ||
+      !std::isfinite(p.local_ridge_)) {
+    return DataLossError(path + ": bad header");
+  }
   auto take = [&](const char* name, Eigen::Index rows, Eigen::Index cols) {
     auto t = TakeTensor(file, name, rows, cols);
     return t.ok() ? t : Result<Matrix>(t.status().WithContext(path));

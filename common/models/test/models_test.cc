@@ -9,6 +9,7 @@
 
 #include "hilumi/models/advantage_model.h"
 #include "hilumi/models/calibration.h"
+#include "hilumi/models/features.h"
 #include "hilumi/models/model_file.h"
 #include "hilumi/models/reference_policy.h"
 #include "hilumi/sim/episodes.h"
@@ -260,6 +261,75 @@ TEST(ReferencePolicy, OtherLabelWeightOutsideUnitIntervalIsRefused) {
   auto p = ReferencePolicy::Train(Ptrs(Shared().train), {}, nullptr, o, nullptr);
   ASSERT_FALSE(p.ok());
   EXPECT_NE(p.status().message().find("other-label weight"), std::string::npos);
+}
+
+// Eleven one-frame whole demonstrations at the origin whose feature 0 is u in {-1, -0.8, ..,
+// 1} and whose action moves x by 0.1 u; feature 1 is noise that tells nothing.
+std::vector<EpisodeData> LinearDemos() {
+  std::vector<EpisodeData> out;
+  for (int i = 0; i <= 10; ++i) {
+    EpisodeData e;
+    e.meta.task = "reach";
+    e.file = "line" + std::to_string(i);
+    e.features = Matrix::Zero(1, kFeatureSize);
+    const double u = -1.0 + 0.2 * i;
+    e.features(0, 0) = u;
+    e.features(0, 1) = std::sin(7.0 * i);
+    dataset::PoseVector q = {0, 0, 0, 1, 0, 0, 0, 1};
+    dataset::PoseVector a = q;
+    a[0] = static_cast<float>(0.1 * u);
+    e.qpos = {q};
+    e.action = {a};
+    out.push_back(std::move(e));
+  }
+  return out;
+}
+
+TEST(ReferencePolicy, TheLocalCorrectionMovesTheDrawnChunkAlongTheFitOfItsNeighbours) {
+  const std::vector<EpisodeData> demos = LinearDemos();
+  PolicyTrainOptions o;
+  o.plain_bc = true;
+  o.chunk_length = 3;
+  o.neighbours = 1;        // the nearest demonstration only: u = 0.4 for the query below
+  o.local_neighbours = 0;  // off
+  Eigen::VectorXd query = Eigen::VectorXd::Zero(kFeatureSize);
+  query[0] = 0.33;
+  query[1] = std::sin(7.0 * 7);  // the nearest demonstration's noise
+  const dataset::PoseVector q = {0, 0, 0, 1, 0, 0, 0, 1};
+  auto off = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, o, nullptr);
+  ASSERT_TRUE(off.ok()) << off.status().ToString();
+  const auto recorded = *off->Sample(query, q, "reach", 2, 1);
+  o.local_neighbours = 11;
+  o.local_ridge = 1e-3;
+  auto on = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, o, nullptr);
+  ASSERT_TRUE(on.ok()) << on.status().ToString();
+  const auto corrected = *on->Sample(query, q, "reach", 2, 1);
+  for (size_t step = 0; step < 3; ++step) {
+    // Off: the neighbour's chunk as recorded (0.1 * 0.4). On: the line's value at the query
+    // (0.1 * 0.33), up to the ridge's shrinkage; y, z and the gripper stay as recorded.
+    EXPECT_NEAR(recorded[0][step][0], 0.04, 1e-6);
+    EXPECT_NEAR(corrected[0][step][0], 0.033, 5e-4);
+    EXPECT_NEAR(corrected[0][step][1], 0.0, 1e-6);
+    EXPECT_NEAR(corrected[0][step][7], 1.0, 1e-6);
+  }
+  // A stronger ridge moves it less: the slope shrinks towards "as recorded".
+  o.local_ridge = 10.0;
+  auto stiff = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, o, nullptr);
+  ASSERT_TRUE(stiff.ok());
+  const double x = (*stiff->Sample(query, q, "reach", 1, 1))[0][0][0];
+  EXPECT_GT(x, 0.0335);
+  EXPECT_LT(x, 0.0399);
+  // The correction is part of the model file.
+  const std::string path = TempPath("local.hlm");
+  ASSERT_TRUE(on->Save(path, {}).ok());
+  auto back = ReferencePolicy::Load(path);
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  EXPECT_EQ(*back->Sample(query, q, "reach", 2, 1), corrected);
+  // A ridge that is not positive is refused.
+  o.local_ridge = 0.0;
+  auto bad = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, o, nullptr);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("local ridge"), std::string::npos);
 }
 
 TEST(ReferencePolicy, AdvantageSegmentsAreRefused) {

@@ -20,7 +20,12 @@
 // Sampling: the k nearest samples with the prompt's label and instruction
 // (standardised features, per-block weights) are weighted by a Gaussian
 // kernel whose bandwidth is their median distance; N chunks are drawn from
-// them and re-anchored at the current pose.
+// them and re-anchored at the current pose. Local correction (L > 0): the L
+// nearest samples fit a kernel-weighted ridge regression of chunk on feature
+// offset, and each drawn chunk is moved along that fit from its sample's
+// features to the query's, so the policy follows where the cube is seen
+// rather than replaying a neighbour's motion verbatim; the draw's spread
+// (its residuals) stays.
 // Threading: Sample() is const and safe from many threads.
 #ifndef HILUMI_MODELS_REFERENCE_POLICY_H_
 #define HILUMI_MODELS_REFERENCE_POLICY_H_
@@ -30,6 +35,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "hilumi/base/status.h"
@@ -56,6 +62,11 @@ struct PolicyTrainOptions {
   double colour_weight = 1.0;
   double thumbnail_weight = 1.0;
   double proprio_weight = 1.0;
+  // Local linear correction: the L nearest samples (same task and label rule as the k) fit a
+  // ridge regression of chunk on feature offset, and each drawn chunk is moved by it from its
+  // sample's features to the query's. 0 = off (the chunk as recorded).
+  size_t local_neighbours = 128;  // L
+  double local_ridge = 0.1;       // ridge, relative to the mean squared offset of the L
   bool plain_bc = false;  // label everything positive (the SFT baseline; no advantage model)
   uint64_t seed = 1;
 };
@@ -95,6 +106,12 @@ class ReferencePolicy {
   const std::string& sha256() const { return sha256_; }
 
  private:
+  // Per drawn candidate (the first `drawn` of `candidates`), the chunk correction from the
+  // local ridge fit over the candidates that `weights` covers; empty when off or unfit.
+  Matrix LocalCorrection(const std::vector<std::pair<double, Eigen::Index>>& candidates,
+                         const std::vector<double>& weights, size_t drawn,
+                         const Eigen::RowVectorXd& query) const;
+
   FeatureScaling scaling_;
   Eigen::VectorXd weights_;         // per-feature distance weights
   Matrix index_;                    // M x D standardised, weighted features
@@ -106,6 +123,8 @@ class ReferencePolicy {
   size_t chunk_length_ = 20;
   size_t neighbours_ = 4;
   double other_label_weight_ = 0.0;
+  size_t local_neighbours_ = 0;
+  double local_ridge_ = 1.0;
   LabelStats stats_;
   std::string sha256_;
 };
