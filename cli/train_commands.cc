@@ -281,10 +281,10 @@ void AddTrainCommands(CLI::App& root, Commands& out) {
       ->capture_default_str();
   p->add_option("--local-neighbours", pol->options.local_neighbours,
                 "L nearest samples whose ridge fit of chunk on features moves each drawn chunk "
-                "to the query (0 = chunks as recorded)")
+                "to the query (0 = chunks as recorded, else 2..1024)")
       ->capture_default_str();
   p->add_option("--local-ridge", pol->options.local_ridge,
-                "ridge of that fit, relative to the mean squared feature offset of the L")
+                "ridge of that fit, times the weighted spread of the L samples' features")
       ->capture_default_str();
   p->add_option("--other-label-weight", pol->options.other_label_weight,
                 "kernel weight of neighbours with the other ACBC label (0 = hard conditioning)")

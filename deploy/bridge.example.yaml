@@ -22,9 +22,9 @@ training:
   # tau_p: 0.16       # a fixed tau_P instead of calibrating one (needed for kind: command)
 trainer:
   kind: reference     # or command
+  # inside reference, also: neighbours (k, 4), other_label_weight (0.1), and the policy's local
+  # correction (docs/reference-models.md) local_neighbours (L, 128; 0 = off) and local_ridge (0.1)
   reference: {advantage_steps: 3000, advantage_batch: 64, advantage_lr: 0.001}
-  # the policy's local correction (docs/reference-models.md): local_neighbours: 128 (0 = off),
-  # local_ridge: 0.1; neighbours: 4 and other_label_weight: 0.1 can be set here too
   # command:          # an external trainer, e.g. openpi on the GPU node
   #   advantage: "ssh gpu-1 /opt/train_advantage.sh --data {advantage_manifest} --init {init} --out {out} --scores {scores_out} --lr {lr} --steps {steps}"
   #   policy: "ssh gpu-1 /opt/train_pi05.sh --acbc {acbc_manifest} --init {init} --out {out} --lr {lr} --steps {steps} --batch {batch}"

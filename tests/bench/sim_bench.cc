@@ -8,6 +8,9 @@
 // BM_RenderAndEncodeFrame / BM_JpegEncodeOnly is the figure to track.
 #include <benchmark/benchmark.h>
 
+#include <cstdio>
+#include <cstdlib>
+
 #include "hilumi/models/features.h"
 #include "hilumi/models/reference_policy.h"
 #include "hilumi/models/training_data.h"
@@ -17,6 +20,7 @@
 
 namespace {
 
+using hilumi::Result;
 using hilumi::sim::Renderer;
 using hilumi::sim::World;
 
@@ -91,7 +95,13 @@ const std::vector<hilumi::models::EpisodeData>& ThirtyDemos() {
       auto e = hilumi::sim::RecordDemonstration(
           hilumi::sim::EpisodeSeed(5, i, hilumi::sim::SeedSalt::kDemos), {},
           "b" + std::to_string(i));
-      out->push_back(*hilumi::models::ComputeEpisodeData(*e, "mem"));
+      auto data = e.ok() ? hilumi::models::ComputeEpisodeData(*e, "mem")
+                         : Result<hilumi::models::EpisodeData>(e.status());
+      if (!data.ok()) {
+        std::fprintf(stderr, "demonstration %zu: %s\n", i, data.status().ToString().c_str());
+        std::abort();
+      }
+      out->push_back(std::move(*data));
     }
     return out;
   }();
@@ -112,7 +122,13 @@ void BM_PolicySample(benchmark::State& state) {
   // A query off the index: a held-out demonstration's frame 40.
   auto held = hilumi::sim::RecordDemonstration(
       hilumi::sim::EpisodeSeed(6, 0, hilumi::sim::SeedSalt::kDemos), {}, "q");
-  const auto q = *hilumi::models::ComputeEpisodeData(*held, "mem");
+  auto data = held.ok() ? hilumi::models::ComputeEpisodeData(*held, "mem")
+                        : Result<hilumi::models::EpisodeData>(held.status());
+  if (!data.ok()) {
+    state.SkipWithError(data.status().ToString().c_str());
+    return;
+  }
+  const hilumi::models::EpisodeData& q = *data;
   const Eigen::VectorXd f = q.features.row(40).transpose();
   uint64_t seed = 0;
   for (auto _ : state) {

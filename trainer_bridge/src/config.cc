@@ -1,6 +1,5 @@
 #include "hilumi/trainer_bridge/config.h"
 
-#include <cmath>
 #include <filesystem>
 
 #include "hilumi/base/file_util.h"
@@ -44,8 +43,10 @@ Status ValidateBridgeConfig(const BridgeConfig& c) {
           "'); other tags are for an external trainer (kind: command)");
     }
     HILUMI_RETURN_IF_ERROR(models::ValidateAdvantageTrainOptions(c.advantage));
-    if (!(c.policy.local_ridge > 0.0) || !std::isfinite(c.policy.local_ridge)) {
-      return InvalidArgumentError("trainer.reference.local_ridge must be finite and > 0");
+    if (Status s = models::ValidateLocalCorrection(c.policy.local_neighbours, c.policy.local_ridge);
+        !s.ok()) {
+      return InvalidArgumentError("trainer.reference (local_neighbours, local_ridge): " +
+                                  s.message());
     }
   } else {
     if (c.command.advantage.empty() || c.command.policy.empty()) {

@@ -355,7 +355,8 @@ TEST(BridgeConfig, ReadsRelativePathsAndRefusesWhatCannotWork) {
   EXPECT_FALSE(write("bridge: {task: stack, base_data: D0, work_dir: w, registry: m}\n"
                      "trainer: {kind: command, command: {advantage: x}}\n")
                    .ok());
-  // The policy's local correction: on by default, its two settings read, a ridge <= 0 refused.
+  // The policy's local correction: on by default, its two settings read, values out of range
+  // refused.
   EXPECT_EQ(ok->policy.local_neighbours, 128u);
   EXPECT_DOUBLE_EQ(ok->policy.local_ridge, 0.1);
   auto local = write(
@@ -364,11 +365,17 @@ TEST(BridgeConfig, ReadsRelativePathsAndRefusesWhatCannotWork) {
   ASSERT_TRUE(local.ok()) << local.status().ToString();
   EXPECT_EQ(local->policy.local_neighbours, 0u);
   EXPECT_DOUBLE_EQ(local->policy.local_ridge, 0.5);
-  auto no_ridge = write(
-      "bridge: {task: stack, base_data: D0, work_dir: w, registry: m, admin_token_file: token}\n"
-      "trainer: {reference: {local_ridge: 0}}\n");
-  ASSERT_FALSE(no_ridge.ok());
-  EXPECT_NE(no_ridge.status().message().find("local_ridge"), std::string::npos);
+  for (const char* bad : {"local_ridge: 0", "local_ridge: -1", "local_ridge: .inf",
+                          "local_neighbours: 1", "local_neighbours: 5000"}) {
+    auto refused = write(
+        "bridge: {task: stack, base_data: D0, work_dir: w, registry: m, admin_token_file: "
+        "token}\n"
+        "trainer: {reference: {" +
+        std::string(bad) + "}}\n");
+    ASSERT_FALSE(refused.ok()) << bad;
+    EXPECT_NE(refused.status().message().find("local_neighbours, local_ridge"), std::string::npos)
+        << refused.status().message();
+  }
   EXPECT_FALSE(write("bridge: {base_data: D0, work_dir: w, registry: m}\n").ok());
   EXPECT_FALSE(write("bridge: {task: s, base_data: D0, work_dir: w, registry: m}\n"
                      "training: {alpha: 2}\n")

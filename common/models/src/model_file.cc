@@ -11,7 +11,10 @@ namespace hilumi::models {
 namespace {
 
 constexpr char kMagic[8] = {'H', 'L', 'M', 'O', 'D', 'E', 'L', '1'};
-constexpr int64_t kFormatVersion = 1;
+// 2: policies may carry the local correction (local_neighbours, local_ridge), which a build
+// reading only version 1 would silently leave out; version-1 files still load.
+constexpr int64_t kFormatVersion = 2;
+constexpr int64_t kOldestFormatVersion = 1;
 constexpr size_t kTrailer = 64;  // hex SHA-256 of the bytes before it
 
 void PutU64(std::string& out, uint64_t v) {
@@ -84,9 +87,11 @@ Result<ModelFile> ReadModelFile(const std::string& path, const std::string& expe
   file.header = std::move(*header);
   try {
     file.kind = file.header.at("kind").get<std::string>();
-    if (file.header.at("format_version").get<int64_t>() != kFormatVersion) {
+    const int64_t version = file.header.at("format_version").get<int64_t>();
+    if (version < kOldestFormatVersion || version > kFormatVersion) {
       return InvalidArgumentError("model file " + path + ": format_version " +
                                   file.header["format_version"].dump() + ", this build reads " +
+                                  std::to_string(kOldestFormatVersion) + " to " +
                                   std::to_string(kFormatVersion));
     }
     const std::string spec = file.header.at("feature_spec").get<std::string>();

@@ -71,6 +71,18 @@ std::vector<const IndexedSample*> UniformSubset(const std::vector<IndexedSample>
 
 }  // namespace
 
+Status ValidateLocalCorrection(size_t neighbours, double ridge) {
+  if (neighbours == 1 || neighbours > kMaxLocalNeighbours) {
+    return InvalidArgumentError("local neighbours L must be 0 (off) or 2.." +
+                                std::to_string(kMaxLocalNeighbours) + ", got " +
+                                std::to_string(neighbours));
+  }
+  if (!(ridge > 0) || !std::isfinite(ridge)) {
+    return InvalidArgumentError("the local ridge must be finite and > 0");
+  }
+  return Status::Ok();
+}
+
 std::string TaggedPromptText(const std::string& instruction, bool positive) {
   return math::TagPrompt(instruction, positive);
 }
@@ -105,9 +117,7 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
       return InvalidArgumentError("feature block weights must be finite and >= 0");
     }
   }
-  if (!(options.local_ridge > 0) || !std::isfinite(options.local_ridge)) {
-    return InvalidArgumentError("the local ridge must be finite and > 0");
-  }
+  HILUMI_RETURN_IF_ERROR(ValidateLocalCorrection(options.local_neighbours, options.local_ridge));
   if (!options.plain_bc && labeler == nullptr) {
     return InvalidArgumentError(
         "ACBC needs an advantage model to label base samples (or choose plain BC)");
@@ -300,9 +310,9 @@ Result<std::vector<PoseChunk>> ReferencePolicy::Sample(const Eigen::VectorXd& fe
   const Eigen::Quaterniond q0 = QuatOf(qpos);
   std::vector<PoseChunk> out(n);
   for (size_t s = 0; s < n; ++s) {
-    const size_t drawn = pick(rng);
-    Eigen::RowVectorXd chunk = chunks_.row(candidates[drawn].second);
-    if (correction.rows() > 0) chunk += correction.row(static_cast<Eigen::Index>(drawn));
+    const size_t which = pick(rng);
+    Eigen::RowVectorXd chunk = chunks_.row(candidates[which].second);
+    if (correction.rows() > 0) chunk += correction.row(static_cast<Eigen::Index>(which));
     out[s].resize(chunk_length_);
     for (size_t j = 0; j < chunk_length_; ++j) {
       const Eigen::Index o = static_cast<Eigen::Index>(j * kStep);
@@ -321,7 +331,7 @@ Result<std::vector<PoseChunk>> ReferencePolicy::Sample(const Eigen::VectorXd& fe
 
 Matrix ReferencePolicy::LocalCorrection(
     const std::vector<std::pair<double, Eigen::Index>>& candidates,
-    const std::vector<double>& weights, size_t drawn, const Eigen::RowVectorXd& query) const {
+    const std::vector<double>& weights, size_t draws, const Eigen::RowVectorXd& query) const {
   const Eigen::Index l = static_cast<Eigen::Index>(weights.size());
   if (l < 2) return Matrix();
   // Offsets from the query (X) and chunks (Y) of the L samples, centred on their weighted
@@ -340,20 +350,34 @@ Matrix ReferencePolicy::LocalCorrection(
   const Eigen::VectorXd root = w.cwiseSqrt();
   const Matrix xc = root.asDiagonal() * (x.rowwise() - x_mean);
   const Matrix yc = root.asDiagonal() * (y.rowwise() - y_mean);
-  // Dual form, L x L: B = Xc^T (Xc Xc^T + lambda I)^-1 Yc, lambda relative to the mean
-  // squared (weighted) offset so the ridge means the same at any feature scale.
+  // Dual form, L x L: B = Xc^T (Xc Xc^T + lambda I)^-1 Yc, lambda a multiple of the samples'
+  // weighted spread trace(G) / L, so the ridge means the same at any feature scale.
   Matrix gram = xc * xc.transpose();
-  const double lambda = local_ridge_ * gram.trace() / static_cast<double>(l);
-  if (!(lambda > 0)) return Matrix();  // all L samples at one point: no slope to fit
-  gram.diagonal().array() += lambda;
+  const double spread = gram.trace();
+  // All L samples at one point: no slope to fit. Spread that is only rounding in the weighted
+  // means (tiny beside the samples' distance from the query) counts as none.
+  if (!(spread > 1e-10 * (root.asDiagonal() * x).squaredNorm()) || !(spread > 0)) {
+    return Matrix();
+  }
+  gram.diagonal().array() += local_ridge_ * spread / static_cast<double>(l);
   // A drawn sample j moves by (query - f_j) B = -(x_j Xc^T) (Xc Xc^T + lambda I)^-1 Yc: solve
   // for the k drawn offsets rather than for every chunk column.
-  Matrix drawn_x(static_cast<Eigen::Index>(drawn), d);
-  for (size_t j = 0; j < drawn; ++j) {
+  Matrix drawn_x(static_cast<Eigen::Index>(draws), d);
+  for (size_t j = 0; j < draws; ++j) {
     drawn_x.row(static_cast<Eigen::Index>(j)) = index_.row(candidates[j].second) - query;
   }
   const Matrix z = gram.ldlt().solve(xc * drawn_x.transpose());  // L x k
-  return -(z.transpose() * yc);
+  Matrix moved = -(z.transpose() * yc);
+  // The correction grows with the query's distance from its neighbours. A moved chunk stays,
+  // column by column, within the L chunks' range widened by that range on either side: the fit
+  // may interpolate and extrapolate a little, not run off.
+  const Eigen::RowVectorXd lo = y.colwise().minCoeff(), hi = y.colwise().maxCoeff();
+  const Eigen::RowVectorXd range = hi - lo;
+  for (Eigen::Index j = 0; j < moved.rows(); ++j) {
+    const auto recorded = chunks_.row(candidates[static_cast<size_t>(j)].second);
+    moved.row(j) = (recorded + moved.row(j)).cwiseMax(lo - range).cwiseMin(hi + range) - recorded;
+  }
+  return moved;
 }
 
 Status ReferencePolicy::Save(const std::string& path, const nlohmann::json& provenance) {
@@ -411,8 +435,8 @@ Result<ReferencePolicy> ReferencePolicy::Load(const std::string& path) {
   } catch (const nlohmann::json::exception& e) {
     return DataLossError(path + ": policy header: " + e.what());
   }
-  if (p.chunk_length_ == 0 || p.neighbours_ == 0 || !(p.local_ridge_ > 0) ||
-      !std::isfinite(p.local_ridge_)) {
+  if (p.chunk_length_ == 0 || p.neighbours_ == 0 ||
+      !ValidateLocalCorrection(p.local_neighbours_, p.local_ridge_).ok()) {
     return DataLossError(path + ": bad header");
   }
   auto take = [&](const char* name, Eigen::Index rows, Eigen::Index cols) {

@@ -5,6 +5,7 @@
 #include <filesystem>
 
 #include "hilumi/base/file_util.h"
+#include "hilumi/base/sha256.h"
 #include "hilumi/testing/temp_dir.h"
 
 namespace hilumi::models {
@@ -76,6 +77,36 @@ TEST(ModelFile, NotAModelFile) {
   auto back = ReadModelFile(path, "");
   ASSERT_FALSE(back.ok());
   EXPECT_NE(back.status().message().find("not a hilumi model"), std::string::npos);
+}
+
+// `path`'s header with its one-digit format_version replaced by `version` (so the header
+// keeps its length), checksum recomputed: a file as another build would have written it.
+void SetFormatVersion(const std::string& path, char version) {
+  std::string bytes = *ReadFileBytes(path, kMaxModelFileBytes);
+  const std::string key = "\"format_version\":";
+  const size_t at = bytes.find(key);
+  ASSERT_NE(at, std::string::npos);
+  ASSERT_TRUE(bytes[at + key.size() + 1] == ',' || bytes[at + key.size() + 1] == '}');
+  bytes[at + key.size()] = version;
+  bytes.replace(bytes.size() - 64, 64, Sha256Hex(bytes.data(), bytes.size() - 64));
+  ASSERT_TRUE(WriteFileAtomically(path, bytes).ok());
+}
+
+TEST(ModelFile, VersionOneFilesStillLoadAndNewerOnesAreRefused) {
+  ModelFile f = Sample();
+  const std::string path = TempPath("version");
+  ASSERT_TRUE(WriteModelFile(path, f).ok());
+  EXPECT_EQ(f.header["format_version"], 2);
+  SetFormatVersion(path, '1');
+  auto one = ReadModelFile(path, "advantage");
+  ASSERT_TRUE(one.ok()) << one.status().ToString();
+  EXPECT_EQ(one->tensors.at("w"), f.tensors.at("w"));
+  SetFormatVersion(path, '3');
+  auto three = ReadModelFile(path, "advantage");
+  ASSERT_FALSE(three.ok());
+  EXPECT_NE(three.status().message().find("format_version 3, this build reads 1 to 2"),
+            std::string::npos)
+      << three.status().message();
 }
 
 TEST(ModelFile, MissingTensorIsNamed) {

@@ -264,8 +264,9 @@ TEST(ReferencePolicy, OtherLabelWeightOutsideUnitIntervalIsRefused) {
 }
 
 // Eleven one-frame whole demonstrations at the origin whose feature 0 is u in {-1, -0.8, ..,
-// 1} and whose action moves x by 0.1 u; feature 1 is noise that tells nothing.
-std::vector<EpisodeData> LinearDemos() {
+// 1} and whose action moves x by 0.1 u + `curve` u^2 and turns the hand by `turn` u rad about
+// z; feature 1 is v = sin(7 i), noise that tells nothing.
+std::vector<EpisodeData> LineDemos(double curve = 0.0, double turn = 0.0) {
   std::vector<EpisodeData> out;
   for (int i = 0; i <= 10; ++i) {
     EpisodeData e;
@@ -277,7 +278,9 @@ std::vector<EpisodeData> LinearDemos() {
     e.features(0, 1) = std::sin(7.0 * i);
     dataset::PoseVector q = {0, 0, 0, 1, 0, 0, 0, 1};
     dataset::PoseVector a = q;
-    a[0] = static_cast<float>(0.1 * u);
+    a[0] = static_cast<float>(0.1 * u + curve * u * u);
+    a[3] = static_cast<float>(std::cos(turn * u / 2));
+    a[6] = static_cast<float>(std::sin(turn * u / 2));
     e.qpos = {q};
     e.action = {a};
     out.push_back(std::move(e));
@@ -285,51 +288,174 @@ std::vector<EpisodeData> LinearDemos() {
   return out;
 }
 
-TEST(ReferencePolicy, TheLocalCorrectionMovesTheDrawnChunkAlongTheFitOfItsNeighbours) {
-  const std::vector<EpisodeData> demos = LinearDemos();
+constexpr dataset::PoseVector kOrigin = {0, 0, 0, 1, 0, 0, 0, 1};
+
+// A query at u = 0.33 with the noise of demonstration 7 (u = 0.4), its nearest sample.
+Eigen::VectorXd LineQuery(double u = 0.33) {
+  Eigen::VectorXd query = Eigen::VectorXd::Zero(kFeatureSize);
+  query[0] = u;
+  query[1] = std::sin(7.0 * 7);
+  return query;
+}
+
+// Options drawing from the nearest sample only (k = 1), so a draw is that sample's chunk.
+PolicyTrainOptions LineOptions(size_t local_neighbours, double ridge) {
   PolicyTrainOptions o;
   o.plain_bc = true;
   o.chunk_length = 3;
-  o.neighbours = 1;        // the nearest demonstration only: u = 0.4 for the query below
-  o.local_neighbours = 0;  // off
-  Eigen::VectorXd query = Eigen::VectorXd::Zero(kFeatureSize);
-  query[0] = 0.33;
-  query[1] = std::sin(7.0 * 7);  // the nearest demonstration's noise
-  const dataset::PoseVector q = {0, 0, 0, 1, 0, 0, 0, 1};
-  auto off = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, o, nullptr);
+  o.neighbours = 1;
+  o.local_neighbours = local_neighbours;
+  o.local_ridge = ridge;
+  return o;
+}
+
+TEST(ReferencePolicy, TheLocalCorrectionMovesADrawnChunkOntoTheLineThroughItsNeighbours) {
+  const std::vector<EpisodeData> demos = LineDemos();
+  auto off = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, LineOptions(0, 1.0), nullptr);
+  auto on = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, LineOptions(11, 1e-3), nullptr);
   ASSERT_TRUE(off.ok()) << off.status().ToString();
-  const auto recorded = *off->Sample(query, q, "reach", 2, 1);
-  o.local_neighbours = 11;
-  o.local_ridge = 1e-3;
-  auto on = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, o, nullptr);
   ASSERT_TRUE(on.ok()) << on.status().ToString();
-  const auto corrected = *on->Sample(query, q, "reach", 2, 1);
+  const auto recorded = *off->Sample(LineQuery(), kOrigin, "reach", 2, 1);
+  const auto corrected = *on->Sample(LineQuery(), kOrigin, "reach", 2, 1);
   for (size_t step = 0; step < 3; ++step) {
-    // Off: the neighbour's chunk as recorded (0.1 * 0.4). On: the line's value at the query
-    // (0.1 * 0.33), up to the ridge's shrinkage; y, z and the gripper stay as recorded.
+    // Off: demonstration 7's chunk (x = 0.1 * 0.4). On: the line's value at the query
+    // (0.1 * 0.33), up to the small ridge's shrinkage. Every other coordinate is the same in
+    // all samples, so the fit has no slope for it and it stays as recorded.
     EXPECT_NEAR(recorded[0][step][0], 0.04, 1e-6);
     EXPECT_NEAR(corrected[0][step][0], 0.033, 5e-4);
-    EXPECT_NEAR(corrected[0][step][1], 0.0, 1e-6);
-    EXPECT_NEAR(corrected[0][step][7], 1.0, 1e-6);
+    for (int c = 1; c < dataset::kPoseSize; ++c) {
+      EXPECT_NEAR(corrected[0][step][c], kOrigin[c], 1e-6) << "coordinate " << c;
+    }
   }
-  // A stronger ridge moves it less: the slope shrinks towards "as recorded".
-  o.local_ridge = 10.0;
-  auto stiff = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, o, nullptr);
-  ASSERT_TRUE(stiff.ok());
-  const double x = (*stiff->Sample(query, q, "reach", 1, 1))[0][0][0];
-  EXPECT_GT(x, 0.0335);
-  EXPECT_LT(x, 0.0399);
-  // The correction is part of the model file.
+}
+
+// The fit worked out again here in its primal form, (Xc^T Xc + lambda I)^-1 Xc^T Yc on the two
+// features that vary, from the documented rule: standardised features, the L nearest, kernel
+// exp(-(d - d_min) / median d) on squared distances d, weighted centring, lambda = ridge *
+// trace / L.
+double PrimalCorrectedX(const std::vector<EpisodeData>& demos, const Eigen::VectorXd& query,
+                        size_t l, double ridge) {
+  const Eigen::Index n = static_cast<Eigen::Index>(demos.size());
+  Eigen::MatrixXd f(n, 2);
+  Eigen::VectorXd y(n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    f.row(i) << demos[i].features(0, 0), demos[i].features(0, 1);
+    y[i] = demos[i].action[0][0];
+  }
+  const Eigen::RowVectorXd mean = f.colwise().mean();
+  const Eigen::RowVectorXd sd =
+      ((f.rowwise() - mean).array().square().colwise().sum() / static_cast<double>(n)).sqrt();
+  const Eigen::RowVectorXd q = (query.head<2>().transpose() - mean).array() / sd.array();
+  std::vector<std::pair<double, Eigen::Index>> by_distance;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const Eigen::RowVectorXd z = (f.row(i) - mean).array() / sd.array();
+    by_distance.emplace_back((z - q).squaredNorm(), i);
+  }
+  std::sort(by_distance.begin(), by_distance.end());
+  const double h = by_distance[l / 2].first;
+  Eigen::MatrixXd x(l, 2);
+  Eigen::VectorXd w(l), yl(l);
+  for (size_t j = 0; j < l; ++j) {
+    const Eigen::Index i = by_distance[j].second;
+    x.row(static_cast<Eigen::Index>(j)) = (f.row(i) - mean).array() / sd.array() - q.array();
+    w[static_cast<Eigen::Index>(j)] = std::exp(-(by_distance[j].first - by_distance[0].first) / h);
+    yl[static_cast<Eigen::Index>(j)] = y[i];
+  }
+  const Eigen::RowVectorXd xm = (w.transpose() * x) / w.sum();
+  const double ym = w.dot(yl) / w.sum();
+  const Eigen::MatrixXd xc = w.cwiseSqrt().asDiagonal() * (x.rowwise() - xm);
+  const Eigen::VectorXd yc = w.cwiseSqrt().asDiagonal() * (yl.array() - ym).matrix();
+  const double lambda = ridge * xc.squaredNorm() / static_cast<double>(l);
+  const Eigen::Vector2d slope = (xc.transpose() * xc + lambda * Eigen::Matrix2d::Identity())
+                                    .ldlt()
+                                    .solve(xc.transpose() * yc);
+  const Eigen::Index nearest = by_distance[0].second;
+  return y[nearest] - x.row(0).dot(slope);  // moved from the nearest sample to the query
+}
+
+TEST(ReferencePolicy, TheLocalCorrectionIsTheKernelWeightedRidgeFitOfTheLNearest) {
+  // Curved data, so that which samples are used and how they are weighted changes the slope.
+  const std::vector<EpisodeData> demos = LineDemos(/*curve=*/0.08);
+  for (const auto& [l, ridge] :
+       std::vector<std::pair<size_t, double>>{{11, 1e-3}, {6, 0.1}, {6, 10.0}, {4, 0.5}}) {
+    auto p = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, LineOptions(l, ridge), nullptr);
+    ASSERT_TRUE(p.ok()) << p.status().ToString();
+    const double expected = PrimalCorrectedX(demos, LineQuery(), l, ridge);
+    EXPECT_NEAR((*p->Sample(LineQuery(), kOrigin, "reach", 1, 1))[0][0][0], expected, 1e-6)
+        << "L " << l << ", ridge " << ridge;
+  }
+  // The primal fit itself: a stronger ridge leaves the chunk nearer to as recorded (0.1 * 0.4
+  // + 0.08 * 0.16 at demonstration 7).
+  const double recorded = 0.1 * 0.4 + 0.08 * 0.16;
+  EXPECT_LT(std::abs(PrimalCorrectedX(demos, LineQuery(), 6, 10.0) - recorded),
+            std::abs(PrimalCorrectedX(demos, LineQuery(), 6, 0.1) - recorded));
+}
+
+TEST(ReferencePolicy, TheLocalCorrectionSurvivesSaveLoadAndOlderFilesLoadWithItOff) {
+  const std::vector<EpisodeData> demos = LineDemos();
+  auto on = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, LineOptions(11, 1e-3), nullptr);
+  ASSERT_TRUE(on.ok());
   const std::string path = TempPath("local.hlm");
   ASSERT_TRUE(on->Save(path, {}).ok());
   auto back = ReferencePolicy::Load(path);
   ASSERT_TRUE(back.ok()) << back.status().ToString();
-  EXPECT_EQ(*back->Sample(query, q, "reach", 2, 1), corrected);
-  // A ridge that is not positive is refused.
-  o.local_ridge = 0.0;
-  auto bad = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, o, nullptr);
-  ASSERT_FALSE(bad.ok());
-  EXPECT_NE(bad.status().message().find("local ridge"), std::string::npos);
+  EXPECT_EQ(*back->Sample(LineQuery(), kOrigin, "reach", 2, 1),
+            *on->Sample(LineQuery(), kOrigin, "reach", 2, 1));
+  // The same file without the two settings, as builds before the correction wrote it.
+  auto file = ReadModelFile(path, "policy");
+  ASSERT_TRUE(file.ok());
+  file->header.erase("local_neighbours");
+  file->header.erase("local_ridge");
+  ASSERT_TRUE(WriteModelFile(path, *file).ok());
+  auto older = ReferencePolicy::Load(path);
+  ASSERT_TRUE(older.ok()) << older.status().ToString();
+  auto off = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, LineOptions(0, 1.0), nullptr);
+  ASSERT_TRUE(off.ok());
+  EXPECT_EQ(*older->Sample(LineQuery(), kOrigin, "reach", 2, 1),
+            *off->Sample(LineQuery(), kOrigin, "reach", 2, 1));
+}
+
+TEST(ReferencePolicy, WithoutSpreadInItsNeighboursFeaturesAChunkIsKeptAsRecorded) {
+  // All samples at one point in feature space (their chunks differ): no slope to fit, even
+  // though rounding in the weighted means leaves a spread of about 1e-13.
+  std::vector<EpisodeData> same = LineDemos();
+  for (auto& e : same) e.features.setZero();
+  auto on = ReferencePolicy::Train(Ptrs(same), {}, nullptr, LineOptions(11, 1e-3), nullptr);
+  auto off = ReferencePolicy::Train(Ptrs(same), {}, nullptr, LineOptions(0, 1.0), nullptr);
+  ASSERT_TRUE(on.ok());
+  ASSERT_TRUE(off.ok());
+  EXPECT_EQ(*on->Sample(LineQuery(), kOrigin, "reach", 3, 5),
+            *off->Sample(LineQuery(), kOrigin, "reach", 3, 5));
+}
+
+TEST(ReferencePolicy, FarFromItsNeighboursAMovedChunkStaysWithinOneRangeOfTheirs) {
+  // The line x = 0.1 u holds x in [-0.1, 0.1]; queried at u = 40 the fit would move x to about
+  // 4, and the chunk stops at 0.1 + 0.2. Near the samples nothing is cut (0.033 at u = 0.33).
+  const std::vector<EpisodeData> demos = LineDemos();
+  auto on = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, LineOptions(11, 1e-3), nullptr);
+  ASSERT_TRUE(on.ok());
+  const auto far = *on->Sample(LineQuery(40.0), kOrigin, "reach", 1, 1);
+  for (const auto& pose : far[0]) EXPECT_NEAR(pose[0], 0.3, 1e-6);
+  EXPECT_NEAR((*on->Sample(LineQuery(), kOrigin, "reach", 1, 1))[0][0][0], 0.033, 5e-4);
+  // A turning hand: near the samples the rotation is corrected too (demonstration 7 turned
+  // 0.8 * 0.4 rad; the query sits at 0.8 * 0.33).
+  const std::vector<EpisodeData> turning = LineDemos(0.0, /*turn=*/0.8);
+  auto turn = ReferencePolicy::Train(Ptrs(turning), {}, nullptr, LineOptions(11, 1e-3), nullptr);
+  ASSERT_TRUE(turn.ok());
+  const auto near = *turn->Sample(LineQuery(), kOrigin, "reach", 1, 1);
+  EXPECT_NEAR(2 * std::atan2(near[0][0][6], near[0][0][3]), 0.8 * 0.33, 0.01);
+}
+
+TEST(ReferencePolicy, LocalCorrectionSettingsOutOfRangeAreRefused) {
+  const std::vector<EpisodeData> demos = LineDemos();
+  for (const auto& [l, ridge] : std::vector<std::pair<size_t, double>>{
+           {11, 0.0}, {11, -1.0}, {11, INFINITY}, {11, NAN}, {1, 1.0}, {1025, 1.0}}) {
+    auto p = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, LineOptions(l, ridge), nullptr);
+    ASSERT_FALSE(p.ok()) << "L " << l << ", ridge " << ridge;
+    EXPECT_NE(p.status().message().find("local"), std::string::npos) << p.status().message();
+  }
+  EXPECT_TRUE(
+      ReferencePolicy::Train(Ptrs(demos), {}, nullptr, LineOptions(1024, 1.0), nullptr).ok());
 }
 
 TEST(ReferencePolicy, AdvantageSegmentsAreRefused) {

@@ -63,10 +63,13 @@ struct PolicyTrainOptions {
   double thumbnail_weight = 1.0;
   double proprio_weight = 1.0;
   // Local linear correction: the L nearest samples (same task and label rule as the k) fit a
-  // ridge regression of chunk on feature offset, and each drawn chunk is moved by it from its
-  // sample's features to the query's. 0 = off (the chunk as recorded).
+  // kernel-weighted ridge regression of chunk on feature offset, and each drawn chunk is moved
+  // by it from its sample's features to the query's. 0 = off (the chunk as recorded), else
+  // 2..kMaxLocalNeighbours.
   size_t local_neighbours = 128;  // L
-  double local_ridge = 0.1;       // ridge, relative to the mean squared offset of the L
+  // The ridge lambda is this times trace(G) / L, G the Gram matrix of the L samples' weighted,
+  // centred feature offsets: a multiple of their weighted spread, the same at any scale.
+  double local_ridge = 0.1;
   bool plain_bc = false;  // label everything positive (the SFT baseline; no advantage model)
   uint64_t seed = 1;
 };
@@ -106,10 +109,11 @@ class ReferencePolicy {
   const std::string& sha256() const { return sha256_; }
 
  private:
-  // Per drawn candidate (the first `drawn` of `candidates`), the chunk correction from the
-  // local ridge fit over the candidates that `weights` covers; empty when off or unfit.
+  // For each of the first `draws` candidates (the k that chunks are drawn from), its chunk's
+  // correction from the local ridge fit over the candidates `weights` covers; empty when the
+  // fit has nothing to stand on (zero total weight, all offsets equal).
   Matrix LocalCorrection(const std::vector<std::pair<double, Eigen::Index>>& candidates,
-                         const std::vector<double>& weights, size_t drawn,
+                         const std::vector<double>& weights, size_t draws,
                          const Eigen::RowVectorXd& query) const;
 
   FeatureScaling scaling_;
@@ -128,6 +132,11 @@ class ReferencePolicy {
   LabelStats stats_;
   std::string sha256_;
 };
+
+// Upper bound on L: each query solves an L x L system.
+inline constexpr size_t kMaxLocalNeighbours = 1024;
+// L is 0 or 2..kMaxLocalNeighbours, the ridge finite and > 0.
+Status ValidateLocalCorrection(size_t neighbours, double ridge);
 
 // Splits math::TagPrompt() output ("<instruction> Advantage: positive") back into its
 // instruction and label; an untagged prompt counts as positive.
