@@ -10,6 +10,8 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <string>
+#include <string_view>
 
 #include "hilumi/base/file_util.h"
 #include "hilumi/base/json.h"
@@ -365,6 +367,7 @@ TEST(BridgeConfig, ReadsRelativePathsAndRefusesWhatCannotWork) {
   ASSERT_TRUE(local.ok()) << local.status().ToString();
   EXPECT_EQ(local->policy.local_neighbours, 0u);
   EXPECT_DOUBLE_EQ(local->policy.local_ridge, 0.5);
+  // Each refusal names the key (.inf is refused by the YAML reader, the rest by the check).
   for (const char* bad : {"local_ridge: 0", "local_ridge: -1", "local_ridge: .inf",
                           "local_neighbours: 1", "local_neighbours: 5000"}) {
     auto refused = write(
@@ -373,7 +376,8 @@ TEST(BridgeConfig, ReadsRelativePathsAndRefusesWhatCannotWork) {
         "trainer: {reference: {" +
         std::string(bad) + "}}\n");
     ASSERT_FALSE(refused.ok()) << bad;
-    EXPECT_NE(refused.status().message().find("local_neighbours, local_ridge"), std::string::npos)
+    const std::string key(bad, std::string_view(bad).find(':'));
+    EXPECT_NE(refused.status().message().find(key), std::string::npos)
         << refused.status().message();
   }
   EXPECT_FALSE(write("bridge: {base_data: D0, work_dir: w, registry: m}\n").ok());
