@@ -43,10 +43,12 @@ Status ValidateBridgeConfig(const BridgeConfig& c) {
           "'); other tags are for an external trainer (kind: command)");
     }
     HILUMI_RETURN_IF_ERROR(models::ValidateAdvantageTrainOptions(c.advantage));
-    if (Status s = models::ValidateLocalCorrection(c.policy.local_neighbours, c.policy.local_ridge);
-        !s.ok()) {
-      return InvalidArgumentError("trainer.reference (local_neighbours, local_ridge): " +
-                                  s.message());
+    // Checked one at a time so the message names the key that is wrong.
+    if (Status s = models::ValidateLocalCorrection(c.policy.local_neighbours, 1.0); !s.ok()) {
+      return InvalidArgumentError("trainer.reference.local_neighbours: " + s.message());
+    }
+    if (Status s = models::ValidateLocalCorrection(0, c.policy.local_ridge); !s.ok()) {
+      return InvalidArgumentError("trainer.reference.local_ridge: " + s.message());
     }
   } else {
     if (c.command.advantage.empty() || c.command.policy.empty()) {

@@ -377,7 +377,10 @@ TEST(BridgeConfig, ReadsRelativePathsAndRefusesWhatCannotWork) {
         std::string(bad) + "}}\n");
     ASSERT_FALSE(refused.ok()) << bad;
     const std::string key(bad, std::string_view(bad).find(':'));
-    EXPECT_NE(refused.status().message().find(key), std::string::npos)
+    const std::string other = key == "local_ridge" ? "local_neighbours" : "local_ridge";
+    EXPECT_NE(refused.status().message().find("trainer.reference." + key), std::string::npos)
+        << refused.status().message();
+    EXPECT_EQ(refused.status().message().find(other), std::string::npos)
         << refused.status().message();
   }
   EXPECT_FALSE(write("bridge: {base_data: D0, work_dir: w, registry: m}\n").ok());

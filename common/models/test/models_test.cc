@@ -384,11 +384,14 @@ TEST(ReferencePolicy, TheLocalCorrectionIsTheKernelWeightedRidgeFitOfTheLNearest
     EXPECT_NEAR((*p->Sample(LineQuery(), kOrigin, "reach", 1, 1))[0][0][0], expected, 1e-6)
         << "L " << l << ", ridge " << ridge;
   }
-  // The primal fit itself: a stronger ridge leaves the chunk nearer to as recorded (0.1 * 0.4
-  // + 0.08 * 0.16 at demonstration 7).
+  // A stronger ridge leaves the drawn chunk nearer to as recorded (0.1 * 0.4 + 0.08 * 0.16 at
+  // demonstration 7).
   const double recorded = 0.1 * 0.4 + 0.08 * 0.16;
-  EXPECT_LT(std::abs(PrimalCorrectedX(demos, LineQuery(), 6, 10.0) - recorded),
-            std::abs(PrimalCorrectedX(demos, LineQuery(), 6, 0.1) - recorded));
+  auto x_at = [&](double ridge) {
+    auto p = ReferencePolicy::Train(Ptrs(demos), {}, nullptr, LineOptions(6, ridge), nullptr);
+    return static_cast<double>((*p->Sample(LineQuery(), kOrigin, "reach", 1, 1))[0][0][0]);
+  };
+  EXPECT_LT(std::abs(x_at(10.0) - recorded), std::abs(x_at(0.1) - recorded));
 }
 
 TEST(ReferencePolicy, TheLocalCorrectionSurvivesSaveLoadAndOlderFilesLoadWithItOff) {
@@ -401,8 +404,22 @@ TEST(ReferencePolicy, TheLocalCorrectionSurvivesSaveLoadAndOlderFilesLoadWithItO
   ASSERT_TRUE(back.ok()) << back.status().ToString();
   EXPECT_EQ(*back->Sample(LineQuery(), kOrigin, "reach", 2, 1),
             *on->Sample(LineQuery(), kOrigin, "reach", 2, 1));
-  // The same file without the two settings, as builds before the correction wrote it.
+  // A file in which a setting is out of range does not load.
   auto file = ReadModelFile(path, "policy");
+  ASSERT_TRUE(file.ok());
+  for (const auto& [key, value] : std::vector<std::pair<std::string, nlohmann::json>>{
+           {"local_neighbours", 1}, {"local_neighbours", 5000}, {"local_ridge", 0.0}}) {
+    ModelFile bad = *file;
+    bad.header[key] = value;
+    const std::string bad_path = TempPath("local_bad.hlm");
+    ASSERT_TRUE(WriteModelFile(bad_path, bad).ok());
+    auto refused = ReferencePolicy::Load(bad_path);
+    ASSERT_FALSE(refused.ok()) << key << " " << value;
+    EXPECT_NE(refused.status().message().find("bad header"), std::string::npos);
+  }
+  // The same file without the two settings, as a version-1 policy file holds them (the file
+  // itself is written as version 2 here).
+  file = ReadModelFile(path, "policy");
   ASSERT_TRUE(file.ok());
   file->header.erase("local_neighbours");
   file->header.erase("local_ridge");
