@@ -88,15 +88,20 @@ BENCHMARK(BM_ObservationFeatures)->Unit(benchmark::kMicrosecond);
 // samples, D_0's size in the demo): Arg = L, the local correction's neighbours; L = 0 (the
 // chunks as recorded) is the baseline, and BM_PolicySample/128 / BM_PolicySample/0 is the
 // figure to track.
+// Demonstration `i` of seed `seed`, recorded and with its features computed.
+Result<hilumi::models::EpisodeData> DemoData(uint64_t seed, size_t i) {
+  auto e = hilumi::sim::RecordDemonstration(
+      hilumi::sim::EpisodeSeed(seed, i, hilumi::sim::SeedSalt::kDemos), {},
+      "d" + std::to_string(i));
+  if (!e.ok()) return e.status();
+  return hilumi::models::ComputeEpisodeData(*e, "mem");
+}
+
 const std::vector<hilumi::models::EpisodeData>& ThirtyDemos() {
   static const auto* demos = [] {
     auto* out = new std::vector<hilumi::models::EpisodeData>();
     for (size_t i = 0; i < 30; ++i) {
-      auto e = hilumi::sim::RecordDemonstration(
-          hilumi::sim::EpisodeSeed(5, i, hilumi::sim::SeedSalt::kDemos), {},
-          "b" + std::to_string(i));
-      auto data = e.ok() ? hilumi::models::ComputeEpisodeData(*e, "mem")
-                         : Result<hilumi::models::EpisodeData>(e.status());
+      auto data = DemoData(5, i);
       if (!data.ok()) {
         std::fprintf(stderr, "demonstration %zu: %s\n", i, data.status().ToString().c_str());
         std::abort();
@@ -120,10 +125,7 @@ void BM_PolicySample(benchmark::State& state) {
     return;
   }
   // A query off the index: a held-out demonstration's frame 40.
-  auto held = hilumi::sim::RecordDemonstration(
-      hilumi::sim::EpisodeSeed(6, 0, hilumi::sim::SeedSalt::kDemos), {}, "q");
-  auto data = held.ok() ? hilumi::models::ComputeEpisodeData(*held, "mem")
-                        : Result<hilumi::models::EpisodeData>(held.status());
+  auto data = DemoData(6, 0);
   if (!data.ok()) {
     state.SkipWithError(data.status().ToString().c_str());
     return;
