@@ -25,6 +25,7 @@ using nlohmann::json;
 constexpr uint32_t kMagic = 0x31505348;  // "HSP1"
 constexpr uint8_t kHeaderRecord = 1;
 constexpr uint8_t kFrameRecord = 2;
+constexpr uint8_t kTailRecord = 3;
 constexpr size_t kRecordPrefix = 13;  // magic, length, crc, type
 constexpr const char* kLog = "frames.log";
 constexpr const char* kFile = "segment.hdf5";
@@ -192,7 +193,7 @@ Result<SpoolFrame> ParseFrame(std::string_view payload) {
 }
 
 dataset::Episode EpisodeOf(const SegmentHeader& h, std::vector<SpoolFrame>& frames,
-                           bool truncated) {
+                           std::vector<dataset::PoseVector> tail, bool truncated) {
   dataset::Episode e;
   e.meta.episode_id = h.episode_id;
   e.meta.task = h.task;
@@ -212,12 +213,14 @@ dataset::Episode EpisodeOf(const SegmentHeader& h, std::vector<SpoolFrame>& fram
     e.wrist.push_back(std::move(f.wrist));
     e.third.push_back(std::move(f.third));
   }
+  e.action_tail = std::move(tail);
   return e;
 }
 
 json SealedJson(const SealedSegment& s) {
   return {{"header", HeaderJson(s.header)},
           {"frames", s.frames},
+          {"tail_actions", s.tail_actions},
           {"truncated", s.truncated},
           {"recovered", s.recovered},
           {"bytes", s.bytes},
@@ -232,6 +235,7 @@ Result<SealedSegment> ReadSealed(const std::string& dir) {
   try {
     HILUMI_ASSIGN_OR_RETURN(s.header, HeaderFromJson(j.at("header")));
     s.frames = j.at("frames").get<uint32_t>();
+    s.tail_actions = j.value("tail_actions", uint32_t{0});  // absent before the action tail
     s.truncated = j.at("truncated").get<bool>();
     s.recovered = j.at("recovered").get<bool>();
     s.bytes = j.at("bytes").get<uint64_t>();
@@ -248,17 +252,20 @@ Result<SealedSegment> ReadSealed(const std::string& dir) {
 // Writes segment.hdf5 and sealed.json from the log's whole frames.
 Result<SealedSegment> SealDir(const std::string& dir, bool truncated, bool recovered) {
   SegmentHeader header;
-  HILUMI_ASSIGN_OR_RETURN(std::vector<SpoolFrame> frames, Spool::ReadFrames(dir, &header));
+  std::vector<dataset::PoseVector> tail;
+  HILUMI_ASSIGN_OR_RETURN(std::vector<SpoolFrame> frames,
+                          Spool::ReadFrames(dir, &header, nullptr, &tail));
   if (frames.empty()) return FailedPreconditionError(dir + ": no whole frame to seal");
   SealedSegment s;
   s.header = header;
   s.dir = dir;
   s.file = dir + "/" + kFile;
   s.frames = static_cast<uint32_t>(frames.size());
+  s.tail_actions = static_cast<uint32_t>(tail.size());
   s.truncated = truncated;
   s.recovered = recovered;
   s.end_ns = static_cast<int64_t>(frames.back().timestamp * 1e9);
-  const dataset::Episode episode = EpisodeOf(header, frames, truncated);
+  const dataset::Episode episode = EpisodeOf(header, frames, std::move(tail), truncated);
   // Atomic and durable; a write that fails (a full disk) removes what it had written.
   HILUMI_RETURN_IF_ERROR(dataset::WriteEpisodeFile(s.file, episode));
   HILUMI_ASSIGN_OR_RETURN(s.sha256, Sha256File(s.file));
@@ -370,13 +377,35 @@ Status SpoolWriter::Append(const SpoolFrame& frame) {
     return ResourceExhaustedError("spool disk nearly full: " + std::to_string(free >> 20) +
                                   " MiB free at " + dir_);
   }
-  bool sync = options_.fsync == FsyncPolicy::kEveryFrame;
-  if (options_.fsync == FsyncPolicy::kInterval) {
-    sync = std::chrono::steady_clock::now() - last_sync_ >=
-           std::chrono::milliseconds(options_.fsync_interval_ms);
+  if (tail_actions_ > 0) {
+    return FailedPreconditionError("frame " + std::to_string(frame.frame_id) +
+                                   " not recorded: the segment's action tail has begun");
   }
-  HILUMI_RETURN_IF_ERROR(WriteRecord(kFrameRecord, payload, sync));
+  HILUMI_RETURN_IF_ERROR(WriteRecord(kFrameRecord, payload, SyncDue()));
   ++frames_;
+  return Status::Ok();
+}
+
+bool SpoolWriter::SyncDue() const {
+  if (options_.fsync == FsyncPolicy::kEveryFrame) return true;
+  if (options_.fsync == FsyncPolicy::kNever) return false;
+  return std::chrono::steady_clock::now() - last_sync_ >=
+         std::chrono::milliseconds(options_.fsync_interval_ms);
+}
+
+Status SpoolWriter::AppendTailAction(const dataset::PoseVector& action) {
+  if (frames_ == 0) return FailedPreconditionError("an action tail needs a frame before it");
+  if (tail_actions_ >= dataset::kMaxActionTail) {
+    return ResourceExhaustedError("the action tail is full (" +
+                                  std::to_string(dataset::kMaxActionTail) + " actions)");
+  }
+  const std::string defect = dataset::PoseDefect(action);
+  if (!defect.empty()) return InvalidArgumentError("tail action not recorded: " + defect);
+  std::string payload;
+  payload.reserve(4 * dataset::kPoseSize);
+  for (float v : action) PutF32(payload, v);
+  HILUMI_RETURN_IF_ERROR(WriteRecord(kTailRecord, payload, SyncDue()));
+  ++tail_actions_;
   return Status::Ok();
 }
 
@@ -405,7 +434,8 @@ Result<std::unique_ptr<Spool>> Spool::Open(SpoolOptions options) {
 Result<uint64_t> Spool::FreeBytes() const { return FreeBytesOf(options_.dir); }
 
 Result<std::vector<SpoolFrame>> Spool::ReadFrames(const std::string& segment_dir,
-                                                  SegmentHeader* header, uint64_t* whole_bytes) {
+                                                  SegmentHeader* header, uint64_t* whole_bytes,
+                                                  std::vector<dataset::PoseVector>* tail) {
   const std::string path = segment_dir + "/" + kLog;
   std::error_code ec;
   const uint64_t size = fs::file_size(path, ec);
@@ -413,6 +443,7 @@ Result<std::vector<SpoolFrame>> Spool::ReadFrames(const std::string& segment_dir
   // A log holds at most what a segment of max_frames frames needs; bound the read anyway.
   HILUMI_ASSIGN_OR_RETURN(std::string bytes, ReadFileBytes(path, size + 1));
   std::vector<SpoolFrame> frames;
+  std::vector<dataset::PoseVector> tail_actions;
   bool have_header = false;
   size_t pos = 0;
   while (bytes.size() - pos >= kRecordPrefix) {
@@ -433,10 +464,17 @@ Result<std::vector<SpoolFrame>> Spool::ReadFrames(const std::string& segment_dir
       HILUMI_ASSIGN_OR_RETURN(SegmentHeader h, HeaderFromJson(j));
       if (header != nullptr) *header = std::move(h);
       have_header = true;
-    } else if (type == kFrameRecord && have_header) {
+    } else if (type == kFrameRecord && have_header && tail_actions.empty()) {
       auto f = ParseFrame(payload);
       if (!f.ok()) break;
       frames.push_back(std::move(*f));
+    } else if (type == kTailRecord && !frames.empty() &&
+               length == 4 * static_cast<uint64_t>(dataset::kPoseSize) &&
+               tail_actions.size() < dataset::kMaxActionTail) {
+      Cursor a{payload};
+      dataset::PoseVector v;
+      for (float& x : v) x = a.F32();
+      tail_actions.push_back(v);
     } else {
       break;
     }
@@ -444,6 +482,7 @@ Result<std::vector<SpoolFrame>> Spool::ReadFrames(const std::string& segment_dir
   }
   if (!have_header) return DataLossError(path + ": no whole header record");
   if (whole_bytes != nullptr) *whole_bytes = pos;
+  if (tail != nullptr) *tail = std::move(tail_actions);
   return frames;
 }
 

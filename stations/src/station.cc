@@ -222,7 +222,11 @@ class StationHost::Impl : public std::enable_shared_from_this<StationHost::Impl>
                     const std::shared_ptr<const msg::Observation>& obs,
                     const msg::RoundState& round, int64_t now_ns);
   void StartRecording(Run& r, const dataset::TriggerRecord& trigger, const msg::RoundState& round);
-  void FinishRecording(Run& r, bool truncated, const std::string& why);
+  // Ends the segment's frames. With `with_tail` (and action_tail on), the writer moves to
+  // r.tail_rec to take its action tail, and is sealed later; else it is sealed now.
+  void FinishRecording(Run& r, bool truncated, const std::string& why, bool with_tail = false);
+  void SealTail(Run& r);
+  void SealWriter(Run& r, std::unique_ptr<SpoolWriter> w, bool truncated, const std::string& why);
   void AskLease(Run& r, const msg::RoundState& round, msg::Stream stream);
   void ReturnLease(Run& r);
   void SendUploads(Run& r);
@@ -304,6 +308,12 @@ struct StationHost::Impl::Run {
   // The operator's done came with exactly 2 frames left in the lease: one more frame is
   // recorded, so that the lease is not left with a single frame no segment could use.
   bool done_next = false;
+  // A segment whose frames are done, taking each next pose as an action of its action tail
+  // (StationConfig::action_tail) until tail_left is 0; then, or sooner, SealTail().
+  std::unique_ptr<SpoolWriter> tail_rec;
+  uint32_t tail_left = 0;
+  bool tail_truncated = false;
+  std::string tail_why;
   std::map<std::string, Upload> uploads;
   // Segments whose seal failed (e.g. a full disk while segment.hdf5 was written): their
   // frames are in the spool's log; sealed again every 5 s until it works.
@@ -534,6 +544,7 @@ void StationHost::Impl::Step(Run& r, int64_t now_ns) {
   auto frame = r.source->Next();
   if (!frame.ok()) {
     if (r.rec) FinishRecording(r, true, "source failed: " + frame.status().message());
+    SealTail(r);
     SetState(r, msg::STATION_FAULT, "source: " + frame.status().message());
   } else {
     HandleFrame(r, std::move(*frame), round, now_ns);
@@ -550,6 +561,7 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
   }
   if (f.episode_start) {
     if (r.rec) FinishRecording(r, true, "the scene ended");
+    SealTail(r);  // the next pose is another scene's
     ++r.episode_n;
     r.t = 0;
     r.last_pose.reset();
@@ -588,6 +600,7 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
       ++r.view.frames_bad;
     }
     if (r.rec) FinishRecording(r, true, "bad frame: " + f.problem);
+    SealTail(r);
     // Once per problem, not once per frame of a lasting one (a camera gone at 30 Hz): the
     // state shows the problem without its growing age, so it stays the same while it lasts.
     const std::string problem = WithoutAge(f.problem);
@@ -609,6 +622,7 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
   const bool collecting = round && round->phase() == msg::ROUND_COLLECTING;
   if (round && round->round() != r.seen_round) {
     if (r.rec) FinishRecording(r, true, "round " + std::to_string(round->round()) + " began");
+    SealTail(r);
     if (r.lease) ReturnLease(r);
     r.seen_round = round->round();
     r.frames_round_recorded = r.frames_round_acked = 0;
@@ -622,6 +636,17 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
       !(round->phase() == msg::ROUND_COLLECTING || round->phase() == msg::ROUND_PAUSED ||
         round->phase() == msg::ROUND_SEALING)) {
     FinishRecording(r, true, "the round stopped collecting");
+  }
+  if (r.tail_rec && round &&
+      !(round->phase() == msg::ROUND_COLLECTING || round->phase() == msg::ROUND_PAUSED ||
+        round->phase() == msg::ROUND_SEALING)) {
+    SealTail(r);
+  }
+  // An ended segment's action tail: this frame's pose is the next action.
+  if (r.tail_rec) {
+    Status s = r.tail_rec->AppendTailAction(f.pose);
+    if (!s.ok()) Event(r, msg::EVENT_WARNING, "spool: action tail: " + s.message());
+    if (!s.ok() || --r.tail_left == 0) SealTail(r);
   }
   if (r.lease && r.lease->expires_ns > 0 && now_ns >= r.lease->expires_ns && !r.rec) {
     r.lease.reset();  // expired: the coordinator has reclaimed it
@@ -642,7 +667,8 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
       ++r.lease->used;
     }
     if (r.ending) {
-      FinishRecording(r, r.ending_truncated, r.ending_truncated ? "lease or length limit" : "done");
+      FinishRecording(r, r.ending_truncated, r.ending_truncated ? "lease or length limit" : "done",
+                      /*with_tail=*/true);
     } else {
       r.pending = ToSpoolFrame(f, t, ts);
       const uint32_t in_segment = r.rec->frames() + 1;
@@ -919,7 +945,8 @@ void StationHost::Impl::StartRecording(Run& r, const dataset::TriggerRecord& tri
   r.status_dirty = true;
 }
 
-void StationHost::Impl::FinishRecording(Run& r, bool truncated, const std::string& why) {
+void StationHost::Impl::FinishRecording(Run& r, bool truncated, const std::string& why,
+                                        bool with_tail) {
   if (!r.rec) return;
   // A cut segment's last frame repeats its own pose as its action (docs/dataset-format.md);
   // it is left out when it would leave a single frame in the lease (no segment could use
@@ -950,6 +977,29 @@ void StationHost::Impl::FinishRecording(Run& r, bool truncated, const std::strin
     fs::remove_all(dir, ec);
     return;
   }
+  if (with_tail && r.cfg.action_tail && r.cfg.chunk_length > 1) {
+    SealTail(r);  // an earlier segment's tail, if one is still open, ends here
+    r.tail_rec = std::move(w);
+    r.tail_left = r.cfg.chunk_length - 1;
+    r.tail_truncated = truncated;
+    r.tail_why = why;
+  } else {
+    SealWriter(r, std::move(w), truncated, why);
+  }
+  if (r.lease && r.lease->left() < 2) {
+    Event(r, msg::EVENT_BUDGET_EXHAUSTED, "lease " + r.lease->id + " used up");
+    ReturnLease(r);
+  }
+}
+
+void StationHost::Impl::SealTail(Run& r) {
+  if (!r.tail_rec) return;
+  r.tail_left = 0;
+  SealWriter(r, std::move(r.tail_rec), r.tail_truncated, r.tail_why);
+}
+
+void StationHost::Impl::SealWriter(Run& r, std::unique_ptr<SpoolWriter> w, bool truncated,
+                                   const std::string& why) {
   const uint32_t frames = w->frames();
   const std::string dir = w->dir();
   auto sealed = w->Seal(truncated);
@@ -967,10 +1017,6 @@ void StationHost::Impl::FinishRecording(Run& r, bool truncated, const std::strin
     r.reseal_at = Clock::now() + 5s;
     r.status_dirty = true;
   }
-  if (r.lease && r.lease->left() < 2) {
-    Event(r, msg::EVENT_BUDGET_EXHAUSTED, "lease " + r.lease->id + " used up");
-    ReturnLease(r);
-  }
 }
 
 void StationHost::Impl::Sealed(Run& r, SealedSegment sealed, const std::string& note) {
@@ -980,9 +1026,12 @@ void StationHost::Impl::Sealed(Run& r, SealedSegment sealed, const std::string& 
     r.view.frames_recorded += sealed.frames;
     ++r.view.segments_sealed;
   }
-  Event(r, msg::EVENT_SEGMENT_SEALED,
-        "sealed " + sealed.header.segment_id + ": " + std::to_string(sealed.frames) + " frames" +
-            note);
+  Event(
+      r, msg::EVENT_SEGMENT_SEALED,
+      "sealed " + sealed.header.segment_id + ": " + std::to_string(sealed.frames) + " frames" +
+          (sealed.tail_actions > 0 ? " and " + std::to_string(sealed.tail_actions) + " tail actions"
+                                   : std::string()) +
+          note);
   Upload u;
   u.segment = std::move(sealed);
   const std::string id = u.segment.header.segment_id;
@@ -1310,6 +1359,7 @@ void StationHost::Impl::StopAll() {
   for (auto& r : runs_) {
     DrainInbox(*r);
     FinishRecording(*r, true, "the station stopped");
+    SealTail(*r);
     ReturnLease(*r);
   }
   const auto end = Clock::now() + std::chrono::milliseconds(options_.drain_ms);

@@ -134,6 +134,63 @@ TEST(Spool, ACrashCutLogIsSealedTruncatedAtItsLastWholeFrameAndTheTornTailCut) {
   EXPECT_EQ(e->wrist[2], Frame(2).wrist);
 }
 
+dataset::PoseVector TailAction(int j) { return {0.5f + 0.01f * j, 0.1f, 0.2f, 1, 0, 0, 0, 0.25f}; }
+
+TEST(Spool, AnActionTailComesAfterTheFramesAndGoesIntoTheSealedFile) {
+  const std::string dir = TempDir("tail");
+  auto spool = Spool::Open(Options(dir));
+  ASSERT_TRUE(spool.ok());
+  auto w = (*spool)->Begin(Header("t"));
+  ASSERT_TRUE(w.ok());
+  EXPECT_EQ((*w)->AppendTailAction(TailAction(0)).code(), StatusCode::kFailedPrecondition);
+  for (int t = 0; t < 3; ++t) ASSERT_TRUE((*w)->Append(Frame(t)).ok());
+  dataset::PoseVector unsound = TailAction(0);
+  unsound[3] = 0.5f;
+  EXPECT_EQ((*w)->AppendTailAction(unsound).code(), StatusCode::kInvalidArgument);
+  for (int j = 0; j < 2; ++j) ASSERT_TRUE((*w)->AppendTailAction(TailAction(j)).ok());
+  EXPECT_EQ((*w)->Append(Frame(3)).code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ((*w)->frames(), 3u);
+  EXPECT_EQ((*w)->tail_actions(), 2u);
+  auto sealed = (*w)->Seal(false);
+  ASSERT_TRUE(sealed.ok()) << sealed.status().ToString();
+  EXPECT_EQ(sealed->frames, 3u);
+  EXPECT_EQ(sealed->tail_actions, 2u);
+  auto e = dataset::ReadEpisodeFile(sealed->file);
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  ASSERT_EQ(e->size(), 3u);
+  EXPECT_EQ(e->action_tail, (std::vector<dataset::PoseVector>{TailAction(0), TailAction(1)}));
+}
+
+TEST(Spool, ACrashDuringTheActionTailSealsTheFramesWithEveryWholeTailAction) {
+  const std::string dir = TempDir("tailcrash");
+  {
+    auto spool = Spool::Open(Options(dir));
+    ASSERT_TRUE(spool.ok());
+    auto w = (*spool)->Begin(Header("u"));
+    ASSERT_TRUE(w.ok());
+    for (int t = 0; t < 3; ++t) ASSERT_TRUE((*w)->Append(Frame(t)).ok());
+    for (int j = 0; j < 4; ++j) ASSERT_TRUE((*w)->AppendTailAction(TailAction(j)).ok());
+  }
+  {  // half a fifth tail record
+    std::ofstream log(dir + "/a-st1-u/frames.log", std::ios::binary | std::ios::app);
+    const char torn[] = {0x48, 0x53, 0x50, 0x31, 0x20, 0, 0, 0, 1, 2, 3, 4, 3, 9, 9};
+    log.write(torn, sizeof torn);
+  }
+  auto spool = Spool::Open(Options(dir));
+  ASSERT_TRUE(spool.ok());
+  auto rec = (*spool)->Recover();
+  ASSERT_TRUE(rec.ok()) << rec.status().ToString();
+  ASSERT_EQ(rec->ready.size(), 1u);
+  EXPECT_EQ(rec->torn_bytes, 15u);
+  EXPECT_EQ(rec->ready[0].frames, 3u);
+  EXPECT_EQ(rec->ready[0].tail_actions, 4u);
+  auto e = dataset::ReadEpisodeFile(rec->ready[0].file);
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  EXPECT_EQ(e->size(), 3u);
+  ASSERT_EQ(e->action_tail.size(), 4u);
+  EXPECT_EQ(e->action_tail[3], TailAction(3));
+}
+
 TEST(Spool, AFlippedByteEndsTheLogAtTheFrameBeforeIt) {
   const std::string dir = TempDir("crc");
   uint64_t size_after_two = 0;

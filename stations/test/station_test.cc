@@ -469,7 +469,7 @@ TEST(StationStreams, EachActionIsTheNextObservationsStateAndNoneCrossesAnUnusabl
   std::filesystem::remove_all(work);
 }
 
-TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncated) {
+TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncatedWithTheNextPosesAsItsTail) {
   ASSERT_TRUE(error_->empty()) << *error_;
   const std::string work = hilumi::testing::FreshTempDir("station_mark_done");
   Services services;
@@ -524,9 +524,40 @@ TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncated) {
   // The first segment: ended by the mark, long before max_segment_frames, not truncated.
   std::sort(stored.begin(), stored.end(),
             [](const auto& a, const auto& b) { return a.timestamp.front() < b.timestamp.front(); });
-  EXPECT_FALSE(stored[0].meta.truncated);
-  EXPECT_GE(stored[0].size(), 2u);
-  EXPECT_LT(stored[0].size(), 100u);
+  const dataset::Episode& first = stored[0];
+  EXPECT_FALSE(first.meta.truncated);
+  EXPECT_GE(first.size(), 2u);
+  EXPECT_LT(first.size(), 100u);
+
+  // Its action tail: the poses of the T - 1 frames after the one its last action came from
+  // (fewer if the scene ended first), read from a second run of the same simulated source.
+  // The station numbers a scene's frames from 0 and its scenes from 1 ("-e<n>-f<t>").
+  const std::string& id = first.meta.episode_id;
+  const size_t e_at = id.rfind("-e"), f_at = id.rfind("-f");
+  ASSERT_TRUE(e_at != std::string::npos && f_at > e_at) << id;
+  const uint64_t scene = std::stoull(id.substr(e_at + 2, f_at - e_at - 2));
+  const auto last = static_cast<uint64_t>(first.frame_id.back());
+  auto replay = MakeSimSource(SimSourceOptions{});
+  ASSERT_TRUE(replay.ok());
+  std::vector<dataset::PoseVector> after;  // poses of frames last + 1 .. last + T of the scene
+  uint64_t n = 0, t = 0;
+  while (n <= scene) {
+    auto f = (*replay)->Next();
+    ASSERT_TRUE(f.ok());
+    if (f->episode_start) {
+      ++n;
+      t = 0;
+    } else {
+      ++t;
+    }
+    if (n == scene && t > last && t <= last + c.chunk_length) after.push_back(f->pose);
+    if (n == scene && t == last + c.chunk_length) break;
+  }
+  ASSERT_FALSE(after.empty()) << "the scene ended at the segment's last frame";
+  EXPECT_EQ(first.action.back(), after.front());
+  const std::vector<dataset::PoseVector> tail(after.begin() + 1, after.end());
+  EXPECT_EQ(first.action_tail.size(), c.chunk_length - 1) << "the scene ended within the tail";
+  EXPECT_EQ(first.action_tail, tail);
 }
 
 // The station's spool on a 4 MiB tmpfs (root only): a segment over endless scenes grows in

@@ -84,6 +84,14 @@ Status ValidateEpisode(const Episode& e) {
   if (!(e.meta.fps > 0.0) || !std::isfinite(e.meta.fps)) {
     return InvalidArgumentError("episode " + e.meta.episode_id + ": fps must be > 0");
   }
+  if (e.action_tail.size() > kMaxActionTail) {
+    return InvalidArgumentError("episode " + e.meta.episode_id + ": action tail of " +
+                                std::to_string(e.action_tail.size()) + " actions, at most " +
+                                std::to_string(kMaxActionTail));
+  }
+  for (size_t j = 0; j < e.action_tail.size(); ++j) {
+    HILUMI_RETURN_IF_ERROR(CheckPose(e.action_tail[j], "action_tail", j));
+  }
   for (size_t t = 0; t < n; ++t) {
     HILUMI_RETURN_IF_ERROR(CheckPose(e.qpos[t], "qpos", t));
     HILUMI_RETURN_IF_ERROR(CheckPose(e.action[t], "action", t));

@@ -231,6 +231,18 @@ LoadedEpisode LoadEpisodeInProcess(std::string_view bytes, bool with_images) {
   same(actions, "/action");
   same(stamps, "/timestamp");
   same(ids, "/frame_id");
+  // The action tail is optional (docs/dataset-format.md); when present it is (M, 8) floats.
+  size_t tail = 0;
+  if (h5::PathExists(file.get(), "/action_tail")) {
+    const std::optional<size_t> m =
+        ExpectMatrix(file.get(), "/action_tail", H5T_FLOAT, kPoseSize, out);
+    if (m && *m > kMaxActionTail) {
+      AddDefect(out.defects, "/action_tail: " + std::to_string(*m) + " actions, at most " +
+                                 std::to_string(kMaxActionTail));
+    } else if (m) {
+      tail = *m;
+    }
+  }
   Episode& e = out.episode;
   out.header_ok = out.defects.empty();
   for (const char* cam : kCameraNames) {
@@ -244,6 +256,7 @@ LoadedEpisode LoadEpisodeInProcess(std::string_view bytes, bool with_images) {
       ReadInto(file.get(), "/timestamp", H5T_NATIVE_DOUBLE, e.timestamp, n, out);
     }
     if (ids && *ids == n) ReadInto(file.get(), "/frame_id", H5T_NATIVE_INT64, e.frame_id, n, out);
+    if (tail > 0) LoadPoses(file.get(), "/action_tail", e.action_tail, tail, out);
     for (int cam = 0; cam < 2; ++cam) LoadCamera(file.get(), cam, n, out);
   } else {
     e.qpos.resize(n);

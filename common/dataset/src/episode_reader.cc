@@ -203,6 +203,7 @@ void Encode(const LoadedEpisode& l, Writer& w) {
   PutArray(w, l.episode.action);
   PutArray(w, l.episode.timestamp);
   PutArray(w, l.episode.frame_id);
+  PutArray(w, l.episode.action_tail);
   for (int cam = 0; cam < 2; ++cam) {
     const auto& frames = cam == 0 ? l.episode.wrist : l.episode.third;
     w.U64(static_cast<uint64_t>(l.raw_height[cam]));
@@ -246,7 +247,8 @@ bool DeserializeLoadedEpisode(std::string_view bytes, LoadedEpisode& l) {
   m.truncated = truncated != 0;
   m.simulated = simulated != 0;
   if (!GetArray(r, l.episode.qpos) || !GetArray(r, l.episode.action) ||
-      !GetArray(r, l.episode.timestamp) || !GetArray(r, l.episode.frame_id)) {
+      !GetArray(r, l.episode.timestamp) || !GetArray(r, l.episode.frame_id) ||
+      !GetArray(r, l.episode.action_tail)) {
     return false;
   }
   for (int cam = 0; cam < 2; ++cam) {

@@ -72,6 +72,10 @@ Status WriteBody(hid_t file, const Episode& e) {
   HILUMI_RETURN_IF_ERROR(WriteCamera(images.get(), sizes.get(), "wrist", e.wrist));
   HILUMI_RETURN_IF_ERROR(WriteCamera(images.get(), sizes.get(), "third", e.third));
   HILUMI_RETURN_IF_ERROR(WritePoses(file, "action", e.action));
+  // Only when there is one: a file without a tail has no /action_tail at all.
+  if (!e.action_tail.empty()) {
+    HILUMI_RETURN_IF_ERROR(WritePoses(file, "action_tail", e.action_tail));
+  }
   HILUMI_RETURN_IF_ERROR(h5::WriteDataset(file, "timestamp", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE,
                                           {e.timestamp.size()}, e.timestamp.data()));
   return h5::WriteDataset(file, "frame_id", H5T_STD_I64LE, H5T_NATIVE_INT64, {e.frame_id.size()},
@@ -151,6 +155,7 @@ void CheckValues(Loaded& in) {
   };
   poses(e.qpos, "/observations/qpos");
   poses(e.action, "/action");
+  poses(e.action_tail, "/action_tail");
   size_t bad = 0;
   for (size_t t = 0; t < e.timestamp.size(); ++t) {
     const bool ok =

@@ -255,6 +255,67 @@ TEST(Hdf5Episode, ArrayClaimingMoreDataThanTheFileStoresIsADefect) {
   EXPECT_FALSE(ReadEpisodeFile(path).ok());
 }
 
+// The action tail: kept as written, absent (no /action_tail dataset) when empty, checked
+// like the actions, and a malformed one in a file is a defect naming it.
+TEST(Hdf5Episode, AnActionTailRoundTripsAndAFileWithoutOneHasNoTailDataset) {
+  const std::string dir = FreshDir("tail");
+  Episode e = MakeTestEpisode("t", 4);
+  for (int j = 0; j < 3; ++j)
+    e.action_tail.push_back({0.05f + 0.01f * j, 0.1f, 0.2f, 1, 0, 0, 0, 1});
+  ASSERT_TRUE(WriteEpisodeFile(dir + "/with.hdf5", e).ok());
+  auto back = ReadEpisodeFile(dir + "/with.hdf5");
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  EXPECT_EQ(back->action_tail, e.action_tail);
+  EXPECT_EQ(back->action, e.action);
+  EXPECT_TRUE(FindEpisodeDefects(dir + "/with.hdf5").empty());
+
+  e.action_tail.clear();
+  ASSERT_TRUE(WriteEpisodeFile(dir + "/without.hdf5", e).ok());
+  back = ReadEpisodeFile(dir + "/without.hdf5");
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  EXPECT_TRUE(back->action_tail.empty());
+  for (const char* name : {"with", "without"}) {
+    const hid_t file = H5Fopen((dir + "/" + name + ".hdf5").c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    ASSERT_GE(file, 0);
+    EXPECT_EQ(H5Lexists(file, "/action_tail", H5P_DEFAULT) > 0, std::string(name) == "with");
+    H5Fclose(file);
+  }
+}
+
+TEST(Hdf5Episode, AnUnsoundOrOverlongActionTailIsRefusedOnWriteAndAMisshapenOneIsADefect) {
+  const std::string dir = FreshDir("badtail");
+  Episode e = MakeTestEpisode("b", 3);
+  e.action_tail.push_back({0.1f, 0.1f, 0.2f, 0.5f, 0, 0, 0, 1});  // quaternion off unit
+  Status st = WriteEpisodeFile(dir + "/a.hdf5", e);
+  EXPECT_NE(st.message().find("action_tail[0]"), std::string::npos) << st.ToString();
+  e.action_tail.assign(kMaxActionTail + 1, {0.1f, 0.1f, 0.2f, 1, 0, 0, 0, 1});
+  st = WriteEpisodeFile(dir + "/b.hdf5", e);
+  EXPECT_NE(st.message().find("action tail of 1025 actions"), std::string::npos) << st.ToString();
+  EXPECT_FALSE(std::filesystem::exists(dir + "/a.hdf5") ||
+               std::filesystem::exists(dir + "/b.hdf5"));
+
+  const std::string path = dir + "/episode_c.hdf5";
+  ASSERT_TRUE(WriteEpisodeFile(path, MakeTestEpisode("c", 3)).ok());
+  {
+    const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    ASSERT_GE(file, 0);
+    const hsize_t dims[2] = {2, 7};  // seven columns, not eight
+    const hid_t space = H5Screate_simple(2, dims, nullptr);
+    const hid_t ds = H5Dcreate2(file, "/action_tail", H5T_IEEE_F32LE, space, H5P_DEFAULT,
+                                H5P_DEFAULT, H5P_DEFAULT);
+    ASSERT_GE(ds, 0);
+    const float zeros[14] = {};
+    ASSERT_GE(H5Dwrite(ds, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, zeros), 0);
+    H5Dclose(ds);
+    H5Sclose(space);
+    H5Fclose(file);
+  }
+  const auto defects = FindEpisodeDefects(path);
+  EXPECT_TRUE(HasDefectContaining(defects, "/action_tail: shape (2, 7), expected (T, 8)"))
+      << ::testing::PrintToString(defects);
+  EXPECT_FALSE(ReadEpisodeFile(path).ok());
+}
+
 TEST(EpisodeId, RejectsPathCharacters) {
   EXPECT_FALSE(ValidateEpisodeId("../x").ok());
   EXPECT_FALSE(ValidateEpisodeId("").ok());
@@ -461,6 +522,7 @@ TEST_F(IsolatedReaderTest, AForkedChildReadsAValidFile) {
 TEST_F(IsolatedReaderTest, WireFormatRoundTripsAndRefusesDamagedAnswers) {
   LoadedEpisode in;
   in.episode = testing::MakeTestEpisode("w", 3);
+  in.episode.action_tail = {{0.3f, 0.1f, 0.2f, 1, 0, 0, 0, 0.25f}};
   in.defects = {"a", "bc"};
   in.header_ok = true;
   const std::string wire = SerializeLoadedEpisode(in);
@@ -470,6 +532,7 @@ TEST_F(IsolatedReaderTest, WireFormatRoundTripsAndRefusesDamagedAnswers) {
   EXPECT_TRUE(out.header_ok);
   EXPECT_EQ(out.episode.qpos, in.episode.qpos);
   EXPECT_EQ(out.episode.third, in.episode.third);
+  EXPECT_EQ(out.episode.action_tail, in.episode.action_tail);
   EXPECT_EQ(out.episode.meta.task, in.episode.meta.task);
   for (size_t cut : {size_t{0}, size_t{7}, wire.size() / 2, wire.size() - 1}) {
     LoadedEpisode partial;

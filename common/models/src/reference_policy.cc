@@ -32,13 +32,16 @@ Eigen::Quaterniond QuatOf(const dataset::PoseVector& p) {
   return Eigen::Quaterniond(p[3], p[4], p[5], p[6]).normalized();
 }
 
-// The T actions after frame t, relative to the pose at t (the last action repeats past the end).
+// The T actions after frame t, relative to the pose at t: the episode's actions, then its
+// action tail; the last of them repeats past the end.
 Eigen::RowVectorXd RelativeChunk(const EpisodeData& e, size_t t, size_t horizon) {
   Eigen::RowVectorXd out(static_cast<Eigen::Index>(horizon * kStep));
   const dataset::PoseVector& base = e.qpos[t];
   const Eigen::Quaterniond q0 = QuatOf(base);
+  const size_t known = e.size() + e.action_tail.size();
   for (size_t k = 0; k < horizon; ++k) {
-    const dataset::PoseVector& a = e.action[std::min(t + k, e.size() - 1)];
+    const size_t i = std::min(t + k, known - 1);
+    const dataset::PoseVector& a = i < e.size() ? e.action[i] : e.action_tail[i - e.size()];
     Eigen::Quaterniond rel = q0.conjugate() * QuatOf(a);
     if (rel.w() < 0) rel.coeffs() *= -1;
     const Eigen::Index o = static_cast<Eigen::Index>(k * kStep);
@@ -164,8 +167,10 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
       // A whole demonstration (no trigger: base data, or an SFT demo stored as policy data)
       // that was not cut ends with the task done.
       const bool ends_done = e->meta.trigger.kind == "none" && !e->meta.truncated;
+      // Frame t has a whole chunk if t + T <= its actions and action tail together.
+      const size_t known = e->size() + e->action_tail.size();
       const size_t whole =
-          e->size() >= options.chunk_length ? e->size() - options.chunk_length + 1 : 0;
+          std::min(e->size(), known >= options.chunk_length ? known - options.chunk_length + 1 : 0);
       const size_t usable = ends_done ? e->size() : whole;
       policy.stats_.incomplete_chunks += e->size() - usable;
       for (size_t t = 0; t < usable; ++t) {

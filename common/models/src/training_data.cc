@@ -21,6 +21,7 @@ Result<EpisodeData> ComputeEpisodeData(const dataset::Episode& episode, const st
   out.file = file;
   out.qpos = episode.qpos;
   out.action = episode.action;
+  out.action_tail = episode.action_tail;
   out.features.resize(static_cast<Eigen::Index>(episode.size()), kFeatureSize);
   for (size_t t = 0; t < episode.size(); ++t) {
     auto f = ObservationFeatures(episode.wrist[t], episode.third[t], episode.qpos[t]);

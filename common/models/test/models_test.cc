@@ -228,6 +228,45 @@ TEST(ReferencePolicy, FramesWithoutAWholeChunkAfterThemAreLeftOutUnlessTheDemoEn
   EXPECT_FALSE(ReferencePolicy::Train(Ptrs(tiny), Ptrs(t.train), nullptr, bad_alpha, nullptr).ok());
 }
 
+// A segment's action tail (the human's next poses, recorded without frames) completes the
+// chunks of its last frames: they are indexed, and the chunk drawn for the last frame is the
+// actions the full demonstration has after that frame.
+TEST(ReferencePolicy, AnActionTailGivesASegmentsLastFramesTheirWholeChunks) {
+  const Trained& t = Shared();
+  PolicyTrainOptions o;
+  o.plain_bc = true;
+  o.chunk_length = 20;
+  o.neighbours = 1;
+  o.local_neighbours = 0;
+  const EpisodeData& demo = t.held_out[0];
+  ASSERT_GE(demo.size(), 25u + 19u);
+  EpisodeData seg = Cut(demo, 25, dataset::EpisodeStream::kPolicy);
+  seg.action_tail.assign(demo.action.begin() + 25, demo.action.begin() + 25 + 19);
+  EpisodeData short_tail = Cut(demo, 25, dataset::EpisodeStream::kPolicy);
+  short_tail.action_tail.assign(demo.action.begin() + 25, demo.action.begin() + 25 + 10);
+  const std::vector<EpisodeData> with_tail = {seg}, with_short_tail = {short_tail};
+  auto whole = ReferencePolicy::Train(Ptrs(with_tail), {}, nullptr, o, nullptr);
+  ASSERT_TRUE(whole.ok()) << whole.status().ToString();
+  EXPECT_EQ(whole->index_size(), 25u);
+  EXPECT_EQ(whole->label_stats().incomplete_chunks, 0u);
+  auto partial = ReferencePolicy::Train(Ptrs(with_short_tail), {}, nullptr, o, nullptr);
+  ASSERT_TRUE(partial.ok()) << partial.status().ToString();
+  EXPECT_EQ(partial->index_size(), 25u + 10 - 20 + 1);
+  EXPECT_EQ(partial->label_stats().incomplete_chunks, 25u - 16);
+
+  const Eigen::VectorXd features = seg.features.row(24).transpose();
+  auto chunks = whole->Sample(features, seg.qpos[24], seg.meta.task, 3, 5);
+  ASSERT_TRUE(chunks.ok()) << chunks.status().ToString();
+  for (const auto& chunk : *chunks) {
+    ASSERT_EQ(chunk.size(), 20u);
+    for (size_t k = 0; k < 20; ++k) {
+      for (int i = 0; i < dataset::kPoseSize; ++i) {
+        EXPECT_NEAR(chunk[k][i], demo.action[24 + k][i], 1e-4) << "step " << k << " value " << i;
+      }
+    }
+  }
+}
+
 TEST(ReferencePolicy, AcbcWithoutLabelerIsRefused) {
   EXPECT_FALSE(ReferencePolicy::Train(Ptrs(Shared().train), {}, nullptr, {}, nullptr).ok());
 }

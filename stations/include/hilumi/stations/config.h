@@ -15,6 +15,7 @@
 //       chunk_length: 20                 # T
 //       lease_frames: 150
 //       max_segment_frames: 300
+//       action_tail: true                # record the T - 1 poses after each segment
 //       request_budget_ms: 1000
 //       cue_command: "paplay /usr/share/sounds/freedesktop/stereo/bell.oga"
 //       publish_observations: true

@@ -15,6 +15,8 @@
 // u32 CRC-32C of the type byte and the payload, u8 type, payload. Type 1 (first and only
 // once) is the segment header as JSON; type 2 is one frame: i64 frame id, f64 timestamp
 // (Unix s), 8 x f32 qpos, 8 x f32 action, u32 + bytes wrist image, u32 + bytes third image.
+// Type 3 is one action of the segment's action tail (8 x f32, docs/dataset-format.md): only
+// after the last frame; a frame record after one ends the log there.
 // All integers and floats little-endian.
 //
 // Recovery (Spool::Recover, at start): a segment with sealed.json is ready to upload (again:
@@ -94,8 +96,9 @@ struct SealedSegment {
   std::string dir;   // <spool>/<episode id>
   std::string file;  // dir + "/segment.hdf5"
   uint32_t frames = 0;
-  bool truncated = false;  // stopped before the operator marked the subtask done
-  bool recovered = false;  // sealed by Recover() after a crash cut it
+  uint32_t tail_actions = 0;  // actions of its action tail (not frames)
+  bool truncated = false;     // stopped before the operator marked the subtask done
+  bool recovered = false;     // sealed by Recover() after a crash cut it
   uint64_t bytes = 0;
   std::string sha256;
   int64_t end_ns = 0;
@@ -112,11 +115,16 @@ class SpoolWriter {
   // DATA_LOSS when the write fails. After a failed write the segment's log ends at its last
   // whole frame (the torn bytes are cut off) and nothing more can be appended.
   Status Append(const SpoolFrame& frame);
+  // Appends one action of the action tail: a pose the human took after the last frame's
+  // action. Needs a frame first; after it, Append() refuses frames (FAILED_PRECONDITION).
+  // At most dataset::kMaxActionTail. Synced per the fsync policy, as frames are.
+  Status AppendTailAction(const dataset::PoseVector& action);
   // Seals: syncs the log, reads it back, writes segment.hdf5 from what it holds (so the
   // file is exactly what the spool recorded), then sealed.json. The writer is done after it.
   Result<SealedSegment> Seal(bool truncated);
 
   uint32_t frames() const { return frames_; }
+  uint32_t tail_actions() const { return tail_actions_; }
   uint64_t bytes() const { return offset_; }
   const SegmentHeader& header() const { return header_; }
   const std::string& dir() const { return dir_; }
@@ -125,6 +133,7 @@ class SpoolWriter {
   friend class Spool;
   SpoolWriter(SpoolOptions options, SegmentHeader header, std::string dir, int fd);
   Status WriteRecord(uint8_t type, const std::string& payload, bool sync);
+  bool SyncDue() const;
 
   SpoolOptions options_;
   SegmentHeader header_;
@@ -132,6 +141,7 @@ class SpoolWriter {
   int fd_ = -1;
   uint64_t offset_ = 0;
   uint32_t frames_ = 0;
+  uint32_t tail_actions_ = 0;
   bool broken_ = false;
   std::chrono::steady_clock::time_point last_sync_;
 };
@@ -169,13 +179,14 @@ class Spool {
   // leaves acked.json, and Recover() finishes the job without uploading again.
   Status Remove(const SealedSegment& segment, const std::string& ack_json);
 
-  // Every whole frame in a segment's log, in order (audits, tests, Seal).
   // Moves a segment the coordinator refused to rejected/ (kept for the operator).
   Result<std::string> Reject(const SealedSegment& segment, const std::string& reason);
 
-  static Result<std::vector<SpoolFrame>> ReadFrames(const std::string& segment_dir,
-                                                    SegmentHeader* header = nullptr,
-                                                    uint64_t* whole_bytes = nullptr);
+  // Every whole frame in a segment's log, in order (audits, tests, Seal), and, if `tail` is
+  // given, the whole tail actions after them.
+  static Result<std::vector<SpoolFrame>> ReadFrames(
+      const std::string& segment_dir, SegmentHeader* header = nullptr,
+      uint64_t* whole_bytes = nullptr, std::vector<dataset::PoseVector>* tail = nullptr);
 
   // Free bytes on the spool's file system.
   Result<uint64_t> FreeBytes() const;

@@ -7,7 +7,11 @@
 //  2. publish it as msg::Observation on hilumi/observation (sensor profile; optional);
 //  3. while recording: append the previous frame to the spool with this frame's pose as
 //     its action; the segment ends when the operator marks the subtask done (sealed),
-//     at max_segment_frames or when the lease is used up (sealed as truncated);
+//     at max_segment_frames or when the lease is used up (sealed as truncated); with
+//     `action_tail`, it is sealed T - 1 frames later, with the poses of those frames as its
+//     action tail (the human goes on moving: the segment's last frames get whole chunks),
+//     or sooner if the scene ends, a frame is unusable, the round changes or the host stops;
+//     a new segment may start meanwhile;
 //  4. otherwise, while the round collects and the station holds a lease with frames left:
 //     run the detector of the lease's stream (detectors.h), asking the pool (PoolClient,
 //     one per host) and cueing the operator on a trigger: a terminal line, the optional
@@ -60,6 +64,10 @@ struct StationConfig {
   uint32_t chunk_length = 20;         // T
   uint32_t lease_frames = 150;        // asked per lease
   uint32_t max_segment_frames = 300;  // a longer segment is sealed as truncated
+  // Record the T - 1 poses after a segment's last action as its action tail (not frames:
+  // no observation, no budget). Without it the policy index leaves out the last T - 1
+  // frames of every segment (docs/reference-models.md).
+  bool action_tail = true;
   uint32_t request_budget_ms = 1000;  // per pool request
   // A pose this far (m) from the previous frame's is a tracking glitch: the frame is not used.
   double max_pose_jump_m = 0.1;

@@ -5,11 +5,15 @@
 // reads. Frames are 30 Hz; frame t holds the observation o_t (two camera
 // images, the end-effector pose and gripper opening = qpos_t) and the action
 // a_t the human took from it (the next pose, qpos_{t+1}; the last frame
-// repeats its own pose).
+// repeats its own pose). A segment may also carry an action tail: the poses
+// the human went on to take after its last frame's action, recorded without
+// observations (so they are not frames and count against no budget). They
+// let the segment's last frames have a whole chunk of T actions after them.
 //
 // Invariants checked by ValidateEpisode(): at least one frame; every per-frame
-// array has the same length; qpos and actions are finite with unit
-// quaternions; timestamps strictly increase; every image is non-empty.
+// array has the same length; qpos, actions and the action tail (at most
+// kMaxActionTail) are sound poses; timestamps strictly increase; every image
+// is non-empty.
 // Threading: plain value types.
 #ifndef HILUMI_DATASET_EPISODE_H_
 #define HILUMI_DATASET_EPISODE_H_
@@ -29,6 +33,9 @@ namespace hilumi::dataset {
 inline constexpr int kPoseSize = 8;
 using PoseVector = std::array<float, kPoseSize>;
 inline constexpr const char* kPoseLayout = "px,py,pz,qw,qx,qy,qz,gripper";
+
+// At most this many actions in an episode's action tail (a chunk is T = 20 actions).
+inline constexpr size_t kMaxActionTail = 1024;
 
 // Which dataset an episode belongs to (SPEC: D_0, D^A_r, D^P_r).
 enum class EpisodeStream : uint8_t { kBase = 0, kAdvantage = 1, kPolicy = 2 };
@@ -68,6 +75,9 @@ struct Episode {
   std::vector<int64_t> frame_id;            // station stream frame id of each frame
   std::vector<std::vector<uint8_t>> wrist;  // encoded wrist camera image per frame
   std::vector<std::vector<uint8_t>> third;  // encoded third-person image per frame
+  // Not per frame: the human's poses after the last frame's action, in order (the action
+  // sequence goes on as action[0..n-1], action_tail[0..]). Empty for most episodes.
+  std::vector<PoseVector> action_tail;
 
   size_t size() const { return qpos.size(); }
 };

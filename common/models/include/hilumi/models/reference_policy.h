@@ -10,12 +10,14 @@
 // the end of a successful demonstration is as good as what led to it).
 // Policy segments (D^P_r, r >= 1) are always b = 1. With history, every
 // sample is indexed once and Mix(new, history) gives its kernel weight.
-// A frame is indexed only with a whole chunk of T actions after it, except in
+// A frame is indexed only with a whole chunk of T actions after it (its episode's
+// actions, then the episode's action tail, dataset/episode.h), except in
 // a whole demonstration (no trigger, not cut: base data or an SFT demo) that
 // ends with the task done (its last frames' chunks hold the final pose:
 // staying there is right). A segment ends at a subtask or a lease, a cut
-// demonstration mid-task: what follows is unknown, and a chunk padded with the
-// last action would say "stop here". If no new frame has a whole chunk, the
+// demonstration mid-task: what follows is unknown unless the station recorded
+// it as the action tail, and a chunk padded with the last action would say
+// "stop here". If no new frame has a whole chunk, the
 // history alone is indexed (up to max_index, without Mix weights).
 // Sampling: the k nearest samples with the prompt's label and instruction
 // (standardised features, per-block weights) are weighted by a Gaussian

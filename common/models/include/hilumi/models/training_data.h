@@ -22,10 +22,11 @@ namespace hilumi::models {
 
 struct EpisodeData {
   dataset::EpisodeMeta meta;
-  std::string file;                         // path it came from
-  Matrix features;                          // L x kFeatureSize
-  std::vector<dataset::PoseVector> qpos;    // L
-  std::vector<dataset::PoseVector> action;  // L
+  std::string file;                              // path it came from
+  Matrix features;                               // L x kFeatureSize
+  std::vector<dataset::PoseVector> qpos;         // L
+  std::vector<dataset::PoseVector> action;       // L
+  std::vector<dataset::PoseVector> action_tail;  // the actions after action[L-1] (episode.h)
   size_t size() const { return qpos.size(); }
 };
 
