@@ -1292,6 +1292,7 @@ void StationHost::Impl::PublishStatus(Run& r, int64_t now_ns) {
   const auto now = Clock::now();
   const std::optional<msg::RoundState> round = CurrentRound();
   uint64_t spooled = r.rec ? r.rec->frames() : 0;
+  if (r.tail_rec) spooled += r.tail_rec->frames();  // ended, taking its action tail
   for (const auto& [id, u] : r.uploads) spooled += u.segment.frames;
   for (const Run::Unsealed& u : r.unsealed) spooled += u.frames;
   // A segment waiting for room to be sealed shows in every status, whatever the state.
