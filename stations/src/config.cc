@@ -23,6 +23,7 @@ Status ReadStation(const YAML::Node& n, const std::string& where, StationConfig*
                                            "lease_frames",
                                            "max_segment_frames",
                                            "action_tail",
+                                           "pre_roll_frames",
                                            "request_budget_ms",
                                            "cue_command",
                                            "publish_observations",
@@ -45,6 +46,7 @@ Status ReadStation(const YAML::Node& n, const std::string& where, StationConfig*
   HILUMI_RETURN_IF_ERROR(config::Get(n, "lease_frames", &c->lease_frames, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "max_segment_frames", &c->max_segment_frames, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "action_tail", &c->action_tail, where));
+  HILUMI_RETURN_IF_ERROR(config::Get(n, "pre_roll_frames", &c->pre_roll_frames, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "request_budget_ms", &c->request_budget_ms, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "max_pose_jump_m", &c->max_pose_jump_m, where));
   HILUMI_RETURN_IF_ERROR(config::Get(n, "cue_command", &c->cue_command, where));

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <condition_variable>
 #include <cstdio>
+#include <deque>
 #include <filesystem>
 #include <functional>
 #include <limits>
@@ -171,6 +172,7 @@ Status ValidateStationConfig(const StationConfig& c) {
   HILUMI_RETURN_IF_ERROR(AdvantageDetector::Validate({c.advantage_stride, c.horizon_k, 0.0}));
   if (c.lease_frames == 0) return InvalidArgumentError("lease_frames must be >= 1");
   if (c.max_segment_frames < 2) return InvalidArgumentError("max_segment_frames must be >= 2");
+  if (c.pre_roll_frames > 1000) return InvalidArgumentError("pre_roll_frames must be 0..1000");
   if (!(c.max_pose_jump_m > 0)) return InvalidArgumentError("max_pose_jump_m must be > 0");
   if (c.request_budget_ms < 10 || c.request_budget_ms > 60000) {
     return InvalidArgumentError("request_budget_ms must be 10..60000");
@@ -221,7 +223,11 @@ class StationHost::Impl : public std::enable_shared_from_this<StationHost::Impl>
   void RunDetectors(Run& r, const CapturedFrame& f,
                     const std::shared_ptr<const msg::Observation>& obs,
                     const msg::RoundState& round, int64_t now_ns);
-  void StartRecording(Run& r, const dataset::TriggerRecord& trigger, const msg::RoundState& round);
+  // Starts a segment at this frame, or, with `from` < r.t, at frame `from` with the frames
+  // before this one taken from the pre-roll buffer (as far as it and the lease reach);
+  // `pose` is this frame's pose, the last pre-roll frame's action.
+  void StartRecording(Run& r, const dataset::TriggerRecord& trigger, const msg::RoundState& round,
+                      uint64_t from, const dataset::PoseVector& pose);
   // Ends the segment's frames. With `with_tail` (and action_tail on), the writer moves to
   // r.tail_rec to take its action tail, and is sealed later; else it is sealed now.
   void FinishRecording(Run& r, bool truncated, const std::string& why, bool with_tail = false);
@@ -304,6 +310,10 @@ struct StationHost::Impl::Run {
 
   std::unique_ptr<SpoolWriter> rec;
   std::optional<SpoolFrame> pending;  // the last frame, waiting for the next pose
+  bool first_pending = false;         // a segment just started: this frame becomes pending
+  // The last pre_roll_frames usable frames of the scene, consecutive, while the station
+  // observes for the policy stream (StationConfig::pre_roll_frames).
+  std::deque<SpoolFrame> pre_roll;
   bool ending = false, ending_truncated = false;
   // The operator's done came with exactly 2 frames left in the lease: one more frame is
   // recorded, so that the lease is not left with a single frame no segment could use.
@@ -562,6 +572,7 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
   if (f.episode_start) {
     if (r.rec) FinishRecording(r, true, "the scene ended");
     SealTail(r);  // the next pose is another scene's
+    r.pre_roll.clear();
     ++r.episode_n;
     r.t = 0;
     r.last_pose.reset();
@@ -601,6 +612,7 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
     }
     if (r.rec) FinishRecording(r, true, "bad frame: " + f.problem);
     SealTail(r);
+    r.pre_roll.clear();  // its frames must be consecutive
     // Once per problem, not once per frame of a lasting one (a camera gone at 30 Hz): the
     // state shows the problem without its growing age, so it stays the same while it lasts.
     const std::string problem = WithoutAge(f.problem);
@@ -688,6 +700,18 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
     }
   }
 
+  // Pre-roll: this frame too, while a policy segment could start (a probe needs a lease of
+  // the policy stream, and no probe runs while recording).
+  if (r.cfg.pre_roll_frames > 0 && !r.rec && r.lease && r.lease->stream == msg::STREAM_POLICY) {
+    if (!r.pre_roll.empty() && r.pre_roll.back().frame_id + 1 != static_cast<int64_t>(t)) {
+      r.pre_roll.clear();
+    }
+    r.pre_roll.push_back(ToSpoolFrame(f, t, ts));
+    while (r.pre_roll.size() > r.cfg.pre_roll_frames) r.pre_roll.pop_front();
+  } else {
+    r.pre_roll.clear();
+  }
+
   const std::string episode = r.boot + "-e" + std::to_string(r.episode_n);
   std::shared_ptr<const msg::Observation> obs;
   if (r.cfg.publish_observations) {
@@ -764,14 +788,15 @@ void StationHost::Impl::HandleFrame(Run& r, CapturedFrame f,
   SetState(r, msg::STATION_OBSERVING,
            "observing for the " + std::string(StreamName(want)) + " stream");
   if (r.queued_trigger) {
-    StartRecording(r, *r.queued_trigger, *round);
+    StartRecording(r, *r.queued_trigger, *round, t, f.pose);
     r.queued_trigger.reset();
   } else {
     RunDetectors(r, f, obs, *round, now_ns);
   }
-  if (r.rec && !r.pending && r.rec->frames() == 0) {
-    // A policy trigger fired at this frame: it is the segment's first and waits for the
-    // next pose as its action.
+  if (r.rec && r.first_pending) {
+    // A segment started at this frame (after its pre-roll, if any): this frame waits for
+    // the next pose as its action.
+    r.first_pending = false;
     r.pending = ToSpoolFrame(f, t, ts);
   }
 }
@@ -843,7 +868,7 @@ void StationHost::Impl::RunDetectors(Run& r, const CapturedFrame& f,
         trig.score = v.energy_score;
         trig.threshold = round.tau_p();
         trig.frame = static_cast<int64_t>(t);
-        StartRecording(r, trig, round);
+        StartRecording(r, trig, round, r.cfg.pre_roll_frames > 0 ? v.frame : t, f.pose);
       }
     }
     return;
@@ -899,12 +924,25 @@ void StationHost::Impl::RunDetectors(Run& r, const CapturedFrame& f,
 }
 
 void StationHost::Impl::StartRecording(Run& r, const dataset::TriggerRecord& trigger,
-                                       const msg::RoundState& round) {
+                                       const msg::RoundState& round, uint64_t from,
+                                       const dataset::PoseVector& pose) {
   if (!r.lease || r.lease->left() < 2) return;
+  // The pre-roll frames from `from` up to the one before this: consecutive by construction,
+  // as many as leave 2 frames of the lease and of max_segment_frames for this frame on.
+  std::vector<const SpoolFrame*> before;
+  for (const SpoolFrame& p : r.pre_roll) {
+    if (p.frame_id >= static_cast<int64_t>(from) && p.frame_id < static_cast<int64_t>(r.t)) {
+      before.push_back(&p);
+    }
+  }
+  if (!before.empty() && before.back()->frame_id + 1 != static_cast<int64_t>(r.t)) before.clear();
+  const size_t room = std::min<size_t>(r.lease->left(), r.cfg.max_segment_frames) - 2;
+  if (before.size() > room) before.erase(before.begin(), before.end() - room);
+  const uint64_t first = before.empty() ? r.t : static_cast<uint64_t>(before.front()->frame_id);
   SegmentHeader h;
   const std::string episode = r.boot + "-e" + std::to_string(r.episode_n);
-  h.episode_id = r.cfg.site + "-" + r.cfg.station + "-" + episode + "-f" + std::to_string(r.t);
-  h.segment_id = r.key + "/" + episode + "/" + std::to_string(r.t);
+  h.episode_id = r.cfg.site + "-" + r.cfg.station + "-" + episode + "-f" + std::to_string(first);
+  h.segment_id = r.key + "/" + episode + "/" + std::to_string(first);
   h.lease_id = r.lease->id;
   h.site = r.cfg.site;
   h.station = r.key;
@@ -915,7 +953,7 @@ void StationHost::Impl::StartRecording(Run& r, const dataset::TriggerRecord& tri
   h.stream = r.lease->stream == msg::STREAM_ADVANTAGE ? dataset::EpisodeStream::kAdvantage
                                                       : dataset::EpisodeStream::kPolicy;
   h.trigger = trigger;
-  h.start_frame = r.t;
+  h.start_frame = first;
   h.start_ns = transport::UnixNanos();
   h.simulated = r.cfg.source == "sim";
   {
@@ -939,7 +977,28 @@ void StationHost::Impl::StartRecording(Run& r, const dataset::TriggerRecord& tri
   r.rec = std::move(*w);
   r.ending = false;
   r.pending.reset();
-  Event(r, msg::EVENT_SEGMENT_STARTED, "recording " + h.segment_id);
+  r.first_pending = true;
+  // The pre-roll frames, each with the next frame's pose as its action.
+  for (size_t i = 0; i < before.size(); ++i) {
+    SpoolFrame sf = *before[i];
+    sf.action = i + 1 < before.size() ? before[i + 1]->qpos : pose;
+    Status s = r.rec->Append(sf);
+    if (!s.ok()) {
+      Event(r, msg::EVENT_WARNING, "spool: " + s.message());
+      r.first_pending = false;
+      FinishRecording(r, true, "spool: " + s.message());
+      SetState(r, msg::STATION_FAULT, "spool: " + s.message());
+      r.pre_roll.clear();
+      return;
+    }
+    ++r.lease->used;
+  }
+  r.pre_roll.clear();
+  Event(r, msg::EVENT_SEGMENT_STARTED,
+        "recording " + h.segment_id +
+            (before.empty() ? std::string()
+                            : " (from the probe's frame: " + std::to_string(before.size()) +
+                                  " frames before the trigger)"));
   SetState(r, msg::STATION_RECORDING,
            "recording " + std::string(StreamName(r.lease->stream)) + " segment");
   r.status_dirty = true;

@@ -469,6 +469,9 @@ TEST(StationStreams, EachActionIsTheNextObservationsStateAndNoneCrossesAnUnusabl
   std::filesystem::remove_all(work);
 }
 
+// Also the pre-roll: the segment begins at the frame of the probe whose verdict triggered it
+// (a multiple of policy_stride, T or more frames before the verdict), with those frames'
+// own poses.
 TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncatedWithTheNextPosesAsItsTail) {
   ASSERT_TRUE(error_->empty()) << *error_;
   const std::string work = hilumi::testing::FreshTempDir("station_mark_done");
@@ -540,6 +543,7 @@ TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncatedWithTheNext
   auto replay = MakeSimSource(SimSourceOptions{});
   ASSERT_TRUE(replay.ok());
   std::vector<dataset::PoseVector> after;  // poses of frames last + 1 .. last + T of the scene
+  std::map<uint64_t, dataset::PoseVector> in_scene;  // every pose of the scene up to last
   uint64_t n = 0, t = 0;
   while (n <= scene) {
     auto f = (*replay)->Next();
@@ -550,8 +554,17 @@ TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncatedWithTheNext
     } else {
       ++t;
     }
+    if (n == scene && t <= last) in_scene[t] = f->pose;
     if (n == scene && t > last && t <= last + c.chunk_length) after.push_back(f->pose);
     if (n == scene && t == last + c.chunk_length) break;
+  }
+  // Pre-roll: from the probe's frame, consecutive frames with the source's poses.
+  const auto start = static_cast<uint64_t>(first.frame_id.front());
+  EXPECT_EQ(start % c.policy_stride, 0u) << "not a probe's frame";
+  EXPECT_GE(static_cast<uint64_t>(first.meta.trigger.frame), start + c.chunk_length);
+  for (size_t i = 0; i < first.size(); ++i) {
+    EXPECT_EQ(static_cast<uint64_t>(first.frame_id[i]), start + i);
+    EXPECT_EQ(first.qpos[i], in_scene[start + i]) << "frame " << start + i;
   }
   ASSERT_FALSE(after.empty()) << "the scene ended at the segment's last frame";
   EXPECT_EQ(first.action.back(), after.front());

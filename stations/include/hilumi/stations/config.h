@@ -16,6 +16,7 @@
 //       lease_frames: 150
 //       max_segment_frames: 300
 //       action_tail: true                # record the T - 1 poses after each segment
+//       pre_roll_frames: 60              # a policy segment begins at its probe's frame
 //       request_budget_ms: 1000
 //       cue_command: "paplay /usr/share/sounds/freedesktop/stereo/bell.oga"
 //       publish_observations: true

@@ -16,7 +16,8 @@
 //     run the detector of the lease's stream (detectors.h), asking the pool (PoolClient,
 //     one per host) and cueing the operator on a trigger: a terminal line, the optional
 //     cue command, and an EVENT_TRIGGER on hilumi/operator_event; recording starts at the
-//     frame the verdict arrives.
+//     frame the verdict arrives, and a policy segment takes the frames since its probe's
+//     frame from the pre-roll buffer first (`pre_roll_frames`, within the lease).
 // A sealed segment is uploaded at once (SegmentSender, one per host) and deleted from the
 // spool only after ACK_STORED; a rejected one is kept under <spool>/rejected/. Leases are
 // asked for `lease_frames` at a time (LeaseRequest to the coordinator), and given back
@@ -68,6 +69,11 @@ struct StationConfig {
   // no observation, no budget). Without it the policy index leaves out the last T - 1
   // frames of every segment (docs/reference-models.md).
   bool action_tail = true;
+  // A policy segment begins at the frame o_t whose N samples disagreed with the human (the
+  // probe), not at the frame the verdict came (T frames or more later, once H_t was seen):
+  // the station keeps the last `pre_roll_frames` usable frames of a policy-stream scene and
+  // records those from the probe's frame on. 0 = the segment begins at the verdict's frame.
+  uint32_t pre_roll_frames = 60;
   uint32_t request_budget_ms = 1000;  // per pool request
   // A pose this far (m) from the previous frame's is a tracking glitch: the frame is not used.
   double max_pose_jump_m = 0.1;
