@@ -194,6 +194,7 @@ void CutEpisode(dataset::Episode& e, size_t frames) {
   e.frame_id.resize(frames);
   e.wrist.resize(frames);
   e.third.resize(frames);
+  e.action_tail.clear();  // it followed the old last frame
   e.meta.truncated = true;
 }
 

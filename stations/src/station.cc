@@ -555,6 +555,7 @@ void StationHost::Impl::Step(Run& r, int64_t now_ns) {
   if (!frame.ok()) {
     if (r.rec) FinishRecording(r, true, "source failed: " + frame.status().message());
     SealTail(r);
+    r.pre_roll.clear();  // the frames after the failure do not follow these
     SetState(r, msg::STATION_FAULT, "source: " + frame.status().message());
   } else {
     HandleFrame(r, std::move(*frame), round, now_ns);
@@ -954,7 +955,8 @@ void StationHost::Impl::StartRecording(Run& r, const dataset::TriggerRecord& tri
                                                       : dataset::EpisodeStream::kPolicy;
   h.trigger = trigger;
   h.start_frame = first;
-  h.start_ns = transport::UnixNanos();
+  h.start_ns = before.empty() ? transport::UnixNanos()
+                              : static_cast<int64_t>(before.front()->timestamp * 1e9);
   h.simulated = r.cfg.source == "sim";
   {
     std::lock_guard<std::mutex> lock(r.view_mu);
@@ -994,11 +996,15 @@ void StationHost::Impl::StartRecording(Run& r, const dataset::TriggerRecord& tri
     ++r.lease->used;
   }
   r.pre_roll.clear();
-  Event(r, msg::EVENT_SEGMENT_STARTED,
-        "recording " + h.segment_id +
-            (before.empty() ? std::string()
-                            : " (from the probe's frame: " + std::to_string(before.size()) +
-                                  " frames before the trigger)"));
+  std::string pre;
+  if (!before.empty()) {
+    pre = " (" + std::to_string(before.size()) + " frames before the trigger, from frame " +
+          std::to_string(first) +
+          (first == from ? ", the probe's)"
+                         : "; the probe's frame " + std::to_string(from) +
+                               " was no longer kept or did not fit the lease)");
+  }
+  Event(r, msg::EVENT_SEGMENT_STARTED, "recording " + h.segment_id + pre);
   SetState(r, msg::STATION_RECORDING,
            "recording " + std::string(StreamName(r.lease->stream)) + " segment");
   r.status_dirty = true;

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 
 #include "hilumi/base/sha256.h"
 #include "hilumi/dataset/hdf5_episode.h"
@@ -189,6 +190,53 @@ TEST(Spool, ACrashDuringTheActionTailSealsTheFramesWithEveryWholeTailAction) {
   EXPECT_EQ(e->size(), 3u);
   ASSERT_EQ(e->action_tail.size(), 4u);
   EXPECT_EQ(e->action_tail[3], TailAction(3));
+}
+
+// A frame record after a tail record cannot come from a writer (Append refuses it): the log
+// ends before it, as at a torn record, and recovery cuts it off.
+TEST(Spool, AFrameRecordAfterTheActionTailEndsTheLogThere) {
+  const std::string dir = TempDir("tailorder");
+  {
+    auto spool = Spool::Open(Options(dir));
+    ASSERT_TRUE(spool.ok());
+    auto w = (*spool)->Begin(Header("v"));
+    ASSERT_TRUE(w.ok());
+    for (int t = 0; t < 2; ++t) ASSERT_TRUE((*w)->Append(Frame(t)).ok());
+    ASSERT_TRUE((*w)->AppendTailAction(TailAction(0)).ok());
+  }
+  const std::string log_path = dir + "/a-st1-v/frames.log";
+  std::string bytes;
+  {
+    std::ifstream in(log_path, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  auto u32 = [&](size_t at) {
+    uint32_t v = 0;
+    for (int i = 0; i < 4; ++i) v |= uint32_t{static_cast<uint8_t>(bytes[at + i])} << (8 * i);
+    return v;
+  };
+  const size_t header_len = 13 + u32(4);
+  const size_t frame_len = 13 + u32(header_len + 4);
+  const std::string frame_record = bytes.substr(header_len, frame_len);  // whole, CRC and all
+  {
+    std::ofstream log(log_path, std::ios::binary | std::ios::app);
+    log.write(frame_record.data(), static_cast<std::streamsize>(frame_record.size()));
+  }
+  std::vector<dataset::PoseVector> tail;
+  uint64_t whole = 0;
+  auto frames = Spool::ReadFrames(dir + "/a-st1-v", nullptr, &whole, &tail);
+  ASSERT_TRUE(frames.ok()) << frames.status().ToString();
+  EXPECT_EQ(frames->size(), 2u);
+  EXPECT_EQ(tail.size(), 1u);
+  EXPECT_EQ(whole, bytes.size());
+  auto spool = Spool::Open(Options(dir));
+  ASSERT_TRUE(spool.ok());
+  auto rec = (*spool)->Recover();
+  ASSERT_TRUE(rec.ok()) << rec.status().ToString();
+  ASSERT_EQ(rec->ready.size(), 1u);
+  EXPECT_EQ(rec->torn_bytes, frame_record.size());
+  EXPECT_EQ(rec->ready[0].frames, 2u);
+  EXPECT_EQ(rec->ready[0].tail_actions, 1u);
 }
 
 TEST(Spool, AFlippedByteEndsTheLogAtTheFrameBeforeIt) {

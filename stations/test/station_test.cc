@@ -493,6 +493,9 @@ TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncatedWithTheNext
   c.stream = "policy";
   c.lease_frames = 500;
   c.max_segment_frames = 300;
+  // At fps 60 a verdict may come T + 60 frames (the request budget) after its probe: keep
+  // enough frames that the probe's is still there.
+  c.pre_roll_frames = 120;
   c.spool.dir = work + "/spool";
   c.spool.min_free_bytes = 1 << 20;
   c.make_source = []() -> Result<std::unique_ptr<FrameSource>> {
@@ -509,7 +512,7 @@ TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncatedWithTheNext
   while (Clock::now() < deadline && (*host)->Views()[0].state != "recording") {
     std::this_thread::sleep_for(5ms);
   }
-  std::this_thread::sleep_for(200ms);  // about 12 frames recorded
+  std::this_thread::sleep_for(200ms);  // about 12 frames recorded after the pre-roll
   ASSERT_TRUE((*host)->MarkDone("a/pol").ok());
   while (Clock::now() < deadline && (*host)->Views()[0].segments_acked == 0) {
     std::this_thread::sleep_for(5ms);

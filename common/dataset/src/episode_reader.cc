@@ -32,7 +32,9 @@ namespace {
 #error "HILUMI_EPISODE_READER_BUILD_PATH (the reader program this build makes) comes from CMake"
 #endif
 
-constexpr uint32_t kWireMagic = 0x48454531;  // "HEE1"
+// "HEE2": version 2 carries the action tail. A reader program of another build answers with
+// another magic, which is the reader's failure, not the file's (below).
+constexpr uint32_t kWireMagic = 0x48454532;
 // A child's answer is at most the episode (bounded by the file size) plus bookkeeping.
 constexpr size_t kMaxWireBytes = 2 * kMaxEpisodeFileBytes + (size_t{1} << 20);
 
@@ -328,6 +330,16 @@ LoadedEpisode CollectAnswer(pid_t pid, int fd, int deadline_ms) {
     return Failed("the HDF5 reader failed on it (exit status " +
                   std::to_string(WIFEXITED(status) ? WEXITSTATUS(status) : -1) +
                   "): the file is corrupt");
+  }
+  uint64_t magic = 0;
+  for (size_t i = 0; i < 8 && i < answer.size(); ++i) {
+    magic |= uint64_t{static_cast<uint8_t>(answer[i])} << (8 * i);
+  }
+  if (answer.size() >= 8 && magic != kWireMagic) {
+    return ReaderFailed(
+        "the HDF5 reader program answers in another format (a hilumi-episode-reader of "
+        "another build? HILUMI_EPISODE_READER or the one next to the executable); not a "
+        "defect of the file");
   }
   LoadedEpisode out;
   if (!DeserializeLoadedEpisode(answer, out)) {

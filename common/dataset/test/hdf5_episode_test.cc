@@ -425,6 +425,22 @@ TEST_F(IsolatedReaderTest, ReaderExitStatusesTwoAndThreeAreNotDefectsOfTheFile) 
   EXPECT_EQ(header.status().code(), StatusCode::kDataLoss) << header.status().ToString();
 }
 
+// A reader program of an older build answers with the old format's magic ("HEE1"): that is
+// the reader's failure (UNAVAILABLE, try again with the right program), not the file's.
+TEST_F(IsolatedReaderTest, AnAnswerInAnotherWireFormatIsTheReadersFailureNotTheFiles) {
+  IsolatedReaderHooks hooks;
+  hooks.reader_command = {"/bin/sh", "-c", "printf '1EEH\\000\\000\\000\\000rest'", "sh"};
+  SetIsolatedReaderHooks(hooks);
+  const EpisodeInspection inspection = InspectEpisode(ValidFileBytes());
+  EXPECT_TRUE(inspection.reader_failed);
+  ASSERT_EQ(inspection.defects.size(), 1u);
+  EXPECT_NE(inspection.defects[0].find("answers in another format"), std::string::npos)
+      << inspection.defects[0];
+  auto header = ParseEpisodeHeader(ValidFileBytes(), "e.hdf5");
+  ASSERT_FALSE(header.ok());
+  EXPECT_EQ(header.status().code(), StatusCode::kUnavailable) << header.status().ToString();
+}
+
 TEST_F(IsolatedReaderTest, HilumiEpisodeReaderInTheEnvironmentIsTheProgramStarted) {
   ::setenv("HILUMI_EPISODE_READER", "/nonexistent/from-env", 1);
   const EpisodeInspection inspection = InspectEpisode(ValidFileBytes());

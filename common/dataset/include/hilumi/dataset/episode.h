@@ -4,8 +4,9 @@
 // hdf5_episode.h and docs/dataset-format.md) and the unit the trainer bridge
 // reads. Frames are 30 Hz; frame t holds the observation o_t (two camera
 // images, the end-effector pose and gripper opening = qpos_t) and the action
-// a_t the human took from it (the next pose, qpos_{t+1}; the last frame
-// repeats its own pose). A segment may also carry an action tail: the poses
+// a_t the human took from it (the next pose, qpos_{t+1}; the last frame's is
+// the pose after it if the recording stopped while the scene went on, else its
+// own pose). A segment may also carry an action tail: the poses
 // the human went on to take after its last frame's action, recorded without
 // observations (so they are not frames and count against no budget). They
 // let the segment's last frames have a whole chunk of T actions after them.

@@ -8,6 +8,8 @@
 //   /action                        (T, 8) float32   the human's next pose + gripper
 //   /timestamp                     (T,) float64     seconds since the Unix epoch
 //   /frame_id                      (T,) int64       station stream frame id
+//   /action_tail                   (M, 8) float32   optional: the actions after the last
+//                                                   frame's (episode.h), only when M > 0
 //   root attributes: schema_version, task, site, station, operator, round, stream,
 //   trigger_kind, trigger_score, trigger_threshold, trigger_frame, truncated, sim,
 //   fps, qpos_layout, image_encoding, episode_id
