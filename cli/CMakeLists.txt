@@ -46,6 +46,7 @@ if(HILUMI_BUILD_TESTS)
   set_tests_properties(cli.data_commands_refuse_bad_input PROPERTIES TIMEOUT 120
                        LABELS integration)
   if(HILUMI_BUILD_TRANSPORT)
+    target_sources(hilumi_cli_test PRIVATE test/demo_report_test.cc)
     add_test(NAME cli.serve_and_query_as_a_user_runs_them
              COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/test/check_serve.sh $<TARGET_FILE:hilumi>
                      ${CMAKE_CURRENT_BINARY_DIR}/serve_check)

@@ -405,13 +405,18 @@ Result<nlohmann::json> RunSeed(const DemoFlags& f, uint32_t seed, const std::str
   Say("seed %u: round 0 (the trainer bridge trains psi_0, theta_0 and calibrates tau_A, tau_P)",
       seed);
   Result<trainer_bridge::RoundResult> r0 = NotFoundError("");
-  for (const auto until = Clock::now() + 300s; Clock::now() < until;) {
+  for (const auto until = Clock::now() + std::chrono::seconds(f.round_timeout_s);
+       Clock::now() < until;) {
     HILUMI_RETURN_IF_ERROR(check_alive());
     r0 = trainer_bridge::ReadRegistered(bc, 0);
     if (r0.ok()) break;
     std::this_thread::sleep_for(200ms);
   }
-  if (!r0.ok()) return DeadlineExceededError("round 0 was not registered within 300 s");
+  if (!r0.ok()) {
+    return DeadlineExceededError(
+        "round 0 was not registered within " + std::to_string(f.round_timeout_s) +
+        " s (--round-timeout-s); the bridge's log: " + dir + "/logs/trainer-bridge.log");
+  }
   const auto& lineage0 = r0->state;
   Say("  tau_A = %.4f: kappa_0 / 2, kappa_0 = the top-30%% cutoff of f_psi0 over every 50-apart "
       "pair of D_0",
@@ -554,6 +559,13 @@ Result<nlohmann::json> RunSeed(const DemoFlags& f, uint32_t seed, const std::str
   return report;
 }
 
+Status WriteDemoReport(const std::string& out, const nlohmann::json& report) {
+  if (Status st = WriteFileAtomically(out + "/report.json", report.dump(1) + "\n"); !st.ok()) {
+    return st;
+  }
+  return WriteFileAtomically(out + "/index.html", DemoHtml(report));
+}
+
 int RunDemo(const DemoFlags& f) {
   const auto t0 = Clock::now();
   if (f.rounds < 1 || f.rounds > 10)
@@ -597,18 +609,26 @@ int RunDemo(const DemoFlags& f) {
       r = InternalError(std::string("unexpected: ") + e.what());
     }
     if (!r.ok()) {
-      return Fail("demo", r.status().WithContext("seed " + std::to_string(s)));
+      const Status failed = r.status().WithContext("seed " + std::to_string(s));
+      // The seeds already finished took minutes each: keep their figures in a report
+      // marked incomplete rather than leaving them only in the log.
+      if (!report["seeds"].empty()) {
+        report["incomplete"] = {{"failed_seed", s}, {"error", failed.ToString()}};
+        report["seconds"] = Since(t0);
+        SummariseDemo(report);
+        if (WriteDemoReport(f.out, report).ok()) {
+          Say("seed %u failed; the report of seed(s) 1..%u is in %s/report.json, marked "
+              "incomplete",
+              s, s - 1, f.out.c_str());
+        }
+      }
+      return Fail("demo", failed);
     }
     report["seeds"].push_back(std::move(*r));
   }
   report["seconds"] = Since(t0);
   SummariseDemo(report);
-  if (Status st = WriteFileAtomically(f.out + "/report.json", report.dump(1) + "\n"); !st.ok()) {
-    return Fail("demo", st);
-  }
-  if (Status st = WriteFileAtomically(f.out + "/index.html", DemoHtml(report)); !st.ok()) {
-    return Fail("demo", st);
-  }
+  if (Status st = WriteDemoReport(f.out, report); !st.ok()) return Fail("demo", st);
   std::printf("\n%s\n", DemoTable(report).c_str());
   Say("report: %s/report.json, %s/index.html (%.0f s in all)", f.out.c_str(), f.out.c_str(),
       Since(t0));
@@ -652,14 +672,29 @@ void AddDemoCommand(CLI::App& root, Commands& out) {
   app->add_option("--ood-share", f->ood_share, "share of the stations' scenes off the base data")
       ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
-  app->add_option("--round-timeout-s", f->round_timeout_s, "give up on a round after this")
+  app->add_option("--round-timeout-s", f->round_timeout_s,
+                  "give up on a round (round 0's training included) after this many seconds")
       ->check(CLI::Range(10, 3600))
       ->capture_default_str();
   f->dds.domain = 90;  // away from the test suite's domains
   AddDdsFlags(app, f->dds);
   out.push_back({app, [f] {
                    struct sigaction sa {};
-                   sa.sa_handler = [](int) { g_interrupted = true; };
+                   // The first signal stops the demo at its next check (a wait for a
+                   // round, a process or a file), which can be minutes away during an
+                   // in-process evaluation or SFT training; a second quits at once, and
+                   // the children then get SIGTERM through PR_SET_PDEATHSIG.
+                   sa.sa_handler = [](int) {
+                     if (g_interrupted.exchange(true)) {
+                       static const char kNow[] = "hilumi demo: interrupted again, quitting\n";
+                       (void)!::write(STDERR_FILENO, kNow, sizeof kNow - 1);
+                       ::_exit(130);
+                     }
+                     static const char kSoon[] =
+                         "hilumi demo: stopping after the current step (interrupt again to quit "
+                         "now)\n";
+                     (void)!::write(STDERR_FILENO, kSoon, sizeof kSoon - 1);
+                   };
                    sigaction(SIGINT, &sa, nullptr);
                    sigaction(SIGTERM, &sa, nullptr);
                    return RunDemo(*f);

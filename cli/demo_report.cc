@@ -233,7 +233,13 @@ std::string DemoTable(const nlohmann::json& report) {
                 "and off-base scenes (perturbed start, distractor, drop: a third each); base/off "
                 "= the two means; %u episodes per kind",
                 report["seeds"].size(), report.value("eval_episodes", 0u));
-  return out + tail;
+  out += tail;
+  if (report.contains("incomplete")) {
+    const auto& inc = report["incomplete"];
+    out += "\nINCOMPLETE: seed " + std::to_string(inc.value("failed_seed", 0u)) +
+           " failed and is not in these figures: " + inc.value("error", std::string("?"));
+  }
+  return out;
 }
 
 std::string DemoHtml(const nlohmann::json& report) {
