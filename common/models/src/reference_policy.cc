@@ -38,10 +38,8 @@ Eigen::RowVectorXd RelativeChunk(const EpisodeData& e, size_t t, size_t horizon)
   Eigen::RowVectorXd out(static_cast<Eigen::Index>(horizon * kStep));
   const dataset::PoseVector& base = e.qpos[t];
   const Eigen::Quaterniond q0 = QuatOf(base);
-  const size_t known = e.size() + e.action_tail.size();
   for (size_t k = 0; k < horizon; ++k) {
-    const size_t i = std::min(t + k, known - 1);
-    const dataset::PoseVector& a = i < e.size() ? e.action[i] : e.action_tail[i - e.size()];
+    const dataset::PoseVector& a = e.known_action(std::min(t + k, e.known_actions() - 1));
     Eigen::Quaterniond rel = q0.conjugate() * QuatOf(a);
     if (rel.w() < 0) rel.coeffs() *= -1;
     const Eigen::Index o = static_cast<Eigen::Index>(k * kStep);
@@ -168,7 +166,7 @@ Result<ReferencePolicy> ReferencePolicy::Train(const std::vector<const EpisodeDa
       // that was not cut ends with the task done.
       const bool ends_done = e->meta.trigger.kind == "none" && !e->meta.truncated;
       // Frame t has a whole chunk if t + T <= its actions and action tail together.
-      const size_t known = e->size() + e->action_tail.size();
+      const size_t known = e->known_actions();
       const size_t whole =
           std::min(e->size(), known >= options.chunk_length ? known - options.chunk_length + 1 : 0);
       const size_t usable = ends_done ? e->size() : whole;

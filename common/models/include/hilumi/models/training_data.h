@@ -28,6 +28,11 @@ struct EpisodeData {
   std::vector<dataset::PoseVector> action;       // L
   std::vector<dataset::PoseVector> action_tail;  // the actions after action[L-1] (episode.h)
   size_t size() const { return qpos.size(); }
+  // The actions after frame 0 in order: `action`, then `action_tail`.
+  size_t known_actions() const { return action.size() + action_tail.size(); }
+  const dataset::PoseVector& known_action(size_t i) const {
+    return i < action.size() ? action[i] : action_tail[i - action.size()];
+  }
 };
 
 // Features of every frame of one episode.
