@@ -39,7 +39,8 @@ using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-// 147 for the bad-input test, 148 for the done mark, 149 for the streams, 151 for the full disk
+// 147 for the bad-input test, 148 for the done mark, 149 for the streams, 151 for the full
+// disk, 152 for the cut action tails
 constexpr uint32_t kDomain = 142;
 using testing::Services;
 
@@ -574,6 +575,119 @@ TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncatedWithTheNext
   const std::vector<dataset::PoseVector> tail(after.begin() + 1, after.end());
   EXPECT_EQ(first.action_tail.size(), c.chunk_length - 1) << "the scene ended within the tail";
   EXPECT_EQ(first.action_tail, tail);
+}
+
+// Spoils (NaN x) the pose of the frame `after` frames past each subtask done mark of the
+// simulator's script, unless the scene ends first.
+class SpoilAfterDone final : public FrameSource {
+ public:
+  SpoilAfterDone(std::unique_ptr<FrameSource> inner, int after)
+      : inner_(std::move(inner)), after_(after) {}
+  Result<CapturedFrame> Next() override {
+    auto f = inner_->Next();
+    if (!f.ok()) return f;
+    if (f->episode_start) countdown_ = 0;
+    if (countdown_ > 0 && --countdown_ == 0) f->pose[0] = std::nanf("");
+    if (f->subtask_done) countdown_ = after_;
+    return f;
+  }
+  std::string Describe() const override { return "simulator, a bad pose after each done mark"; }
+
+ private:
+  std::unique_ptr<FrameSource> inner_;
+  int after_;
+  int countdown_ = 0;
+};
+
+// A segment ended by the script's done mark at frame d takes d + 1's pose as its last
+// action and then d + 2, d + 3, ... as its action tail; the unusable frame at d + 15 ends
+// the tail after 13 actions (of T - 1 = 19), and a scene that ends sooner (the simulator's
+// scenes end 10 frames after the stacking's done mark) ends it at the scene's last pose.
+// Every stored tail is compared with a second run of the same simulated source.
+TEST_F(StationEndToEnd, AnUnusableFrameOrTheScenesEndCutsTheActionTailAtTheLastGoodPose) {
+  ASSERT_TRUE(error_->empty()) << *error_;
+  const std::string work = hilumi::testing::FreshTempDir("station_tail_cut");
+  Services services;
+  ASSERT_TRUE(services.Start(kDomain + 10, *dir_, work));
+  coordinator::RoundPlan plan;
+  plan.task = "stack";
+  plan.budget = 2000;
+  plan.order = coordinator::StreamOrder::kParallel;
+  plan.tau_p = -1.0;  // each verdict triggers
+  plan.tau_a = 0.227;
+  const uint32_t round = services.StartRound({{"a", {"pol"}}}, plan);
+  ASSERT_GT(round, 0u);
+  auto dds = transport::Participant::Create(testing::Dds(kDomain + 10, "stations"));
+  ASSERT_TRUE(dds.ok());
+  StationConfig c;
+  c.site = "a";
+  c.station = "pol";
+  c.stream = "policy";
+  c.lease_frames = 500;
+  c.max_segment_frames = 300;
+  c.pre_roll_frames = 120;
+  c.spool.dir = work + "/spool";
+  c.spool.min_free_bytes = 1 << 20;
+  constexpr int kSpoilAfter = 15;
+  c.make_source = []() -> Result<std::unique_ptr<FrameSource>> {
+    HILUMI_ASSIGN_OR_RETURN(auto inner, MakeSimSource(SimSourceOptions{}));
+    return std::unique_ptr<FrameSource>(new SpoilAfterDone(std::move(inner), kSpoilAfter));
+  };
+  HostOptions ho;
+  ho.fps = 60;
+  auto host = StationHost::Create(**dds, ho, {c});
+  ASSERT_TRUE(host.ok()) << host.status().ToString();
+  (*host)->Start();
+  const auto deadline = Clock::now() + 60s;
+  while (Clock::now() < deadline && (*host)->Views()[0].segments_acked < 6) {
+    std::this_thread::sleep_for(5ms);
+  }
+  (*host)->Stop();
+  const std::string stored_dir =
+      services.options.data_dir + "/rounds/" + std::to_string(round) + "/policy/a";
+  std::vector<dataset::Episode> done;  // the segments a done mark ended
+  for (const auto& entry : fs::directory_iterator(stored_dir)) {
+    auto e = dataset::ReadEpisodeFile(entry.path().string());
+    ASSERT_TRUE(e.ok());
+    if (!e->meta.truncated) done.push_back(std::move(*e));
+  }
+  ASSERT_FALSE(done.empty());
+  // The source's poses per scene, scenes numbered from 1 as the station numbers them.
+  std::map<uint64_t, std::vector<dataset::PoseVector>> scenes;
+  uint64_t last_scene = 0;
+  for (const auto& e : done) {
+    const std::string& id = e.meta.episode_id;
+    const size_t e_at = id.rfind("-e"), f_at = id.rfind("-f");
+    ASSERT_TRUE(e_at != std::string::npos && f_at > e_at) << id;
+    last_scene = std::max<uint64_t>(last_scene, std::stoull(id.substr(e_at + 2, f_at - e_at - 2)));
+  }
+  auto replay = MakeSimSource(SimSourceOptions{});
+  ASSERT_TRUE(replay.ok());
+  for (uint64_t n = 0;;) {
+    auto f = (*replay)->Next();
+    ASSERT_TRUE(f.ok());
+    if (f->episode_start && ++n > last_scene + 1) break;
+    if (n >= 1) scenes[n].push_back(f->pose);
+  }
+  size_t cut_by_the_bad_frame = 0, cut_by_the_scene_end = 0;
+  for (const auto& e : done) {
+    const std::string& id = e.meta.episode_id;
+    const size_t e_at = id.rfind("-e"), f_at = id.rfind("-f");
+    const auto& poses = scenes[std::stoull(id.substr(e_at + 2, f_at - e_at - 2))];
+    const auto d = static_cast<size_t>(e.frame_id.back());
+    ASSERT_LT(d + 1, poses.size()) << id;
+    EXPECT_EQ(e.action.back(), poses[d + 1]) << id;
+    // Tail: the poses of d + 2 up to the bad frame at d + kSpoilAfter or the scene's end.
+    const size_t end = std::min(d + kSpoilAfter, poses.size());
+    const std::vector<dataset::PoseVector> want(poses.begin() + static_cast<long>(d + 2),
+                                                poses.begin() + static_cast<long>(end));
+    EXPECT_EQ(e.action_tail, want)
+        << id << ": tail " << e.action_tail.size() << ", frame " << d << " of " << poses.size();
+    if (d + kSpoilAfter < poses.size()) ++cut_by_the_bad_frame;
+    if (poses.size() < d + kSpoilAfter) ++cut_by_the_scene_end;
+  }
+  EXPECT_GE(cut_by_the_bad_frame, 1u);
+  EXPECT_GE(cut_by_the_scene_end, 1u);
 }
 
 // The station's spool on a 4 MiB tmpfs (root only): a segment over endless scenes grows in
