@@ -603,23 +603,32 @@ int RunDemo(const DemoFlags& f) {
                            {"seeds", nlohmann::json::array()}};
   for (uint32_t s = 1; s <= f.seeds; ++s) {
     Result<nlohmann::json> r = InternalError("not run");
-    try {
-      r = RunSeed(f, s, fs::absolute(f.out).string() + "/seed-" + std::to_string(s), domain);
-    } catch (const std::exception& e) {  // e.g. a report field of an unexpected type
-      r = InternalError(std::string("unexpected: ") + e.what());
+    if (g_interrupted) {
+      r = UnavailableError("interrupted before it began");
+    } else {
+      try {
+        r = RunSeed(f, s, fs::absolute(f.out).string() + "/seed-" + std::to_string(s), domain);
+      } catch (const std::exception& e) {  // e.g. a report field of an unexpected type
+        r = InternalError(std::string("unexpected: ") + e.what());
+      }
     }
     if (!r.ok()) {
       const Status failed = r.status().WithContext("seed " + std::to_string(s));
       // The seeds already finished took minutes each: keep their figures in a report
       // marked incomplete rather than leaving them only in the log.
       if (!report["seeds"].empty()) {
-        report["incomplete"] = {{"failed_seed", s}, {"error", failed.ToString()}};
+        report["incomplete"] = {
+            {"failed_seed", s}, {"seeds_requested", f.seeds}, {"error", failed.ToString()}};
         report["seconds"] = Since(t0);
         SummariseDemo(report);
-        if (WriteDemoReport(f.out, report).ok()) {
-          Say("seed %u failed; the report of seed(s) 1..%u is in %s/report.json, marked "
-              "incomplete",
-              s, s - 1, f.out.c_str());
+        if (Status st = WriteDemoReport(f.out, report); st.ok()) {
+          std::printf("\n%s\n", DemoTable(report).c_str());
+          const std::string done = s == 2 ? "seed 1" : "seeds 1.." + std::to_string(s - 1);
+          Say("seed %u failed; the report of %s is in %s/report.json, marked incomplete", s,
+              done.c_str(), f.out.c_str());
+        } else {
+          Say("seed %u failed, and the report of the seeds before it could not be written: %s", s,
+              st.ToString().c_str());
         }
       }
       return Fail("demo", failed);
@@ -684,11 +693,11 @@ void AddDemoCommand(CLI::App& root, Commands& out) {
                    // round, a process or a file), which can be minutes away during an
                    // in-process evaluation or SFT training; a second quits at once, and
                    // the children then get SIGTERM through PR_SET_PDEATHSIG.
-                   sa.sa_handler = [](int) {
+                   sa.sa_handler = [](int sig) {
                      if (g_interrupted.exchange(true)) {
                        static const char kNow[] = "hilumi demo: interrupted again, quitting\n";
                        (void)!::write(STDERR_FILENO, kNow, sizeof kNow - 1);
-                       ::_exit(130);
+                       ::_exit(128 + sig);
                      }
                      static const char kSoon[] =
                          "hilumi demo: stopping after the current step (interrupt again to quit "

@@ -236,8 +236,15 @@ std::string DemoTable(const nlohmann::json& report) {
   out += tail;
   if (report.contains("incomplete")) {
     const auto& inc = report["incomplete"];
-    out += "\nINCOMPLETE: seed " + std::to_string(inc.value("failed_seed", 0u)) +
+    const uint32_t failed = inc.value("failed_seed", 0u);
+    const uint32_t requested = inc.value("seeds_requested", failed);
+    out += "\nINCOMPLETE: seed " + std::to_string(failed) +
            " failed and is not in these figures: " + inc.value("error", std::string("?"));
+    if (requested > failed) {
+      out += "; seed" + std::string(requested > failed + 1 ? "s " : " ") +
+             std::to_string(failed + 1) +
+             (requested > failed + 1 ? ".." + std::to_string(requested) : "") + " did not run";
+    }
   }
   return out;
 }

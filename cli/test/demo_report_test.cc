@@ -71,11 +71,12 @@ TEST(DemoReport, AnIncompleteReportSaysWhichSeedFailedAndWhy) {
   report["seeds"].push_back({{"seed", 1}, {"rounds", {Row(0, 0.5, 0, 5), Row(1, 0.6, 0.7, 5)}}});
   SummariseDemo(report);
   EXPECT_EQ(DemoTable(report).find("INCOMPLETE"), std::string::npos);
-  report["incomplete"] = {{"failed_seed", 2}, {"error", "seed 2: round 1 timed out"}};
+  report["incomplete"] = {
+      {"failed_seed", 2}, {"seeds_requested", 4}, {"error", "seed 2: round 1 timed out"}};
   const std::string table = DemoTable(report);
   EXPECT_NE(table.find("seeds: 1;"), std::string::npos) << table;
   EXPECT_NE(table.find("INCOMPLETE: seed 2 failed and is not in these figures: seed 2: round 1 "
-                       "timed out"),
+                       "timed out; seeds 3..4 did not run"),
             std::string::npos)
       << table;
   EXPECT_NE(DemoHtml(report).find("INCOMPLETE: seed 2"), std::string::npos);

@@ -599,11 +599,13 @@ class SpoilAfterDone final : public FrameSource {
   int countdown_ = 0;
 };
 
-// A segment ended by the script's done mark at frame d takes d + 1's pose as its last
-// action and then d + 2, d + 3, ... as its action tail; the unusable frame at d + 15 ends
-// the tail after 13 actions (of T - 1 = 19), and a scene that ends sooner (the simulator's
-// scenes end 10 frames after the stacking's done mark) ends it at the scene's last pose.
-// Every stored tail is compared with a second run of the same simulated source.
+// A segment ended by the script's done mark at frame d (its last frame; d + 1 when the mark
+// came where one frame more was needed to use up the lease) takes the next frame's pose as
+// its last action and the poses after that as its action tail; the unusable frame 15 frames
+// after the mark ends the tail (13 actions of T - 1 = 19 when the segment ends at the
+// mark), and a scene that ends sooner (the simulator's last frame is 9 frames after the
+// stacking's done mark) ends it at the scene's last pose. Every stored tail is compared
+// with a second run of the same simulated source.
 TEST_F(StationEndToEnd, AnUnusableFrameOrTheScenesEndCutsTheActionTailAtTheLastGoodPose) {
   ASSERT_TRUE(error_->empty()) << *error_;
   const std::string work = hilumi::testing::FreshTempDir("station_tail_cut");
@@ -652,8 +654,10 @@ TEST_F(StationEndToEnd, AnUnusableFrameOrTheScenesEndCutsTheActionTailAtTheLastG
     if (!e->meta.truncated) done.push_back(std::move(*e));
   }
   ASSERT_FALSE(done.empty());
-  // The source's poses per scene, scenes numbered from 1 as the station numbers them.
+  // The source's poses and done marks per scene, scenes numbered from 1 as the station
+  // numbers them.
   std::map<uint64_t, std::vector<dataset::PoseVector>> scenes;
+  std::map<uint64_t, std::vector<bool>> marks;
   uint64_t last_scene = 0;
   for (const auto& e : done) {
     const std::string& id = e.meta.episode_id;
@@ -667,24 +671,31 @@ TEST_F(StationEndToEnd, AnUnusableFrameOrTheScenesEndCutsTheActionTailAtTheLastG
     auto f = (*replay)->Next();
     ASSERT_TRUE(f.ok());
     if (f->episode_start && ++n > last_scene + 1) break;
-    if (n >= 1) scenes[n].push_back(f->pose);
+    if (n >= 1) {
+      scenes[n].push_back(f->pose);
+      marks[n].push_back(f->subtask_done);
+    }
   }
   size_t cut_by_the_bad_frame = 0, cut_by_the_scene_end = 0;
   for (const auto& e : done) {
     const std::string& id = e.meta.episode_id;
     const size_t e_at = id.rfind("-e"), f_at = id.rfind("-f");
-    const auto& poses = scenes[std::stoull(id.substr(e_at + 2, f_at - e_at - 2))];
+    const uint64_t scene = std::stoull(id.substr(e_at + 2, f_at - e_at - 2));
+    const auto& poses = scenes[scene];
     const auto d = static_cast<size_t>(e.frame_id.back());
     ASSERT_LT(d + 1, poses.size()) << id;
+    ASSERT_TRUE(marks[scene][d] || (d > 0 && marks[scene][d - 1])) << id << ": no mark at " << d;
+    const size_t mark = marks[scene][d] ? d : d - 1;
     EXPECT_EQ(e.action.back(), poses[d + 1]) << id;
-    // Tail: the poses of d + 2 up to the bad frame at d + kSpoilAfter or the scene's end.
-    const size_t end = std::min(d + kSpoilAfter, poses.size());
+    // Tail: the poses of d + 2 up to the bad frame at mark + kSpoilAfter or the scene's end.
+    const size_t bad = mark + kSpoilAfter;
+    const size_t end = std::min(bad, poses.size());
     const std::vector<dataset::PoseVector> want(poses.begin() + static_cast<long>(d + 2),
                                                 poses.begin() + static_cast<long>(end));
     EXPECT_EQ(e.action_tail, want)
         << id << ": tail " << e.action_tail.size() << ", frame " << d << " of " << poses.size();
-    if (d + kSpoilAfter < poses.size()) ++cut_by_the_bad_frame;
-    if (poses.size() < d + kSpoilAfter) ++cut_by_the_scene_end;
+    if (bad < poses.size()) ++cut_by_the_bad_frame;
+    if (poses.size() < bad) ++cut_by_the_scene_end;
   }
   EXPECT_GE(cut_by_the_bad_frame, 1u);
   EXPECT_GE(cut_by_the_scene_end, 1u);
