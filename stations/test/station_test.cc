@@ -61,6 +61,38 @@ class StationEndToEnd : public ::testing::Test {
 std::string* StationEndToEnd::dir_ = nullptr;
 std::string* StationEndToEnd::error_ = nullptr;
 
+// A round of task "stack" with parallel streams in which every policy verdict triggers
+// (every Energy Score is above tau_P).
+coordinator::RoundPlan EveryVerdictTriggers(uint32_t budget) {
+  coordinator::RoundPlan plan;
+  plan.task = "stack";
+  plan.budget = budget;
+  plan.order = coordinator::StreamOrder::kParallel;
+  plan.tau_p = -1.0;
+  plan.tau_a = 0.227;
+  return plan;
+}
+
+// Station a/pol on the policy stream, its spool in <work>/spool.
+StationConfig PolicyStation(const std::string& work, uint32_t lease_frames) {
+  StationConfig c;
+  c.site = "a";
+  c.station = "pol";
+  c.stream = "policy";
+  c.lease_frames = lease_frames;
+  c.spool.dir = work + "/spool";
+  c.spool.min_free_bytes = 1 << 20;
+  return c;
+}
+
+// The scene n of a station's episode id "...-e<n>-f<t>" (the station numbers its scenes
+// from 1 and a scene's frames from 0), or 0 if the id has no such part.
+uint64_t SceneOf(const std::string& episode_id) {
+  const size_t e_at = episode_id.rfind("-e"), f_at = episode_id.rfind("-f");
+  if (e_at == std::string::npos || f_at == std::string::npos || f_at <= e_at + 2) return 0;
+  return std::stoull(episode_id.substr(e_at + 2, f_at - e_at - 2));
+}
+
 TEST_F(StationEndToEnd, TriggeredSegmentsAreByteIdenticalFromSpoolToStoreAndPassTheDatasetCheck) {
   ASSERT_TRUE(error_->empty()) << *error_;
   const std::string work = hilumi::testing::FreshTempDir("station_e2e");
@@ -281,23 +313,11 @@ TEST_F(StationEndToEnd, BadFramesAreReportedCutTheSegmentAndNeverReachAFile) {
   const std::string work = hilumi::testing::FreshTempDir("station_bad_input");
   Services services;
   ASSERT_TRUE(services.Start(kDomain + 5, *dir_, work));
-  coordinator::RoundPlan plan;
-  plan.task = "stack";
-  plan.budget = 2000;
-  plan.order = coordinator::StreamOrder::kParallel;
-  plan.tau_p = -1.0;  // every Energy Score is above it: each verdict triggers
-  plan.tau_a = 0.227;
-  const uint32_t round = services.StartRound({{"a", {"pol"}}}, plan);
+  const uint32_t round = services.StartRound({{"a", {"pol"}}}, EveryVerdictTriggers(2000));
   ASSERT_GT(round, 0u);
   auto dds = transport::Participant::Create(testing::Dds(kDomain + 5, "stations"));
   ASSERT_TRUE(dds.ok());
-  StationConfig c;
-  c.site = "a";
-  c.station = "pol";
-  c.stream = "policy";
-  c.lease_frames = 500;
-  c.spool.dir = work + "/spool";
-  c.spool.min_free_bytes = 1 << 20;
+  StationConfig c = PolicyStation(work, 500);
   auto ask = std::make_shared<std::atomic<int>>(0);
   // Without the script's done marks, a segment being recorded lasts until something cuts it.
   c.make_source = [ask]() -> Result<std::unique_ptr<FrameSource>> {
@@ -478,27 +498,15 @@ TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncatedWithTheNext
   const std::string work = hilumi::testing::FreshTempDir("station_mark_done");
   Services services;
   ASSERT_TRUE(services.Start(kDomain + 6, *dir_, work));
-  coordinator::RoundPlan plan;
-  plan.task = "stack";
-  plan.budget = 2000;
-  plan.order = coordinator::StreamOrder::kParallel;
-  plan.tau_p = -1.0;  // each verdict triggers
-  plan.tau_a = 0.227;
-  const uint32_t round = services.StartRound({{"a", {"pol"}}}, plan);
+  const uint32_t round = services.StartRound({{"a", {"pol"}}}, EveryVerdictTriggers(2000));
   ASSERT_GT(round, 0u);
   auto dds = transport::Participant::Create(testing::Dds(kDomain + 6, "stations"));
   ASSERT_TRUE(dds.ok());
-  StationConfig c;
-  c.site = "a";
-  c.station = "pol";
-  c.stream = "policy";
-  c.lease_frames = 500;
+  StationConfig c = PolicyStation(work, 500);
   c.max_segment_frames = 300;
   // At fps 60 a verdict may come T + 60 frames (the request budget) after its probe: keep
   // enough frames that the probe's is still there.
   c.pre_roll_frames = 120;
-  c.spool.dir = work + "/spool";
-  c.spool.min_free_bytes = 1 << 20;
   c.make_source = []() -> Result<std::unique_ptr<FrameSource>> {
     HILUMI_ASSIGN_OR_RETURN(auto inner, MakeSimSource(SimSourceOptions{}));
     return std::unique_ptr<FrameSource>(new NoScriptDone(std::move(inner)));
@@ -538,11 +546,8 @@ TEST_F(StationEndToEnd, TheOperatorsDoneMarkEndsTheSegmentUntruncatedWithTheNext
 
   // Its action tail: the poses of the T - 1 frames after the one its last action came from
   // (fewer if the scene ended first), read from a second run of the same simulated source.
-  // The station numbers a scene's frames from 0 and its scenes from 1 ("-e<n>-f<t>").
-  const std::string& id = first.meta.episode_id;
-  const size_t e_at = id.rfind("-e"), f_at = id.rfind("-f");
-  ASSERT_TRUE(e_at != std::string::npos && f_at > e_at) << id;
-  const uint64_t scene = std::stoull(id.substr(e_at + 2, f_at - e_at - 2));
+  const uint64_t scene = SceneOf(first.meta.episode_id);
+  ASSERT_GT(scene, 0u) << first.meta.episode_id;
   const auto last = static_cast<uint64_t>(first.frame_id.back());
   auto replay = MakeSimSource(SimSourceOptions{});
   ASSERT_TRUE(replay.ok());
@@ -611,25 +616,13 @@ TEST_F(StationEndToEnd, AnUnusableFrameOrTheScenesEndCutsTheActionTailAtTheLastG
   const std::string work = hilumi::testing::FreshTempDir("station_tail_cut");
   Services services;
   ASSERT_TRUE(services.Start(kDomain + 10, *dir_, work));
-  coordinator::RoundPlan plan;
-  plan.task = "stack";
-  plan.budget = 2000;
-  plan.order = coordinator::StreamOrder::kParallel;
-  plan.tau_p = -1.0;  // each verdict triggers
-  plan.tau_a = 0.227;
-  const uint32_t round = services.StartRound({{"a", {"pol"}}}, plan);
+  const uint32_t round = services.StartRound({{"a", {"pol"}}}, EveryVerdictTriggers(2000));
   ASSERT_GT(round, 0u);
   auto dds = transport::Participant::Create(testing::Dds(kDomain + 10, "stations"));
   ASSERT_TRUE(dds.ok());
-  StationConfig c;
-  c.site = "a";
-  c.station = "pol";
-  c.stream = "policy";
-  c.lease_frames = 500;
+  StationConfig c = PolicyStation(work, 500);
   c.max_segment_frames = 300;
   c.pre_roll_frames = 120;
-  c.spool.dir = work + "/spool";
-  c.spool.min_free_bytes = 1 << 20;
   constexpr int kSpoilAfter = 15;
   c.make_source = []() -> Result<std::unique_ptr<FrameSource>> {
     HILUMI_ASSIGN_OR_RETURN(auto inner, MakeSimSource(SimSourceOptions{}));
@@ -660,10 +653,8 @@ TEST_F(StationEndToEnd, AnUnusableFrameOrTheScenesEndCutsTheActionTailAtTheLastG
   std::map<uint64_t, std::vector<bool>> marks;
   uint64_t last_scene = 0;
   for (const auto& e : done) {
-    const std::string& id = e.meta.episode_id;
-    const size_t e_at = id.rfind("-e"), f_at = id.rfind("-f");
-    ASSERT_TRUE(e_at != std::string::npos && f_at > e_at) << id;
-    last_scene = std::max<uint64_t>(last_scene, std::stoull(id.substr(e_at + 2, f_at - e_at - 2)));
+    ASSERT_GT(SceneOf(e.meta.episode_id), 0u) << e.meta.episode_id;
+    last_scene = std::max(last_scene, SceneOf(e.meta.episode_id));
   }
   auto replay = MakeSimSource(SimSourceOptions{});
   ASSERT_TRUE(replay.ok());
@@ -679,8 +670,7 @@ TEST_F(StationEndToEnd, AnUnusableFrameOrTheScenesEndCutsTheActionTailAtTheLastG
   size_t cut_by_the_bad_frame = 0, cut_by_the_scene_end = 0;
   for (const auto& e : done) {
     const std::string& id = e.meta.episode_id;
-    const size_t e_at = id.rfind("-e"), f_at = id.rfind("-f");
-    const uint64_t scene = std::stoull(id.substr(e_at + 2, f_at - e_at - 2));
+    const uint64_t scene = SceneOf(id);
     const auto& poses = scenes[scene];
     const auto d = static_cast<size_t>(e.frame_id.back());
     ASSERT_LT(d + 1, poses.size()) << id;
@@ -715,25 +705,13 @@ TEST_F(StationEndToEnd, AFailedSealOnAFullSpoolDiskIsReportedAndRetriedUntilTheS
   if (!disk.ok()) GTEST_SKIP() << "needs a tmpfs mount: " << disk.error();
   Services services;
   ASSERT_TRUE(services.Start(kDomain + 9, *dir_, work));
-  coordinator::RoundPlan plan;
-  plan.task = "stack";
-  plan.budget = 4000;
-  plan.order = coordinator::StreamOrder::kParallel;
-  plan.tau_p = -1.0;  // each verdict triggers
-  plan.tau_a = 0.227;
-  const uint32_t round = services.StartRound({{"a", {"pol"}}}, plan);
+  const uint32_t round = services.StartRound({{"a", {"pol"}}}, EveryVerdictTriggers(4000));
   ASSERT_GT(round, 0u);
   auto dds = transport::Participant::Create(testing::Dds(kDomain + 9, "stations"));
   ASSERT_TRUE(dds.ok());
-  StationConfig c;
-  c.site = "a";
-  c.station = "pol";
-  c.stream = "policy";
-  c.lease_frames = 2000;
+  StationConfig c = PolicyStation(work, 2000);
   c.max_segment_frames = 2000;  // the full disk ends the segment, not its length
   c.max_pose_jump_m = 10.0;     // scenes follow each other within one (OneLongScene)
-  c.spool.dir = work + "/spool";
-  c.spool.min_free_bytes = 1 << 20;
   c.spool.keep_acked = true;
   c.make_source = []() -> Result<std::unique_ptr<FrameSource>> {
     HILUMI_ASSIGN_OR_RETURN(auto inner, MakeSimSource(SimSourceOptions{}));
